@@ -1,0 +1,220 @@
+"""Action modes (§3.2): which mode of c carries each action of Table 1, and read-out.
+
+Identification. For each action, the labelled training frames are turned into
+artificial samples of the action's region (§3.1) and projected to c. Their
+mean offset from the neutral frames' is the action's direction d_a. The mode
+carrying the largest share of d_a's energy is the action's mode, and the sign
+of d_a on it the action's sign. Modes are assigned greedily, best share first,
+each to one action, except that a brow's raise and lowering may share a mode
+when their signs are opposite (the paired-action case).
+
+Read-out. An action's raw value is  v = sign * c[mode].  Normalisation follows
+§3.2: values are divided by the maximum (when positive) or by the magnitude of
+the minimum (when negative) that the mode took over the training set, so they
+lie in [-1, 1] (clipped). A positive value means the action is present.
+
+Read-out by directions (the default; beyond the paper). Reading one mode per
+action assumes PCA put each action on its own mode; with sensor noise and
+lighting drift in the training take it does so only partly (an action's share
+of its best mode can be well under 0.5), so one mode is a weak read-out. By
+default FaceMap therefore solves, per frame, for the non-negative mix of the
+10 action directions d_a that best explains c, in the metric where each mode
+is scaled by its training standard deviation (whitened non-negative least
+squares). The §3.1 construction is what makes this possible: without region
+samples the two actions of an expression always co-occur and their directions
+coincide. Raise and lowering of a brow come out as separate non-negative
+values. ``readout="mode"`` gives the paper's single-mode read-out.
+
+Paired actions. When a raise and a lowering share a mode, each gets its own
+side of the mode: the raise column is the positive part of the mode, the
+lowering column the positive part of its negation, and neither goes negative.
+The paper's §3.3 "setting all these values to positive" (taking the absolute
+value) would, on a shared mode, make every lowering also drive the raise
+target, and every raise the lowering target; ``nonnegative_weights`` therefore
+clips at zero instead, which is the same as the absolute value for unshared
+modes whose negative excursions are noise around neutral, and correct for
+shared ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .actions import ACTION_REGION, ACTIONS, OPPOSITE_ACTION, REGIONS
+from .labels import frames_mask
+
+
+def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
+                      labels: dict[str, list[tuple[int, int]]], region_specific: bool = True,
+                      ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Mean c offset of each labelled action from neutral, from region samples (§4's action-specific images).
+
+    Returns ({action: d_a (k,)}, {action: number of frames}). Unlabelled actions are absent.
+    """
+    from .regions import expand_mask, point_masks, region_sample
+
+    p_masks = point_masks(model.scheme)
+    mean_shape = model.shape_pca.mean.reshape(-1, 2)
+    mean_tex = model.texture_pca.mean
+    neutral = frames_mask(labels, "neutral", frames)
+    any_action = np.zeros(len(frames), dtype=bool)
+    for a in ACTIONS:
+        any_action |= frames_mask(labels, a, frames)
+    if not neutral.any():
+        neutral = ~any_action  # unlabelled frames stand in for neutral
+    dirs: dict[str, np.ndarray] = {}
+    counts: dict[str, int] = {}
+    for a in ACTIONS:
+        sel = frames_mask(labels, a, frames)
+        if not sel.any():
+            continue
+        region = ACTION_REGION[a]
+        if region_specific:
+            tm = expand_mask(model.region_masks[region], model.channels)
+
+            def params(idx: np.ndarray) -> np.ndarray:
+                s, t = region_sample(shapes[idx], textures[idx], mean_shape, mean_tex, p_masks[region], tm)  # noqa: B023
+                return model.params_from_sample(s, t)
+        else:
+            def params(idx: np.ndarray) -> np.ndarray:
+                return model.params_from_sample(shapes[idx], textures[idx])
+
+        c_act = params(np.nonzero(sel)[0]).mean(axis=0)
+        c_neu = params(np.nonzero(neutral)[0]).mean(axis=0) if neutral.any() else 0.0
+        dirs[a] = c_act - c_neu
+        counts[a] = int(sel.sum())
+    return dirs, counts
+
+
+def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndarray) -> dict:
+    """Assign a mode and sign to each action; record the modes' training limits.
+
+    ``training_c`` (M, k) are the parameters of the model's training samples.
+    Returns a JSON-ready table ``{"actions": {name: {...}}, "missing": [...]}``.
+    """
+    shares = {a: d**2 / max(float(d @ d), 1e-300) for a, d in directions.items()}
+    pairs = sorted(((float(s[k]), a, k) for a, s in shares.items() for k in range(len(s))), reverse=True)
+    assigned: dict[str, int] = {}
+    owner: dict[int, list[str]] = {}
+    for _share, a, k in pairs:
+        if a in assigned:
+            continue
+        holders = owner.get(k, [])
+        if holders:
+            partner = holders[0]
+            ok = (len(holders) == 1 and OPPOSITE_ACTION.get(a) == partner
+                  and np.sign(directions[a][k]) != np.sign(directions[partner][k]))
+            if not ok:
+                continue
+        assigned[a] = k
+        owner.setdefault(k, []).append(a)
+    table: dict[str, dict] = {}
+    for a, k in assigned.items():
+        sign = 1.0 if directions[a][k] >= 0 else -1.0
+        v = sign * training_c[:, k]
+        hi = float(max(v.max(), 1e-9))
+        lo = float(min(v.min(), -1e-9))
+        table[a] = {"mode": int(k), "sign": sign, "max": hi, "min": lo, "share": float(shares[a][k]),
+                    "shared_with": next((b for b in owner[k] if b != a), None),
+                    "direction_norm": float(np.linalg.norm(directions[a]))}
+    return {"actions": table, "missing": [a for a in ACTIONS if a not in table]}
+
+
+def unmix_directions(c: np.ndarray, directions: np.ndarray, mode_sd: np.ndarray) -> np.ndarray:
+    """Whitened non-negative least squares: alpha >= 0 minimising |W (c - D alpha)|, W = diag(1 / sd).
+
+    ``c`` (F, k), ``directions`` (A, k); returns (F, A).
+    """
+    from scipy.optimize import nnls
+
+    w = 1.0 / np.maximum(mode_sd, 1e-12)
+    dw = (directions * w).T  # (k, A)
+    cw = np.atleast_2d(c) * w
+    out = np.empty((len(cw), len(directions)))
+    pinv = np.linalg.pinv(dw)
+    for i, ci in enumerate(cw):
+        try:
+            out[i] = nnls(dw, ci, maxiter=50 * dw.shape[1])[0]
+        except RuntimeError:  # did not converge: fall back to clipped least squares
+            out[i] = np.maximum(pinv @ ci, 0.0)
+    return out
+
+
+def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) -> np.ndarray:
+    """Raw action values (F, 10); NaN for actions the model lacks.
+
+    ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
+    """
+    c = np.atleast_2d(c)
+    out = np.full((len(c), len(ACTIONS)), np.nan)
+    readout = readout or table.get("readout", "mode")
+    if readout == "directions" and table.get("directions"):
+        names = [a for a in ACTIONS if a in table["directions"]]
+        d = np.array([table["directions"][a] for a in names])
+        alpha = unmix_directions(c, d, np.asarray(table["mode_sd"]))
+        for j, a in enumerate(names):
+            out[:, ACTIONS.index(a)] = alpha[:, j]
+        return out
+    for i, a in enumerate(ACTIONS):
+        e = table["actions"].get(a)
+        if e is not None:
+            out[:, i] = e["sign"] * c[:, e["mode"]]
+    return out
+
+
+def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_sd: np.ndarray,
+                          training_c: np.ndarray) -> None:
+    """Store the action directions and their training limits in ``table`` and make them the read-out."""
+    table["directions"] = {a: np.asarray(d).tolist() for a, d in directions.items()}
+    table["mode_sd"] = np.asarray(mode_sd).tolist()
+    alpha = raw_action_values(training_c, {**table, "readout": "directions"})
+    table["direction_max"] = {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in directions}
+    table["readout"] = "directions"
+
+
+def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", readout: str | None = None
+                     ) -> np.ndarray:
+    """Normalise raw values to [-1, 1] (§3.2), dividing by the max or |min|.
+
+    ``limits="training"`` uses the mode's limits over the training set, so takes
+    are comparable; ``limits="take"`` uses this take's own max and min, as the
+    paper's Fig. 7 does. Shared (paired) modes keep only their own side.
+    """
+    out = np.full_like(raw, np.nan)
+    by_directions = (readout or table.get("readout", "mode")) == "directions" and table.get("directions")
+    for i, a in enumerate(ACTIONS):
+        e = table["actions"].get(a)
+        if e is None:
+            continue
+        v = raw[:, i]
+        if by_directions:
+            finite = v[np.isfinite(v)]
+            hi = float(max(finite.max(), 1e-9)) if limits == "take" and len(finite) else table["direction_max"][a]
+            out[:, i] = np.clip(v / hi, 0.0, 1.0)
+            continue
+        if limits == "take":
+            finite = v[np.isfinite(v)]
+            hi = float(max(finite.max(), 1e-9)) if len(finite) else 1.0
+            lo = float(min(finite.min(), -1e-9)) if len(finite) else -1.0
+        else:
+            hi, lo = e["max"], e["min"]
+        n = np.where(v >= 0, v / hi, v / abs(lo))
+        if e.get("shared_with"):
+            n = np.maximum(n, 0.0)
+        out[:, i] = np.clip(n, -1.0, 1.0)
+    return out
+
+
+def nonnegative_weights(values: np.ndarray) -> np.ndarray:
+    """Morph-target weights in [0, 1] for §3.3 (see the module notes on paired actions)."""
+    return np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
+
+
+def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None) -> np.ndarray:
+    """The 10 normalised action values for parameters c (F, k) -> (F, 10)."""
+    return normalise_values(raw_action_values(c, model.actions, readout), model.actions, limits, readout)
+
+
+__all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
+           "nonnegative_weights", "action_values", "unmix_directions",
+           "add_direction_readout"]

@@ -1,0 +1,178 @@
+"""Building a person's model from a training video, its landmarks and labels (§2, §3.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .action_modes import action_directions, add_direction_readout, identify_action_modes
+from .actions import ACTIONS, REGIONS
+from .appearance import (
+    DEFAULT_TEXTURE_WIDTH,
+    AppearanceModel,
+    build_appearance_model,
+    normalise_texture,
+    sample_texture,
+)
+from .errors import FaceMapError
+from .pca import DEFAULT_VARIANCE
+from .progress import Progress
+from .regions import artificial_training_set, point_masks, texture_masks
+from .schemes import Scheme, load_scheme, scheme_for_points
+from .shapes import generalised_procrustes
+from .video_io import VideoReader
+from .warp import ReferenceFrame
+
+
+@dataclass
+class TrainingData:
+    scheme: Scheme
+    frames: np.ndarray  # (N,) frame numbers used
+    image_points: np.ndarray  # (N, n, 2) extended landmarks in pixels
+    shapes: np.ndarray  # (N, n, 2) Procrustes-aligned
+    mean_shape: np.ndarray  # (n, 2) GPA mean (unit norm, upright)
+    frame: ReferenceFrame
+    textures: np.ndarray  # (N, D) normalised shape-free textures, float32
+    channels: int
+    fps: float
+    video: str
+
+
+def read_any_landmarks(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, points) from any supported landmark file; NaN frames are errors."""
+    try:
+        from .landmark_formats import read_landmarks
+    except ImportError:  # formats module not present: CSV only
+        from .landmarks_io import read_landmarks_csv
+
+        return read_landmarks_csv(path)
+    ls = read_landmarks(path)
+    bad = np.nonzero(~np.isfinite(ls.points).all(axis=(1, 2)))[0]
+    if len(bad):
+        raise FaceMapError(f"NaN or missing landmarks in frame {int(ls.frames[bad[0]])} "
+                           f"({len(bad)} frame(s)); drop or fill those frames first", path)
+    return ls.frames, ls.points
+
+
+def resolve_scheme(scheme: str | Scheme | None, n_points: int, landmarks_path: str | Path) -> Scheme:
+    if isinstance(scheme, Scheme):
+        s = scheme
+    elif scheme is None:
+        try:
+            s = scheme_for_points(n_points)
+        except FaceMapError:
+            raise FaceMapError(f"{n_points} landmarks per frame match no built-in scheme (facemap77 has 77, "
+                               f"ibug68 has 68); pass --scheme", landmarks_path) from None
+    else:
+        s = load_scheme(scheme)
+    if s.n_points != n_points:
+        raise FaceMapError(f"landmark count {n_points} does not match scheme {s.name} ({s.n_points} points)",
+                           landmarks_path)
+    return s
+
+
+def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | Scheme | None = None,
+                       every: int = 1, texture_width: int = DEFAULT_TEXTURE_WIDTH, channels: int = 3,
+                       max_frames: int | None = None) -> TrainingData:
+    """Align the shapes and sample the shape-free textures of a training take (§2)."""
+    if every < 1:
+        raise FaceMapError(f"--every must be at least 1, got {every}")
+    frames, pts = read_any_landmarks(landmarks)
+    sch = resolve_scheme(scheme, pts.shape[1], landmarks)
+    keep = np.arange(0, len(frames), every)
+    if max_frames:
+        keep = keep[:max_frames]
+    frames, pts = frames[keep], sch.extend(pts[keep])
+    aligned, mean = generalised_procrustes(pts, sch.inter_ocular)
+    frame = ReferenceFrame.from_shape(mean, texture_width)
+    textures, fps = sample_textures(video, frames, pts, frame, channels, landmarks)
+    return TrainingData(sch, frames, pts, aligned, mean, frame, textures, channels, fps, str(video))
+
+
+def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndarray, frame: ReferenceFrame,
+                    channels: int, landmarks_name: str | Path = "landmarks") -> tuple[np.ndarray, float]:
+    """Normalised shape-free textures (N, D) of the given frames, streaming the video once."""
+    reader = VideoReader(video)
+    wanted = {int(f): i for i, f in enumerate(frames)}
+    textures = np.empty((len(frames), frame.n_pixels * channels), dtype=np.float32)
+    got = np.zeros(len(frames), dtype=bool)
+    bar = Progress(len(frames), "sampling textures")
+    last = int(np.max(frames))
+    for f, image in enumerate(reader):
+        if f > last:
+            break
+        i = wanted.get(f)
+        if i is None:
+            continue
+        textures[i], _, _ = normalise_texture(sample_texture(frame, image, image_points[i], channels))
+        got[i] = True
+        bar.update()
+    bar.close()
+    reader.close()
+    if not got.all():
+        raise FaceMapError(f"video has {reader.frames_read} decodable frames but {Path(landmarks_name).name} "
+                           f"has landmarks up to frame {last}", video)
+    return textures, reader.fps
+
+
+def samples_for_model(model: AppearanceModel, video: str | Path, frames: np.ndarray, points: np.ndarray,
+                      landmarks_name: str | Path = "landmarks") -> tuple[np.ndarray, np.ndarray]:
+    """Aligned shapes and textures of annotated frames, in an existing model's frames of reference."""
+    from .shapes import align_to_mean
+
+    ext = model.scheme.extend(points)
+    shapes = np.stack([align_to_mean(p, model.mean_shape)[0] for p in ext])
+    textures, _ = sample_textures(video, frames, ext, model.frame, model.channels, landmarks_name)
+    return shapes, textures
+
+
+def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
+                variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None) -> AppearanceModel:
+    """The standard model (§2) or the action-specific model (§3.1), with its action table."""
+    mean_aligned = data.shapes.mean(axis=0)
+    mean_tex = data.textures.mean(axis=0)
+    t_masks = texture_masks(data.frame, data.scheme)
+    if standard:
+        model = build_appearance_model("standard", data.scheme, data.frame, data.channels, data.mean_shape,
+                                       data.shapes, data.textures, variance, max_texture_modes=max_texture_modes)
+        train_c = model.params_from_sample(data.shapes, data.textures)
+    else:
+        p_masks = point_masks(data.scheme)
+        art_s, art_t, _ = artificial_training_set(data.shapes, data.textures, mean_aligned, mean_tex, p_masks,
+                                                  t_masks, data.channels)
+        model = build_appearance_model("action_specific", data.scheme, data.frame, data.channels, data.mean_shape,
+                                       art_s, art_t, variance, max_texture_modes=max_texture_modes)
+        train_c = model.params_from_sample(art_s, art_t)
+        del art_s, art_t
+    model.region_masks = t_masks
+    model.info = {"training_frames": len(data.frames), "video": Path(data.video).name, "fps": data.fps,
+                  "variance": variance, "texture_width": data.frame.size[0], "samples": len(train_c),
+                  "train_c_sd": np.sqrt(model.combined_pca.variances).tolist()}
+    if labels:
+        dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels)
+        table = identify_action_modes(dirs, train_c)
+        table["frames"] = counts
+        full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
+        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c)
+        model.actions = table
+    return model
+
+
+def label_report(model: AppearanceModel) -> list[str]:
+    """Human-readable lines on the action table (which mode, sign, share)."""
+    lines = []
+    acts = model.actions.get("actions", {})
+    for a in ACTIONS:
+        e = acts.get(a)
+        if e is None:
+            lines.append(f"  {a:<20} not labelled: left out")
+        else:
+            shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
+            lines.append(f"  {a:<20} mode {e['mode']:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
+                         f"share {e['share']:.2f}{shared}")
+    return lines
+
+
+__all__ = ["TrainingData", "load_training_data", "build_model", "label_report", "REGIONS"]

@@ -1,0 +1,58 @@
+"""Shared fixtures: the real-data folder (skipped where absent) and small synthetic takes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("FACEMAP_PROGRESS", "0")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+needs_real_data = pytest.mark.skipif(not (SHARED_DATA / "person_c_take1.mp4").exists(),
+                                     reason=f"real videos not present at {SHARED_DATA}")
+
+#: Synthetic identities the core tests use (others are left for independent checks).
+TEST_IDENTITY = 3
+TEST_IDENTITY_B = 4
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A training take of the test identity, written as files."""
+    from facemap_core.synth import make_take, write_take
+
+    out = tmp_path_factory.mktemp("synth_training")
+    write_take(make_take(TEST_IDENTITY, "training"), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from facemap_core.synth import make_take, write_take
+
+    out = tmp_path_factory.mktemp("synth_performance")
+    write_take(make_take(TEST_IDENTITY, "performance", n_frames=200), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from facemap_core.labels import read_labels
+    from facemap_core.model_build import build_model, load_training_data
+    from facemap_core.model_io import save_model
+
+    d = synth_training
+    data = load_training_data(d / "video.mp4", d / "landmarks.csv")
+    model = build_model(data, labels=read_labels(d / "labels.json"))
+    path = tmp_path_factory.mktemp("models") / "action.npz"
+    save_model(path, model)
+    return path
