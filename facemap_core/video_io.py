@@ -18,6 +18,10 @@ import numpy as np
 from .errors import FaceMapError
 from .fileio import check_writable
 
+# FFmpeg's own log lines (e.g. "moov atom not found") would break the one-line error
+# contract; FaceMap reports decoding problems itself.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
 
 class VideoReader:
     def __init__(self, path: str | Path):

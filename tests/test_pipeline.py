@@ -1,0 +1,104 @@
+"""The method end to end on a synthetic actor: model (§2, §3.1), trajectories (§3.2), orthogonality (§4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facemap_core.action_modes import action_values
+from facemap_core.actions import ACTIONS
+from facemap_core.labels import read_labels
+from facemap_core.metrics import mean_off_diagonal, trajectory_correlations
+from facemap_core.model_build import build_model, load_training_data, read_any_landmarks
+from facemap_core.model_io import load_model
+from facemap_core.projection import project_video
+from facemap_core.report import orthogonality_for
+from facemap_core.trajectories import read_trajectories
+
+
+@pytest.fixture(scope="module")
+def training(synth_training: Path):
+    d = synth_training
+    return load_training_data(d / "video.mp4", d / "landmarks.csv"), read_labels(d / "labels.json")
+
+
+def test_every_action_has_a_mode(action_model_path: Path):
+    model = load_model(action_model_path)
+    assert model.kind == "action_specific"
+    assert set(model.actions["actions"]) == set(ACTIONS)
+    assert model.actions["missing"] == []
+    modes = {}
+    for a, e in model.actions["actions"].items():
+        modes.setdefault(e["mode"], []).append(a)
+    for k, names in modes.items():  # only a brow's raise and lowering may share a mode
+        if len(names) > 1:
+            assert len(names) == 2 and names[0].rsplit("_", 1)[0] == names[1].rsplit("_", 1)[0], names
+
+
+def test_trajectories_follow_the_truth(action_model_path: Path, synth_performance: Path):
+    model = load_model(action_model_path)
+    d = synth_performance
+    frames, points = read_any_landmarks(d / "landmarks.csv")
+    traj, c = project_video(model, d / "video.mp4", frames, points)
+    truth = read_trajectories(d / "truth.csv").values
+    r = trajectory_correlations(traj.values, truth)
+    assert min(r.values()) >= 0.9, r
+    assert np.nanmax(traj.values) <= 1.0 and np.nanmin(traj.values) >= -1.0
+    # the paper's one-mode read-out gives values in [-1, 1] too
+    by_mode = action_values(model, c, readout="mode")
+    assert np.nanmax(np.abs(by_mode)) <= 1.0
+    take_norm = action_values(model, c, limits="take")
+    assert np.allclose(np.nanmax(take_norm, axis=0), 1.0)
+
+
+def test_action_specific_model_is_more_orthogonal(training, action_model_path: Path):
+    data, labels = training
+    model = load_model(action_model_path)
+    from facemap_core.model_build import samples_for_model
+
+    shapes, textures = samples_for_model(model, Path(data.video), data.frames,
+                                         data.image_points[:, : model.scheme.n_points])
+    ortho = orthogonality_for(model, shapes, textures, data.frames, labels)
+    standard = build_model(data, labels=labels, standard=True)
+    ortho_std = orthogonality_for(standard, data.shapes, data.textures, data.frames, labels)
+    assert np.allclose(np.diag(ortho), 1.0)
+    assert np.allclose(ortho, ortho.T)
+    assert mean_off_diagonal(ortho) <= 0.10
+    assert mean_off_diagonal(ortho) < mean_off_diagonal(ortho_std)
+    # the expression pairs (Table 1) are what the standard model cannot separate
+    i, j = ACTIONS.index("surprised_forehead"), ACTIONS.index("smile")
+    assert ortho[i, j] < 0.1
+
+
+def test_partial_labels_leave_actions_out(training):
+    data, labels = training
+    partial = {k: v for k, v in labels.items() if k not in ("frown", "left_brow_lower")}
+    model = build_model(data, labels=partial)
+    assert sorted(model.actions["missing"]) == ["frown", "left_brow_lower"]
+    c = model.params_from_sample(data.shapes[:5], data.textures[:5])
+    vals = action_values(model, c)
+    assert np.isnan(vals[:, ACTIONS.index("frown")]).all()
+    assert np.isfinite(vals[:, ACTIONS.index("smile")]).all()
+
+
+def test_artificial_samples_confine_change_to_their_region(training):
+    from facemap_core.regions import artificial_training_set, point_masks, texture_masks
+
+    data, _ = training
+    p_masks = point_masks(data.scheme)
+    t_masks = texture_masks(data.frame, data.scheme)
+    mean_s, mean_t = data.shapes.mean(axis=0), data.textures.mean(axis=0)
+    art_s, art_t, region_of = artificial_training_set(data.shapes[:20], data.textures[:20], mean_s, mean_t,
+                                                      p_masks, t_masks, data.channels)
+    assert len(art_s) == 80 and np.bincount(region_of).tolist() == [20, 20, 20, 20]
+    lower = art_s[20:40]  # region R2
+    outside = p_masks["lower_face"] == 0
+    np.testing.assert_allclose(lower[:, outside], np.broadcast_to(mean_s[outside], lower[:, outside].shape))
+    tex_out = np.repeat(t_masks["lower_face"], data.channels) == 0
+    np.testing.assert_allclose(art_t[20:40][:, tex_out], np.broadcast_to(mean_t[tex_out], (20, tex_out.sum())),
+                               atol=1e-6)
+    # blended boundary: some pixels are strictly between 0 and 1
+    m = t_masks["lower_face"]
+    assert ((m > 0.05) & (m < 0.95)).sum() > 10
