@@ -1,0 +1,27 @@
+"""Where the add-on finds ``facemap_core`` (numpy-only modules).
+
+Installed as an extension, the core ships inside the zip as
+``<addon>/_vendor/facemap_core`` (see ``scripts/build_addon.py``). Run from the
+repository (``import blender_addon`` with the venv's bpy), the top-level
+``facemap_core`` package is used. Either way it runs on Blender's own numpy.
+"""
+
+from __future__ import annotations
+
+try:
+    from ._vendor.facemap_core import (  # type: ignore[import-not-found]
+        actions,
+        errors,
+        head,
+        mapping,
+        progress,
+        trajectories,
+    )
+except ModuleNotFoundError as _e:  # not the built extension: the repository layout
+    if "_vendor" not in str(_e.name):
+        raise
+    from facemap_core import actions, errors, head, mapping, progress, trajectories
+
+FaceMapError = errors.FaceMapError
+
+__all__ = ["FaceMapError", "actions", "errors", "head", "mapping", "progress", "trajectories"]

@@ -1,0 +1,109 @@
+"""FaceMap settings stored on each object (``obj.facemap``), and their conversion to the core's types."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from ._core import actions as core_actions
+from ._core import mapping as core_mapping
+
+_ACTION_ITEMS = [(a, a.replace("_", " ").title(), f"FaceMap action '{a}' (Table 1)") for a in core_actions.ACTIONS]
+_SIDE_ITEMS = [
+    ("positive", "+", "Driven by the positive part of the action (or |value| in Positive mode)"),
+    ("negative", "-", "Driven by the negative part of the action (Signed mode only)"),
+]
+_SIGN_ITEMS = [
+    ("positive", "All Positive", "The paper's §3.3: use |value| for every action"),
+    ("signed", "Signed", "Positive part to '+' rows, negative part to '-' rows: a paired action drives two keys"),
+]
+_NEUTRAL_ITEMS = [
+    ("none", "None", "Use the trajectories as they are"),
+    ("frame", "Frame", "Subtract each action's value at one trajectory frame"),
+    ("range", "Range", "Subtract each action's mean over a range of trajectory frames"),
+]
+
+
+class FaceMapMappingItem(bpy.types.PropertyGroup):
+    action: EnumProperty(name="Action", items=_ACTION_ITEMS, description="Trajectory column (FaceMap action)")
+    shape_key: StringProperty(name="Shape Key", description="Shape key this action drives")
+    gain: FloatProperty(name="Gain", default=1.0, soft_min=-4.0, soft_max=4.0, description="w = gain * x + offset")
+    offset: FloatProperty(name="Offset", default=0.0, soft_min=-1.0, soft_max=1.0)
+    clamp_min: FloatProperty(name="Min", default=0.0, min=-10.0, max=10.0, description="Lower clamp of the weight")
+    clamp_max: FloatProperty(name="Max", default=1.0, min=-10.0, max=10.0, description="Upper clamp of the weight")
+    side: EnumProperty(name="Side", items=_SIDE_ITEMS, default="positive")
+
+
+class FaceMapSettings(bpy.types.PropertyGroup):
+    filepath: StringProperty(name="Trajectories", subtype="FILE_PATH",
+                             description="Trajectories file (CSV or JSON, as facemap_core writes them)")
+    traj_info: StringProperty(name="Loaded", default="")
+    mapping: CollectionProperty(type=FaceMapMappingItem)
+    mapping_index: IntProperty(name="Row", default=0)
+    sign_mode: EnumProperty(name="Sign Mode", items=_SIGN_ITEMS, default="positive")
+    neutral: EnumProperty(name="Neutral", items=_NEUTRAL_ITEMS, default="none",
+                          description="Neutral calibration of the trajectories")
+    neutral_frame: IntProperty(name="Neutral Frame", default=0, description="Trajectory frame number")
+    neutral_first: IntProperty(name="First", default=0, description="First trajectory frame of the neutral range")
+    neutral_last: IntProperty(name="Last", default=0, description="Last trajectory frame of the neutral range")
+    start_frame: IntProperty(name="Start Frame", default=1,
+                             description="Scene frame where the take's first frame lands (start-frame offset)")
+    retime: BoolProperty(name="Retime to Scene FPS", default=True,
+                         description="Resample the take from its own frame rate to the scene's (linear)")
+    take_name: StringProperty(name="Take", default="",
+                              description="Name of the take (the action is FaceMap_<take>; default: file name)")
+    status: StringProperty(name="Status", default="")
+
+
+CLASSES = (FaceMapMappingItem, FaceMapSettings)
+
+
+def register() -> None:
+    for c in CLASSES:
+        bpy.utils.register_class(c)
+    bpy.types.Object.facemap = PointerProperty(type=FaceMapSettings)
+
+
+def unregister() -> None:
+    if hasattr(bpy.types.Object, "facemap"):
+        del bpy.types.Object.facemap
+    for c in reversed(CLASSES):
+        bpy.utils.unregister_class(c)
+
+
+# --------------------------------------------------------------------------- settings <-> core types
+
+
+def timing_from_settings(s: FaceMapSettings) -> core_mapping.Timing:
+    return core_mapping.Timing(neutral=s.neutral, neutral_frame=s.neutral_frame,
+                               neutral_range=(s.neutral_first, s.neutral_last),
+                               start_frame=s.start_frame, retime=s.retime)
+
+
+def mapping_from_settings(s: FaceMapSettings) -> core_mapping.Mapping:
+    entries = [core_mapping.MappingEntry(it.action, it.shape_key, it.gain, it.offset, it.clamp_min, it.clamp_max,
+                                         it.side) for it in s.mapping]
+    return core_mapping.Mapping(entries, s.sign_mode, timing_from_settings(s))
+
+
+def settings_from_mapping(s: FaceMapSettings, m: core_mapping.Mapping, with_timing: bool = True) -> None:
+    s.mapping.clear()
+    for e in m.entries:
+        it = s.mapping.add()
+        it.action, it.shape_key, it.side = e.action, e.shape_key, e.side
+        it.gain, it.offset, it.clamp_min, it.clamp_max = e.gain, e.offset, e.clamp_min, e.clamp_max
+    s.mapping_index = 0
+    s.sign_mode = m.sign_mode
+    if with_timing:
+        t = m.timing
+        s.neutral, s.neutral_frame = t.neutral, t.neutral_frame
+        s.neutral_first, s.neutral_last = t.neutral_range
+        s.start_frame, s.retime = t.start_frame, t.retime

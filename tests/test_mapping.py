@@ -1,0 +1,367 @@
+"""facemap_core.mapping (numpy only): sign modes, gain/offset/clamp, calibration, retiming, auto-matching,
+presets, Eq. 1; and facemap_core.head."""
+
+from __future__ import annotations
+
+import ast
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facemap_core import head as core_head
+from facemap_core import mapping as M
+from facemap_core.actions import ACTIONS
+from facemap_core.errors import FaceMapError
+from facemap_core.trajectories import Trajectories, read_trajectories, write_trajectories
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _traj(values: np.ndarray, actions: tuple[str, ...] = ACTIONS, fps: float = 25.0,
+          first: int = 0) -> Trajectories:
+    n = values.shape[0]
+    frames = np.arange(first, first + n)
+    return Trajectories(frames, (frames - first) / fps, np.asarray(values, dtype=float), actions, fps)
+
+
+def _ramp(n: int = 11) -> Trajectories:
+    v = np.linspace(-1.0, 1.0, n)
+    return _traj(np.tile(v[:, None], (1, 10)))
+
+
+def test_numpy_only_imports() -> None:
+    for name in ("mapping", "head"):
+        tree = ast.parse((ROOT / "facemap_core" / f"{name}.py").read_text())
+        mods = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                mods.add((node.module or "").split(".")[0])
+        assert mods <= set(sys.stdlib_module_names) | {"numpy", "__future__"}, (name, mods)
+
+
+# --------------------------------------------------------------------------- sign modes, gain, offset, clamp
+
+
+def test_positive_mode_is_abs() -> None:
+    m = M.Mapping([M.MappingEntry("smile", "S")], "positive", M.Timing(retime=False))
+    frames, w = M.compute_weights(_ramp(), m)
+    np.testing.assert_allclose(w["S"], np.abs(np.linspace(-1, 1, 11)))
+    np.testing.assert_allclose(frames, np.arange(1, 12))
+
+
+def test_positive_mode_ignores_negative_side_rows() -> None:
+    m = M.Mapping([M.MappingEntry("smile", "S"), M.MappingEntry("smile", "F", side="negative")], "positive")
+    _, w = M.compute_weights(_ramp(), m)
+    assert set(w) == {"S"}
+
+
+def test_signed_mode_splits_a_paired_action_into_two_keys() -> None:
+    m = M.Mapping([M.MappingEntry("left_brow_raise", "up"), M.MappingEntry("left_brow_raise", "down", side="negative")],
+                  "signed")
+    _, w = M.compute_weights(_ramp(), m)
+    v = np.linspace(-1, 1, 11)
+    np.testing.assert_allclose(w["up"], np.maximum(v, 0))
+    np.testing.assert_allclose(w["down"], np.maximum(-v, 0))
+    assert np.all((w["up"] == 0) | (w["down"] == 0))
+
+
+def test_gain_offset_clamp() -> None:
+    e = M.MappingEntry("smile", "S", gain=2.0, offset=0.1, clamp_min=0.2, clamp_max=0.9)
+    x = np.array([-1.0, 0.0, 0.03, 0.2, 0.5])
+    w = M.entry_weights(x, e, "positive")
+    np.testing.assert_allclose(w, np.clip(2 * np.abs(x) + 0.1, 0.2, 0.9))
+    e2 = M.MappingEntry("smile", "S", gain=-1.5, offset=0.0, clamp_min=-2.0, clamp_max=2.0)
+    np.testing.assert_allclose(M.entry_weights(x, e2, "signed"), -1.5 * np.maximum(x, 0))
+
+
+def test_entries_sharing_a_key_add_up() -> None:
+    m = M.Mapping([M.MappingEntry("smile", "K", gain=0.5), M.MappingEntry("frown", "K", gain=0.25)], "positive")
+    vals = np.zeros((3, 10))
+    vals[:, 1] = [0.2, 0.4, 1.0]
+    vals[:, 3] = [1.0, 0.0, 1.0]
+    _, w = M.compute_weights(_traj(vals), m)
+    np.testing.assert_allclose(w["K"], [0.35, 0.2, 0.75])
+    m.entries[1].gain = 1.0  # the sum is clipped to the rows' widest clamp range
+    _, w = M.compute_weights(_traj(vals), m)
+    np.testing.assert_allclose(w["K"], [1.0, 0.2, 1.0])
+
+
+# --------------------------------------------------------------------------- timing
+
+
+def test_neutral_frame_and_range() -> None:
+    vals = np.zeros((6, 10))
+    vals[:, 1] = [0.3, 0.3, 0.5, 0.8, 0.3, 0.1]
+    t = _traj(vals, first=10)
+    m = M.Mapping([M.MappingEntry("smile", "S")], "signed", M.Timing(neutral="frame", neutral_frame=11, retime=False))
+    _, w = M.compute_weights(t, m)
+    np.testing.assert_allclose(w["S"], np.maximum(vals[:, 1] - 0.3, 0))
+    rng = M.Timing(neutral="range", neutral_range=(12, 13), retime=False)
+    _, w = M.compute_weights(t, m, timing=rng)
+    np.testing.assert_allclose(w["S"], np.maximum(vals[:, 1] - 0.65, 0))
+    with pytest.raises(FaceMapError, match="neutral frame 99"):
+        M.compute_weights(t, m, timing=M.Timing(neutral="frame", neutral_frame=99))
+    with pytest.raises(FaceMapError, match="neutral range"):
+        M.compute_weights(t, m, timing=M.Timing(neutral="range", neutral_range=(50, 60)))
+
+
+def test_start_frame_offset_and_gaps_without_retime() -> None:
+    t = Trajectories(np.array([5, 6, 8]), np.array([0.2, 0.24, 0.32]), np.full((3, 10), 0.5), ACTIONS, 25.0)
+    m = M.Mapping([M.MappingEntry("smile", "S")], timing=M.Timing(start_frame=101, retime=True))
+    frames, _ = M.compute_weights(t, m, scene_fps=25.0)  # same fps: no resampling
+    np.testing.assert_allclose(frames, [101, 102, 104])
+
+
+def test_retime_linear_interpolation_keeps_real_time() -> None:
+    n = 51  # 2 s at 25 fps
+    time_s = np.arange(n) / 25.0
+    vals = np.zeros((n, 10))
+    vals[:, 1] = time_s / 2.0  # a ramp 0 -> 1 over 2 s
+    t = Trajectories(np.arange(n), time_s, vals, ACTIONS, 25.0)
+    m = M.Mapping([M.MappingEntry("smile", "S", clamp_max=1.0)], timing=M.Timing(start_frame=1, retime=True))
+    frames, w = M.compute_weights(t, m, scene_fps=30.0)
+    assert len(frames) == 61  # 2 s at 30 fps, both ends included
+    np.testing.assert_allclose(frames, np.arange(1, 62))
+    np.testing.assert_allclose(w["S"], (np.arange(61) / 30.0) / 2.0, atol=1e-12)
+    # a non-linear curve: the resampled values are linear interpolation of the samples
+    vals[:, 1] = np.sin(time_s * 3)
+    frames, w = M.compute_weights(t, M.Mapping([M.MappingEntry("smile", "S", clamp_min=-1)], "signed"),
+                                  scene_fps=24.0)
+    t_out = (frames - 1) / 24.0
+    np.testing.assert_allclose(w["S"], np.maximum(np.interp(t_out, time_s, vals[:, 1]), 0))
+    # retime off: one key per trajectory frame
+    frames, _ = M.compute_weights(t, m, timing=M.Timing(retime=False), scene_fps=30.0)
+    assert len(frames) == n
+
+
+def test_nan_and_missing_actions() -> None:
+    vals = np.full((4, 10), 0.2)
+    vals[2, 1] = np.nan
+    with pytest.raises(FaceMapError, match="smile at frame 2"):
+        M.compute_weights(_traj(vals), M.Mapping([M.MappingEntry("smile", "S")]))
+    t = _traj(np.full((4, 2), 0.5), actions=("smile", "frown"))
+    m = M.Mapping([M.MappingEntry("smile", "S"), M.MappingEntry("nose_wrinkle", "N")])
+    _, w = M.compute_weights(t, m)
+    assert set(w) == {"S"} and M.missing_actions(t, m) == ["nose_wrinkle"]
+    with pytest.raises(FaceMapError, match="none of the mapped actions"):
+        M.compute_weights(t, M.Mapping([M.MappingEntry("nose_wrinkle", "N")]))
+    with pytest.raises(FaceMapError, match="empty"):
+        M.compute_weights(t, M.Mapping([]))
+
+
+# --------------------------------------------------------------------------- auto-matching
+
+
+ARKIT_SPELLINGS = {
+    "underscore": ["browInnerUp", "browDown_L", "browDown_R", "browOuterUp_L", "browOuterUp_R", "mouthSmile_L",
+                   "mouthSmile_R", "mouthFrown_L", "mouthFrown_R", "noseSneer_L", "noseSneer_R", "jawOpen"],
+    "apple": ["browInnerUp", "browDownLeft", "browDownRight", "browOuterUpLeft", "browOuterUpRight",
+              "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthFrownRight", "noseSneerLeft",
+              "noseSneerRight", "jawOpen"],
+    "pascal": ["BrowInnerUp", "BrowDownLeft", "BrowDownRight", "BrowOuterUpLeft", "BrowOuterUpRight",
+               "MouthSmileLeft", "MouthSmileRight", "MouthFrownLeft", "MouthFrownRight", "NoseSneerLeft",
+               "NoseSneerRight", "JawOpen"],
+    "mixed": ["Face:browInnerUp", "brow_down.L", "BROW_DOWN_R", "blendShape1.browOuterUp_l", "browOuterUp_Right",
+              "mouth_smile_l", "MouthSmile.R", "mouthFrown_L", "mouthFrownRight", "nosesneerleft", "noseSneer_R",
+              "eyeBlink_L"],
+}
+
+
+@pytest.mark.parametrize("spelling", sorted(ARKIT_SPELLINGS))
+def test_auto_match_arkit_spellings(spelling: str) -> None:
+    names = ARKIT_SPELLINGS[spelling]
+    m = M.auto_match(names)
+    got = {a: sorted(e.shape_key for e in m.entries if e.action == a) for a in ACTIONS}
+    n = names
+    assert got["smile"] == sorted([n[5], n[6]])
+    assert got["frown"] == sorted([n[7], n[8]])
+    assert got["nose_wrinkle"] == sorted([n[9], n[10]])
+    assert got["left_brow_raise"] == [n[3]] and got["right_brow_raise"] == [n[4]]
+    assert got["left_brow_lower"] == [n[1]] and got["right_brow_lower"] == [n[2]]
+    assert got["sad_forehead"] == [n[0]]
+    assert got["annoyed_forehead"] == sorted([n[1], n[2]])
+    assert got["surprised_forehead"] == sorted([n[0], n[3], n[4]])
+    assert not any(e.shape_key == n[11] for e in m.entries)  # jawOpen / eyeBlink are not FaceMap actions
+    assert M.unmatched_actions(m) == []
+
+
+def test_auto_match_facemap_names_and_priority() -> None:
+    names = ["Basis_unused", *ACTIONS, "mouthSmile_L"]
+    m = M.auto_match(names)
+    assert [(e.action, e.shape_key) for e in m.entries] == [(a, a) for a in ACTIONS]
+    m = M.auto_match(["Smile", "LeftBrowRaise", "left-brow-lower"])
+    assert {(e.action, e.shape_key) for e in m.entries} == {("smile", "Smile"), ("left_brow_raise", "LeftBrowRaise"),
+                                                             ("left_brow_lower", "left-brow-lower")}
+    assert M.auto_match(["Key 1", "Key 2"]).entries == []
+
+
+def test_auto_match_signed_pairs_brows() -> None:
+    m = M.auto_match(ACTIONS, sign_mode="signed")
+    rows = {(e.action, e.shape_key, e.side) for e in m.entries}
+    assert ("left_brow_raise", "left_brow_raise", "positive") in rows
+    assert ("left_brow_raise", "left_brow_lower", "negative") in rows
+    assert ("left_brow_lower", "left_brow_lower", "positive") in rows
+    assert ("left_brow_lower", "left_brow_raise", "negative") in rows
+    assert M.unmatched_actions(m) == []
+    v = np.linspace(-1, 1, 11)
+    # the paper's convention: one signed column for the shared mode, the lowering column at zero
+    values = np.zeros((11, 10))
+    values[:, ACTIONS.index("left_brow_raise")] = v
+    _, w = M.compute_weights(_traj(values), m)
+    np.testing.assert_allclose(w["left_brow_lower"], np.maximum(-v, 0))
+    np.testing.assert_allclose(w["left_brow_raise"], np.maximum(v, 0))
+    # FaceMap's convention: raise and lowering as separate non-negative columns
+    values[:, ACTIONS.index("left_brow_raise")] = np.maximum(v, 0)
+    values[:, ACTIONS.index("left_brow_lower")] = np.maximum(-v, 0)
+    _, w = M.compute_weights(_traj(values), m)
+    np.testing.assert_allclose(w["left_brow_lower"], np.maximum(-v, 0))
+    np.testing.assert_allclose(w["left_brow_raise"], np.maximum(v, 0))
+
+
+def test_normalize_name() -> None:
+    for s in ("browDown_L", "browDownLeft", "BrowDownLeft", "brow_down.l", "BROW_DOWN_L", "head:browDown_L",
+              "browdownleft", "Brow Down Left"):
+        assert M.normalize_name(s) == ("browdown", "L"), s
+    assert M.normalize_name("browInnerUp") == ("browinnerup", "")
+    assert M.normalize_name("left_brow_raise") == ("browraise", "L")
+    # per-side inner brows (Character Creator style) still match the side-less ARKit name
+    m = M.auto_match(["Brow_Raise_Inner_L", "Brow_Raise_Inner_R"])
+    assert sorted(e.shape_key for e in m.entries if e.action == "sad_forehead") == ["Brow_Raise_Inner_L",
+                                                                                   "Brow_Raise_Inner_R"]
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def test_preset_round_trip(tmp_path: Path) -> None:
+    m = M.Mapping([M.MappingEntry("smile", "mouthSmile_L", 1.5, -0.1, 0.0, 1.2),
+                   M.MappingEntry("left_brow_raise", "browDown_L", side="negative")], "signed",
+                  M.Timing(neutral="range", neutral_range=(3, 9), start_frame=10, retime=False))
+    p = tmp_path / "preset.json"
+    M.save_mapping(p, m)
+    assert json.loads(p.read_text())["format"] == "facemap-mapping"
+    back = M.load_mapping(p)
+    assert back == m
+
+
+@pytest.mark.parametrize("doc, match", [
+    ({"format": "nope", "version": 1, "entries": []}, "not a FaceMap mapping preset"),
+    ({"format": "facemap-mapping", "version": 7, "entries": []}, "unsupported mapping preset version 7"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [{"action": "grin", "shape_key": "A"}]},
+     "unknown action 'grin'"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [{"action": "smile", "shape_key": ""}]},
+     "'shape_key' must be a non-empty string"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [{"action": "smile", "shape_key": "A", "gain": "x"}]},
+     "'gain' must be a finite number"),
+    ({"format": "facemap-mapping", "version": 1,
+      "entries": [{"action": "smile", "shape_key": "A", "clamp_min": 2, "clamp_max": 1}]}, "clamp_min 2.0 is above"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [{"action": "smile", "shape_key": "A", "side": "up"}]},
+     "side must be one of"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [{"action": "smile", "shape_key": "A", "gian": 1}]},
+     "unknown field"),
+    ({"format": "facemap-mapping", "version": 1, "sign_mode": "abs", "entries": []}, "sign_mode must be one of"),
+    ({"format": "facemap-mapping", "version": 1, "entries": {}}, "'entries' must be a list"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [], "timing": {"neutral": "median"}},
+     "timing.neutral must be one of"),
+    ({"format": "facemap-mapping", "version": 1, "entries": [], "timing": {"neutral_range": [1]}},
+     "'neutral_range' must be two integers"),
+])
+def test_bad_presets_name_the_file(tmp_path: Path, doc: dict, match: str) -> None:
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(FaceMapError, match=match) as ei:
+        M.load_mapping(p)
+    assert str(p) in str(ei.value)
+
+
+def test_bad_preset_files(tmp_path: Path) -> None:
+    p = tmp_path / "broken.json"
+    p.write_text('{"format": "facemap-mapping",\n "version": 1,\n "entries": [}')
+    with pytest.raises(FaceMapError, match=r"broken.json:3: invalid JSON"):
+        M.load_mapping(p)
+    (tmp_path / "empty.json").write_text("  \n")
+    with pytest.raises(FaceMapError, match="empty"):
+        M.load_mapping(tmp_path / "empty.json")
+    with pytest.raises(FaceMapError, match="cannot read"):
+        M.load_mapping(tmp_path / "missing.json")
+
+
+def test_check_shape_keys() -> None:
+    m = M.Mapping([M.MappingEntry("smile", "A"), M.MappingEntry("frown", "B")])
+    M.check_shape_keys(m, ["A", "B", "C"])
+    with pytest.raises(FaceMapError, match=r"\['B'\]"):
+        M.check_shape_keys(m, ["A"])
+
+
+# --------------------------------------------------------------------------- Eq. 1
+
+
+def test_eq1_blend() -> None:
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(50, 3))
+    m = n[None] + rng.normal(size=(4, 50, 3))
+    w = np.array([0.0, 0.3, 1.0, -0.5])
+    e = M.eq1_blend(n, m, w)
+    np.testing.assert_allclose(e, n + sum(w[i] * (m[i] - n) for i in range(4)))
+    np.testing.assert_allclose(M.eq1_blend(n, m, np.zeros(4)), n)  # all weights 0: the neutral face
+    np.testing.assert_allclose(M.eq1_blend(n, m, np.eye(4)[2]), m[2])  # one weight 1: that target
+    printed = w @ m.reshape(4, -1) - 4 * n.reshape(-1)  # the typo N + Σ(w m − N) is not the neutral at w = 0
+    assert not np.allclose(n.reshape(-1) + printed, e.reshape(-1))
+    with pytest.raises(ValueError):
+        M.eq1_blend(n, m, np.zeros(3))
+
+
+def test_weights_csv_and_trajectory_file_round_trip(tmp_path: Path) -> None:
+    vals = np.clip(np.random.default_rng(1).normal(0, 0.4, (20, 10)), -1, 1)
+    p = tmp_path / "t.csv"
+    write_trajectories(p, _traj(vals))
+    t = read_trajectories(p)
+    frames, w = M.compute_weights(t, M.auto_match(ACTIONS))
+    text = M.weights_csv(frames, w)
+    rows = text.strip().splitlines()
+    assert rows[0] == "frame," + ",".join(ACTIONS) and len(rows) == 21
+    np.testing.assert_allclose([float(x) for x in rows[1].split(",")[1:]], np.abs(np.round(vals[0], 5)), atol=1e-6)
+
+
+# --------------------------------------------------------------------------- the procedural head
+
+
+def test_head_targets_are_local() -> None:
+    h = core_head.make_head()
+    verts, faces, targets = h
+    assert 5000 < len(verts) < 15000 and list(targets) == list(ACTIONS)
+    assert all(t.shape == verts.shape for t in targets.values())
+    front = verts[:, 1] < -0.3
+    forehead = front & (verts[:, 2] > 0.42) & (np.abs(verts[:, 0]) < 0.3)
+    mouth = front & (np.abs(verts[:, 2] - core_head.MOUTH_Z) < 0.08) & (np.abs(verts[:, 0]) < 0.3)
+    for name in ("smile", "frown", "nose_wrinkle"):
+        d = np.linalg.norm(targets[name] - verts, axis=1)
+        assert d[forehead].max() == 0.0, name
+        assert d.max() > 0.02, name
+    for name in ("surprised_forehead", "sad_forehead", "annoyed_forehead", "left_brow_raise", "right_brow_lower"):
+        d = np.linalg.norm(targets[name] - verts, axis=1)
+        assert d[mouth].max() == 0.0, name
+        assert d.max() > 0.02, name
+    left = np.linalg.norm(targets["left_brow_raise"] - verts, axis=1)
+    assert left[verts[:, 0] < -0.06].max() == 0.0  # +x is the character's left
+    eyes = slice(h.skin_vertex_count, None)
+    assert all(np.array_equal(t[eyes], verts[eyes]) for t in targets.values())
+    assert len(h.material_index) == len(faces) and set(np.unique(h.material_index)) == set(range(6))
+
+
+def test_head_dense_and_arkit_names() -> None:
+    h = core_head.make_head(dense=True, naming="arkit", arkit_spelling="apple")
+    assert 22000 < len(h.verts) < 28000
+    assert list(h.targets) == core_head.target_names("arkit", "apple")
+    m = M.auto_match(list(h.targets))
+    assert {e.action for e in m.entries} == set(ACTIONS)
+    smile = h.targets["mouthSmileLeft"] - h.verts + h.targets["mouthSmileRight"] - h.verts
+    fm = core_head.make_head(dense=True)
+    np.testing.assert_allclose(smile, fm.targets["smile"] - fm.verts, atol=1e-12)
+    with pytest.raises(ValueError):
+        core_head.make_head(naming="maya")
