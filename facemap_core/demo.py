@@ -52,10 +52,9 @@ def run_demo(out: Path, fast: bool = False) -> int:
     from .trajectories import read_trajectories, write_trajectories
 
     out.mkdir(parents=True, exist_ok=True)
-    steps = _Steps(7)
+    steps = _Steps(6)
     n_perf = 120 if fast else 300
     results: dict = {}
-    figures: list[tuple[str, str, str]] = []
 
     steps.start(f"generating synthetic actors A (identity {IDENTITY_A}) and B (identity {IDENTITY_B})")
     dirs = {"A_training": out / "actor_A" / "training", "A_performance": out / "actor_A" / "performance",
@@ -81,18 +80,9 @@ def run_demo(out: Path, fast: bool = False) -> int:
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     rp.plot_orthogonality({"standard model": ortho_std, "action-specific model": ortho}, figs / "table2.png")
-    figures.append(("Table 2: orthogonality of the action modes (Eq. 2)", "figures/table2.png",
-                    f"Mean off-diagonal: {mean_off_diagonal(ortho):.3f} action-specific, "
-                    f"{mean_off_diagonal(ortho_std):.3f} standard (the paper reports 0.13)."))
     results["isolation_in_region"] = rp.plot_isolation(models["A"], figs / "fig10_isolation.png")
-    figures.append(("Fig. 10: isolation of each action mode", "figures/fig10_isolation.png",
-                    "Texture change (heat) and shape offsets (arrows) with each action mode at its training limit."))
     rp.plot_modes(standard_a, figs / "fig3_modes_standard.png", title="Fig. 3: standard model, first modes")
     rp.plot_modes(models["A"], figs / "fig6_modes_action.png", title="Fig. 6: action-specific model, first modes")
-    figures.append(("Fig. 3: first modes of the standard model", "figures/fig3_modes_standard.png",
-                    "Modes mix actions (the expressions' forehead and mouth move together)."))
-    figures.append(("Fig. 6: first modes of the action-specific model", "figures/fig6_modes_action.png",
-                    "Modes are local to one region."))
     steps.done(f"orthogonality {mean_off_diagonal(ortho):.3f} vs standard {mean_off_diagonal(ortho_std):.3f}")
 
     steps.start("fitting A's performance by tracking (detection only, no landmarks given)")
@@ -112,60 +102,75 @@ def run_demo(out: Path, fast: bool = False) -> int:
                       "frames": len(track), "r_vs_truth": r_fit}
     rp.plot_trajectories(traj_a.values, traj_a.time_s, figs / "fig7_trajectories.png", truth,
                          "Fig. 7: A's performance, tracked (red) and the truth (grey)")
-    figures.append(("Fig. 7: action trajectories of A's performance", "figures/fig7_trajectories.png",
-                    "Recovered by tracking with A's model, beside the synthetic ground truth. Pearson r per action: "
-                    + ", ".join(f"{a} {v:.2f}" for a, v in r_fit.items())))
     steps.done(f"median landmark error {np.nanmedian(err):.3f} IOD, min r {min(r_fit.values()):.2f}, "
                f"{track.n_lost} lost")
 
-    steps.start("retargeting A's performance onto B's appearance model")
+    steps.start("retargeting A's performance onto B's appearance model, then tracking it with B's model")
     from .retarget import retarget_video
 
     target_video = out / "retarget_B.mp4"
     retarget_video(traj_a, models["B"], target_video, landmarks_out=out / "retarget_B_landmarks.csv")
-    b_frames, b_pts = read_landmarks_csv(out / "retarget_B_landmarks.csv")
-    from .projection import project_video
-
-    traj_b, _ = project_video(models["B"], target_video, b_frames, b_pts)
+    # fidelity: B's own model, tracking B's retargeted video, should read A's performance back
+    traj_b = fit_video(models["B"], target_video).to_trajectories()
     r_b = trajectory_correlations(traj_b.values, traj_a.values)
     results["retarget_fidelity_r"] = r_b
     steps.done(f"B's model recovers A's trajectories with min r {np.nanmin(list(r_b.values())):.2f} -> {target_video}")
 
     steps.start("baking the trajectories onto the default 3D head and rendering it (Blender, Workbench)")
-    head_dir = out / "head_frames"
-    every = 4 if not fast else 10
-    render_list = list(range(0, len(traj_a), every))
+    head_dir: Path | None = out / "head_frames"
     try:
-        _bake_and_render_head(traj_path, out / "head.blend", head_dir, render_list)
-        steps.done(f"{len(render_list)} frames -> {head_dir}")
-    except Exception as e:  # Blender problems must not hide the rest of the demo
+        _bake_and_render_head(traj_path, out / "head.blend", head_dir, len(traj_a))
+        steps.done(f"{len(traj_a)} frames -> {head_dir}")
+    except Exception as e:  # a Blender problem must not hide the rest of the demo
         print(f"      warning: head render skipped ({type(e).__name__}: {e})", file=sys.stderr)
         head_dir = None
 
     steps.start("montage (Fig. 9) and the HTML report")
     from .html_report import write_html_report
-    from .montage import montage
+    from .montage import expressive_frames, montage
 
     mont_dir = figs / "fig9"
-    peaks = _peak_frames(truth, render_list)
-    montage(perf / "video.mp4", target_video, head_dir, out / "montage.mp4", mont_dir, frames=peaks)
-    for f in peaks:
-        p = next(iter(sorted(mont_dir.glob(f"*{f:04d}*.png"))), None)
-        if p is not None:
-            figures.append((f"Fig. 9: frame {f}", str(p.relative_to(out)),
-                            "Source (A) | B's appearance model | 3D head."))
-    numbers = {
-        "orthogonality, mean off-diagonal (action-specific)": f"{results['orthogonality_mean_off_diagonal']:.3f}",
-        "orthogonality, mean off-diagonal (standard)": f"{results['orthogonality_mean_off_diagonal_standard']:.3f}",
-        "tracking: median landmark error (IOD)": f"{results['fit']['median_landmark_error_iod']:.4f}",
-        "tracking: lost frames": f"{results['fit']['lost_frames']} of {results['fit']['frames']}",
-        "tracking: min Pearson r vs truth": f"{min(r_fit.values()):.3f}",
-        "retarget to B: min Pearson r (B's model vs A's trajectories)": f"{np.nanmin(list(r_b.values())):.3f}",
-    }
-    for a in ACTIONS:
-        numbers[f"r vs truth: {a}"] = f"{r_fit[a]:.3f}"
-    html = write_html_report(out, {"title": "FaceMap demo: synthetic actors A and B", "figures": figures,
-                                   "numbers": numbers, "times": steps.times})
+    picks = expressive_frames(traj_a.values)
+    montage(perf / "video.mp4", target_video, head_dir, out / "montage.mp4", mont_dir, frames=picks,
+            titles=["performer (A)", "A -> B's appearance model", "A -> 3D head"], progress=False)
+    fit = results["fit"]
+    sections = [
+        {"title": "The pipeline",
+         "text": "Synthetic actor A performs; FaceMap builds A's action-specific appearance model from A's "
+                 "labelled training take (§2, §3.1), tracks A's performance video from face detection alone, reads "
+                 "off the 10 action trajectories of Table 1 (§3.2), and drives B's appearance model (§3.2) and "
+                 "a 3D head's shape keys in Blender (§3.3, Eq. 1).",
+         "numbers": {
+             "orthogonality, mean off-diagonal, action-specific model (Eq. 2)":
+                 results["orthogonality_mean_off_diagonal"],
+             "orthogonality, mean off-diagonal, standard model": results["orthogonality_mean_off_diagonal_standard"],
+             "tracking: median landmark error (fraction of inter-ocular distance)": fit["median_landmark_error_iod"],
+             "tracking: frames lost": f"{fit['lost_frames']} of {fit['frames']}",
+             "tracking: lowest Pearson r with the truth over the 10 actions": min(r_fit.values()),
+             "retargeting: lowest r, B's model reading B's video vs A's trajectories": np.nanmin(list(r_b.values())),
+         },
+         "tables": [{"caption": "Pearson r per action", "columns": ["action", "A tracked vs truth",
+                                                                     "B's video vs A's trajectories"],
+                     "rows": [[a, r_fit[a], r_b[a]] for a in ACTIONS]},
+                    {"caption": "Time per step (s)", "columns": ["step", "seconds"],
+                     "rows": [[k, v] for k, v in steps.times.items()]}],
+         "links": [("A's performance (source video)", str(perf / "video.mp4")),
+                   ("B's retargeted video", str(target_video)), ("montage video", str(out / "montage.mp4")),
+                   ("A's trajectories (CSV)", str(traj_path))]},
+        {"title": "Fig. 9: one performance, three faces", "figures": [(mont_dir / "fig9_montage.png",
+         "Columns are frames; rows are the performer A, B's appearance model and the 3D head.")]},
+        {"title": "Fig. 7: action trajectories", "figures": [(figs / "fig7_trajectories.png",
+         "A's performance tracked with A's model (red), beside the synthetic ground truth (grey).")]},
+        {"title": "Table 2: orthogonality of the action modes (Eq. 2)", "figures": [(figs / "table2.png",
+         "M(c_i, c_j) between the appearance parameters of the 10 action-specific images; 0 is orthogonal. "
+         "The paper's Table 2 averages 0.13 off the diagonal.")]},
+        {"title": "Fig. 10: isolation of the action modes", "figures": [(figs / "fig10_isolation.png",
+         "Texture change (heat) and shape offsets (arrows) from the mean with each action mode at its limit.")]},
+        {"title": "Figs. 3 and 6: modes of variation", "figures": [
+            (figs / "fig3_modes_standard.png", "Standard model: the first modes mix actions."),
+            (figs / "fig6_modes_action.png", "Action-specific model: the first modes are local to a region.")]},
+    ]
+    html = write_html_report(out, sections, title="FaceMap demo: synthetic actors A and B")
     rp.write_report_json(out / "demo.json", results)
     steps.done(str(html))
 
@@ -178,30 +183,18 @@ def run_demo(out: Path, fast: bool = False) -> int:
     return 0
 
 
-def _peak_frames(truth: np.ndarray, allowed: list[int], n: int = 5) -> list[int]:
-    """Frames (from ``allowed``) where different actions peak, for the Fig. 9 montage."""
-    allowed_arr = np.asarray(allowed)
-    picks: list[int] = []
-    for i in np.argsort(-truth.max(axis=0)):
-        col = truth[allowed_arr, i]
-        f = int(allowed_arr[int(np.argmax(col))])
-        if f not in picks:
-            picks.append(f)
-        if len(picks) >= n:
-            break
-    return sorted(picks)
-
-
-def _bake_and_render_head(traj_path: Path, blend_out: Path, out_dir: Path, frames: list[int]) -> None:
+def _bake_and_render_head(traj_path: Path, blend_out: Path, out_dir: Path, n_frames: int) -> None:
+    """Bake onto the default head (trajectory frame i -> scene frame i + 1, no retiming) and render every frame."""
     from blender_addon import headless
+
+    from .mapping import Timing
 
     with headless.quiet_blender():
         import bpy
 
         bpy.ops.wm.read_factory_settings(use_empty=True)
         head = headless.make_default_head()
-        headless.bake_trajectories(head, traj_path)
-        if blend_out.exists():
-            blend_out.unlink()
+        headless.bake_trajectories(head, traj_path, timing=Timing(retime=False, start_frame=1))
         headless.save_blend(blend_out, force=True)
-        headless.render_frames(out_dir, frames, obj=head, engine="WORKBENCH", resolution=(256, 256))
+        headless.render_frames(out_dir, range(1, n_frames + 1), obj=head, engine="WORKBENCH",
+                               resolution=(256, 256))

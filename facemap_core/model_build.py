@@ -35,6 +35,7 @@ class TrainingData:
     mean_shape: np.ndarray  # (n, 2) GPA mean (unit norm, upright)
     frame: ReferenceFrame
     textures: np.ndarray  # (N, D) normalised shape-free textures, float32
+    photometric: np.ndarray  # (N, 2) per-frame texture offset and gain removed by normalisation
     channels: int
     fps: float
     video: str
@@ -87,13 +88,18 @@ def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | S
     frames, pts = frames[keep], sch.extend(pts[keep])
     aligned, mean = generalised_procrustes(pts, sch.inter_ocular)
     frame = ReferenceFrame.from_shape(mean, texture_width)
-    textures, fps = sample_textures(video, frames, pts, frame, channels, landmarks)
-    return TrainingData(sch, frames, pts, aligned, mean, frame, textures, channels, fps, str(video))
+    photometric = np.zeros((len(frames), 2))
+    textures, fps = sample_textures(video, frames, pts, frame, channels, landmarks, photometric)
+    return TrainingData(sch, frames, pts, aligned, mean, frame, textures, photometric, channels, fps, str(video))
 
 
 def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndarray, frame: ReferenceFrame,
-                    channels: int, landmarks_name: str | Path = "landmarks") -> tuple[np.ndarray, float]:
-    """Normalised shape-free textures (N, D) of the given frames, streaming the video once."""
+                    channels: int, landmarks_name: str | Path = "landmarks",
+                    photometric: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Normalised shape-free textures (N, D) of the given frames, streaming the video once.
+
+    ``photometric``, if given (N, 2), receives each frame's removed offset and gain.
+    """
     reader = VideoReader(video)
     wanted = {int(f): i for i, f in enumerate(frames)}
     textures = np.empty((len(frames), frame.n_pixels * channels), dtype=np.float32)
@@ -106,7 +112,9 @@ def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndar
         i = wanted.get(f)
         if i is None:
             continue
-        textures[i], _, _ = normalise_texture(sample_texture(frame, image, image_points[i], channels))
+        textures[i], offset, gain = normalise_texture(sample_texture(frame, image, image_points[i], channels))
+        if photometric is not None:
+            photometric[i] = (offset, gain)
         got[i] = True
         bar.update()
     bar.close()
@@ -149,7 +157,8 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
     model.region_masks = t_masks
     model.info = {"training_frames": len(data.frames), "video": Path(data.video).name, "fps": data.fps,
                   "variance": variance, "texture_width": data.frame.size[0], "samples": len(train_c),
-                  "train_c_sd": np.sqrt(model.combined_pca.variances).tolist()}
+                  "texture_offset": float(np.median(data.photometric[:, 0])),
+                  "texture_gain": float(np.median(data.photometric[:, 1]))}
     if labels:
         dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels)
         table = identify_action_modes(dirs, train_c)

@@ -1,0 +1,218 @@
+"""Benchmark of video fitting: projection only, full tracking on 1 and 2 threads, and the model's size.
+
+    python scripts/bench_fit.py [--video V --landmarks L] [--every 5] [--frames N] [--repeat R]
+    python scripts/bench_fit.py --memory [--video V --landmarks L]
+
+``--memory`` instead tracks the whole of ``../shared/data/talking_face.mp4``
+(4800 frames; its own model from every 5th frame) the way ``facemap fit`` does,
+streaming rows to files, and prints the process's resident memory (RSS) and
+tracemalloc's current and peak Python allocations every 10 % of the video:
+flat numbers mean memory does not grow with the video's length.
+
+Default take: ``../shared/data/person_c_take1.mp4`` with its reference landmarks
+(the README's real-data model: standard, ibug68, every 5th frame); where that
+folder is absent, a synthetic take is made instead. Every measurement runs in
+a fresh subprocess whose OpenCV and BLAS thread counts are fixed before numpy
+is imported (OMP/OPENBLAS/MKL_NUM_THREADS and cv2.setNumThreads). Frames are
+decoded once into memory first, so the numbers are for the fitting itself;
+the "with decoding" column streams the file as ``facemap fit`` does.
+Each figure is the best of ``--repeat`` runs (the machine may be shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"
+
+
+def _worker(args: argparse.Namespace) -> None:
+    import cv2
+
+    cv2.setNumThreads(args.threads)
+    import numpy as np
+
+    from facemap_core.tracking import set_threads
+
+    set_threads(args.threads)
+
+    from facemap_core.fitting import get_fitter
+    from facemap_core.landmarks_io import read_landmarks_csv
+    from facemap_core.model_io import load_model
+    from facemap_core.tracking import fit_video
+    from facemap_core.video_io import VideoReader
+
+    model = load_model(args.model)
+    fitter = get_fitter(model)
+    frames = []
+    for i, img in enumerate(VideoReader(args.video)):
+        if args.frames and i >= args.frames:
+            break
+        frames.append(img)
+    out: dict[str, float] = {}
+    if args.mode == "project":
+        _, pts = read_landmarks_csv(args.landmarks)
+        ext = model.scheme.extend(pts[: len(frames)])
+        best = np.inf
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            for img, p in zip(frames, ext):
+                fitter.project(img, p)
+            best = min(best, time.perf_counter() - t0)
+        out["seconds"] = best
+    elif args.mode == "track":
+        best, best_cpu = np.inf, np.inf
+        lost = 0
+        for _ in range(args.repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            tr = fit_video(model, frames, keep=True, threads=args.threads)
+            best = min(best, time.perf_counter() - t0)
+            best_cpu = min(best_cpu, time.process_time() - c0)
+            lost = tr.n_lost
+        out["seconds"], out["cpu_seconds"], out["lost"] = best, best_cpu, lost
+        best = np.inf
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            fit_video(model, VideoReader(args.video) if not args.frames else frames, keep=False, threads=args.threads)
+            best = min(best, time.perf_counter() - t0)
+        out["seconds_with_decoding"] = best if not args.frames else float("nan")
+    out["frames"] = len(frames)
+    print(json.dumps(out))
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def memory(video: Path, landmarks: Path, every: int) -> None:
+    import tracemalloc
+
+    sys.path.insert(0, str(REPO))
+    from facemap_core.model_build import build_model, load_training_data
+    from facemap_core.tracking import TrackWriter, fit_video
+    from facemap_core.video_io import VideoReader
+
+    model = build_model(load_training_data(video, landmarks, "ibug68", every=every), standard=True, variance=0.95)
+    reader = VideoReader(video)
+    total = reader.frame_count or 1
+    tmp = Path(tempfile.mkdtemp(prefix="facemap_bench_mem_"))
+    writer = TrackWriter(tmp / "traj.csv", model.scheme.n_points, model.n_modes, landmarks=tmp / "lm.csv",
+                         params=tmp / "c.npz")
+    tracemalloc.start()
+    marks = {max(1, round(total * k / 10)) for k in range(1, 11)}
+    print(f"{'frame':>7}{'RSS MB':>10}{'traced now MB':>15}{'traced peak MB':>16}")
+    t0 = time.perf_counter()
+
+    def sink(ff) -> None:
+        writer(ff)
+        if ff.index + 1 in marks or ff.index == 0:
+            cur, peak = tracemalloc.get_traced_memory()
+            print(f"{ff.index + 1:>7}{_rss_mb():>10.1f}{cur / 1e6:>15.2f}{peak / 1e6:>16.2f}", flush=True)
+
+    track = fit_video(model, reader, keep=False, sink=sink)
+    writer.close()
+    dt = time.perf_counter() - t0
+    print(f"{track.frames_read} frames, {track.stats['lost']} lost, {track.frames_read / dt:.0f} frames/s "
+          f"(with tracemalloc on); outputs in {tmp}")
+
+
+def _run(mode: str, threads: int, model: Path, video: Path, landmarks: Path, frames: int, repeat: int) -> dict:
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = str(threads)
+    env["FACEMAP_PROGRESS"] = "0"
+    cmd = [sys.executable, __file__, "--worker", "--mode", mode, "--threads", str(threads), "--model", str(model),
+           "--video", str(video), "--landmarks", str(landmarks), "--frames", str(frames), "--repeat", str(repeat)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=REPO)
+    if res.returncode != 0:
+        sys.stderr.write(res.stderr)
+        raise SystemExit(f"benchmark worker failed ({mode}, {threads} thread(s))")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--video", type=Path, default=None)
+    ap.add_argument("--landmarks", type=Path, default=None)
+    ap.add_argument("--every", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=0, help="use only the first N frames (0: all)")
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--memory", action="store_true", help="memory check on a long video instead")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--mode", default="track", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--model", type=Path, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        _worker(args)
+        return
+
+    if args.memory:
+        video = args.video or DATA / "talking_face.mp4"
+        memory(video, args.landmarks or video.with_suffix(".landmarks68.csv"), args.every)
+        return
+    sys.path.insert(0, str(REPO))
+    from facemap_core.model_build import build_model, load_training_data
+    from facemap_core.model_io import save_model
+
+    tmp = Path(tempfile.mkdtemp(prefix="facemap_bench_fit_"))
+    video, landmarks = args.video, args.landmarks
+    if video is None:
+        if (DATA / "person_c_take1.mp4").exists():
+            video, landmarks = DATA / "person_c_take1.mp4", DATA / "person_c_take1.landmarks68.csv"
+        else:
+            from facemap_core.synth import make_take, write_take
+
+            write_take(make_take(11, "performance"), tmp / "take")
+            video, landmarks = tmp / "take" / "video.mp4", tmp / "take" / "landmarks.csv"
+    if landmarks is None:
+        raise SystemExit("--landmarks is needed with --video")
+    data = load_training_data(video, landmarks, "ibug68" if "68" in landmarks.name else None, every=args.every)
+    model = build_model(data, standard=True, variance=0.95)  # the `facemap build --standard` default
+    model_path = tmp / "model.npz"
+    save_model(model_path, model)
+
+    from facemap_core.fitting import get_fitter
+
+    fitter = get_fitter(model)
+    pre = sum(lv.update.nbytes + lv.basis.nbytes + lv.template.nbytes for lv in fitter.levels)
+    pre += fitter.colour.tex_to_c.nbytes
+    rows = []
+    for mode, threads in (("project", 1), ("project", 2), ("track", 1), ("track", 2)):
+        r = _run(mode, threads, model_path, video, landmarks, args.frames, args.repeat)
+        rows.append((mode, threads, r))
+    n = rows[0][2]["frames"]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"\nvideo {video.name}: {n} frames; model from every {args.every}th frame (standard, variance 0.95); "
+          f"load average {load:.2f} on {os.cpu_count()} cores")
+    print(f"{'measurement':<38}{'threads':>8}{'frames/s':>10}{'ms/frame':>10}{'  notes'}")
+    for mode, threads, r in rows:
+        fps = r["frames"] / r["seconds"]
+        name = "projection only (landmarks given)" if mode == "project" else "full tracking (detect + fit + c)"
+        note = ""
+        if mode == "track":
+            dec = r.get("seconds_with_decoding", float("nan"))
+            note = (f"  cpu {1000 * r['cpu_seconds'] / r['frames']:.2f} ms/frame, lost {r['lost']}; "
+                    f"with decoding {r['frames'] / dec:.0f} frames/s" if dec == dec else "")
+        print(f"{name:<38}{threads:>8}{fps:>10.1f}{1000 / fps:>10.2f}{note}")
+    print(f"\nmodel size: file {model_path.stat().st_size / 1e6:.2f} MB; {model.n_shape_modes} shape, "
+          f"{model.n_texture_modes} texture, {model.n_modes} appearance modes; reference frame "
+          f"{model.frame.size[0]}x{model.frame.size[1]} ({model.frame.n_pixels} pixels x {model.channels} channels)")
+    print(f"fitter: {len(fitter.levels)} levels, {fitter.n_shape} shape + 4 pose parameters, "
+          f"{fitter.n_appearance} luminance modes projected out; precomputed {pre / 1e6:.2f} MB")
+
+
+if __name__ == "__main__":
+    main()
