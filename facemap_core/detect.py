@@ -33,6 +33,8 @@ from .errors import FaceMapError
 
 #: The cascade used (shipped with opencv-python in cv2.data).
 CASCADE = "haarcascade_frontalface_default.xml"
+#: Tried in turn when the first cascade finds nothing (false boxes are rejected later by the fit's residual).
+FALLBACK_CASCADES = ("haarcascade_frontalface_alt2.xml",)
 #: Detection runs on a copy of the frame scaled so its longer side is at most this.
 MAX_DETECT_SIDE = 480
 
@@ -88,11 +90,14 @@ class FaceDetector:
     """Haar-cascade face detector returning boxes in full-frame pixels, largest first."""
 
     def __init__(self, cascade: str = CASCADE, min_neighbors: int = 5, scale_factor: float = 1.1,
-                 max_side: int = MAX_DETECT_SIDE):
-        path = Path(cv2.data.haarcascades) / cascade
-        self._cascade = cv2.CascadeClassifier(str(path))
-        if self._cascade.empty():
-            raise FaceMapError("cannot load the OpenCV Haar cascade", path)
+                 max_side: int = MAX_DETECT_SIDE, fallbacks: tuple[str, ...] = FALLBACK_CASCADES):
+        self._cascades = []
+        for name in (cascade, *fallbacks):
+            path = Path(cv2.data.haarcascades) / name
+            c = cv2.CascadeClassifier(str(path))
+            if c.empty():
+                raise FaceMapError("cannot load the OpenCV Haar cascade", path)
+            self._cascades.append(c)
         self.min_neighbors = min_neighbors
         self.scale_factor = scale_factor
         self.max_side = max_side
@@ -106,8 +111,12 @@ class FaceDetector:
         f = min(1.0, self.max_side / max(h, w))
         small = cv2.resize(gray, (round(w * f), round(h * f)), interpolation=cv2.INTER_AREA) if f < 1 else gray
         min_side = max(24, int(0.12 * min(small.shape[:2])))
-        boxes = self._cascade.detectMultiScale(small, scaleFactor=self.scale_factor, minNeighbors=self.min_neighbors,
-                                               minSize=(min_side, min_side))
+        boxes: np.ndarray | tuple = ()
+        for cascade in self._cascades:
+            boxes = cascade.detectMultiScale(small, scaleFactor=self.scale_factor, minNeighbors=self.min_neighbors,
+                                             minSize=(min_side, min_side))
+            if len(boxes):
+                break
         if len(boxes) == 0:
             return np.zeros((0, 4))
         boxes = np.asarray(boxes, dtype=np.float64) / f

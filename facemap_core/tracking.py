@@ -19,9 +19,12 @@ Per frame:
    most once every 5 frames: this pulls the tracker out of a wrong local minimum
    after fast motion.
 4. For a tracked frame, c is the projection of the image with the fitted
-   landmarks into the model (``AppearanceModel.project``), and the 10 action
-   values are read off c (``action_modes.action_values``); a model built with
-   no labels has no action table and its action columns are NaN.
+   landmarks into the model (``AppearanceModel.project``), refined in the
+   combined model's own parameters (``refine.py``: a few fixed-Jacobian
+   Gauss-Newton steps on c, so shape follows texture where an action shows
+   mostly as texture), and the 10 action values are read off c
+   (``action_modes.action_values``); a model built with no labels has no
+   action table and its action columns are NaN.
 
 Lost threshold. ``max(lost_residual, lost_factor * baseline)`` capped at
 ``max_residual`` (0.15, 5, 0.35), where the baseline is the 30th percentile of
@@ -71,6 +74,7 @@ from .detect import BoxCalibration, FaceDetector, model_calibration
 from .errors import FaceMapError
 from .fileio import check_writable
 from .fitting import FitResult, Fitter, get_fitter
+from .refine import get_refiner
 from .trajectories import Trajectories
 from .video_io import VideoReader
 
@@ -386,11 +390,16 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
                  lost_residual: float = DEFAULT_LOST_RESIDUAL, lost_factor: float = DEFAULT_LOST_FACTOR,
                  max_residual: float = DEFAULT_MAX_RESIDUAL, detector: FaceDetector | None = None,
                  calibration: BoxCalibration | None = None, fitter_options: dict | None = None,
-                 stats: dict | None = None) -> Iterator[FrameFit]:
-    """Generator: fit each frame in turn (see the module notes). ``stats`` (a dict) receives counters."""
+                 stats: dict | None = None, refine: bool = True) -> Iterator[FrameFit]:
+    """Generator: fit each frame in turn (see the module notes). ``stats`` (a dict) receives counters.
+
+    ``refine`` (default on) refines c in the combined model after the fit (``refine.py``), so that
+    actions that show mostly as texture move the shape with them before the actions are read off.
+    """
     if lost not in LOST_CHOICES:
         raise FaceMapError(f"lost must be one of {LOST_CHOICES}, got {lost!r}")
     fitter = get_fitter(model, **(fitter_options or {}))
+    refiner = get_refiner(model) if refine else None
     tracker = _Tracker(model, fitter, detector or FaceDetector(), calibration or model_calibration(model),
                        lost_residual, lost_factor, max_residual)
     n_stored = model.scheme.n_points
@@ -422,6 +431,8 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         stats["tracked"] += 1
         pts = fit.points[:n_stored]
         c = fitter.project(image, fit.points)
+        if refiner is not None:
+            c = refiner.refine(image, fit.points, c)[0]
         if smooth:
             c = f_c(c, t)
             pts = f_pts(pts, t)

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
+from facemap_core.actions import ACTIONS
 from facemap_core.errors import FaceMapError
 from facemap_core.schemes import inter_ocular_distance
 
@@ -165,17 +166,17 @@ def test_synthetic_performance_from_detection(synth_dir: Path, synth_model):
     err = errors_iod(track.landmarks, pts, synth_model.scheme)
     assert np.median(err) <= 0.02, np.median(err)
     assert np.isfinite(track.values).all() and np.isfinite(track.params).all()
-    # the action read-out with the true landmarks bounds what fitting can reach: fitting must not lose much
+    # every action's trajectory, from detection alone, follows the truth (issue 3's bar)
+    r_fit = {a: np.corrcoef(track.values[:, i], truth[:, i])[0, 1] for i, a in enumerate(ACTIONS)}
+    assert min(r_fit.values()) >= 0.9, r_fit
+    # and the fit loses little against the read-out with the true landmarks
     fitter = get_fitter(synth_model)
     c_true = np.stack([fitter.project(img, synth_model.scheme.extend(p))
                        for img, p in zip(VideoReader(perf / "video.mp4"), pts)])
     v_true = action_values(synth_model, c_true)
-    for i in range(truth.shape[1]):
-        if not np.isfinite(v_true[:, i]).all() or truth[:, i].std() < 1e-6:
-            continue
-        r_fit = np.corrcoef(track.values[:, i], truth[:, i])[0, 1]
+    for i, a in enumerate(ACTIONS):
         r_true = np.corrcoef(v_true[:, i], truth[:, i])[0, 1]
-        assert r_fit >= min(0.9, r_true) - 0.2, (i, r_fit, r_true)
+        assert r_fit[a] >= r_true - 0.1, (a, r_fit[a], r_true)
 
 
 def test_lost_frames_are_marked_and_never_invented(synth_dir: Path, synth_model):
