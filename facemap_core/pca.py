@@ -38,11 +38,11 @@ class PCA:
         return self.mean + np.asarray(params) @ self.components.T
 
 
-def _randomised_svd(x: np.ndarray, rank: int, power_iterations: int = 4, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Top singular values and right singular vectors of x (N, D)."""
+def _randomised_svd(x: np.ndarray, rank: int, power_iterations: int = 2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Top singular values and right singular vectors of x (N, D) (Halko, Martinsson and Tropp)."""
     rng = np.random.default_rng(seed)
     n, d = x.shape
-    oversample = min(rank + 20, min(n, d))
+    oversample = min(rank + 16, min(n, d))
     omega = rng.standard_normal((d, oversample)).astype(x.dtype)
     y = x @ omega
     for _ in range(power_iterations):
@@ -55,33 +55,62 @@ def _randomised_svd(x: np.ndarray, rank: int, power_iterations: int = 4, seed: i
     return s[:rank], vt[:rank].T
 
 
+def _exact_small_side(x: np.ndarray, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact singular values and right singular vectors through the smaller Gram matrix."""
+    n, d = x.shape
+    x64 = x.astype(np.float64, copy=False)
+    if n <= d:
+        evals, evecs = np.linalg.eigh(x64 @ x64.T)
+        order = np.argsort(evals)[::-1][:limit]
+        s = np.sqrt(np.maximum(evals[order], 0.0))
+        v = (x64.T @ evecs[:, order]) / np.maximum(s, 1e-300)
+    else:
+        evals, evecs = np.linalg.eigh(x64.T @ x64)
+        order = np.argsort(evals)[::-1][:limit]
+        s = np.sqrt(np.maximum(evals[order], 0.0))
+        v = evecs[:, order]
+    return s, v
+
+
+#: Above this many samples and dimensions, PCA uses a randomised SVD of growing rank.
+EXACT_LIMIT = 1500
+#: The randomised SVD starts at this rank and doubles until the variance is reached (or the cap).
+START_RANK = 128
+MAX_RANK = 1024
+
+
 def fit_pca(data: np.ndarray, variance: float = DEFAULT_VARIANCE, max_modes: int | None = None,
             dtype: type = np.float64) -> PCA:
-    """PCA of ``data`` (N, D) keeping ``variance`` of the total (0 < variance <= 1)."""
+    """PCA of ``data`` (N, D) keeping ``variance`` of the total (0 < variance <= 1).
+
+    Exact (through the smaller Gram matrix) while min(N, D) <= 1500; beyond
+    that a randomised SVD whose rank doubles from 128 until the kept modes
+    explain ``variance`` of the total, capped at ``max_modes`` (default 1024).
+    """
     if not 0.0 < variance <= 1.0:
         raise ValueError(f"variance fraction must be in (0, 1], got {variance}")
     x = np.asarray(data, dtype=dtype)
     mean = x.mean(axis=0)
     x = x - mean
     n, d = x.shape
-    total = float(np.sum(x.astype(np.float64) ** 2) / max(n - 1, 1))
-    limit = min(n - 1, d) if max_modes is None else min(max_modes, n - 1, d)
-    limit = max(limit, 1)
-    if min(n, d) <= 600 or limit > min(n, d) // 3:
-        _, s, vt = np.linalg.svd(x, full_matrices=False)
-        s, v = s[:limit], vt[:limit].T
+    denom = max(n - 1, 1)
+    total = float(np.einsum("ij,ij->", x, x, dtype=np.float64) / denom)
+    limit = max(1, min(n - 1, d) if max_modes is None else min(max_modes, n - 1, d))
+    if min(n, d) <= EXACT_LIMIT:
+        s, v = _exact_small_side(x, limit)
     else:
-        rank = min(limit, 300)
-        s, v = _randomised_svd(x, rank)
-        # grow the rank if the requested variance has not been reached yet
-        while (s**2).sum() / max(n - 1, 1) < variance * total and rank < limit:
-            rank = min(limit, rank * 2)
+        cap = min(limit, MAX_RANK)
+        rank = min(START_RANK, cap)
+        while True:
             s, v = _randomised_svd(x, rank)
-    var = (s.astype(np.float64) ** 2) / max(n - 1, 1)
+            if (s.astype(np.float64) ** 2).sum() / denom >= variance * total or rank >= cap:
+                break
+            rank = min(cap, rank * 2)
+    var = (s.astype(np.float64) ** 2) / denom
     cum = np.cumsum(var) / max(total, 1e-300)
     k = int(np.searchsorted(cum, variance - 1e-12) + 1)
     k = max(1, min(k, len(var)))
-    comps = v[:, :k].astype(np.float64)
+    comps = np.asarray(v[:, :k], dtype=np.float64)
     # fix the sign: the largest-magnitude entry of each mode is positive (deterministic output)
     signs = np.sign(comps[np.abs(comps).argmax(axis=0), np.arange(k)])
     comps *= np.where(signs == 0, 1.0, signs)
