@@ -18,9 +18,9 @@ action assumes PCA put each action on its own mode; with sensor noise and
 lighting drift in the training take it does so only partly (an action's share
 of its best mode can be well under 0.5), so one mode is a weak read-out. By
 default FaceMap therefore solves, per frame, for the non-negative mix of the
-10 action directions d_a that best explains c, in the metric where each mode
-is scaled by its training standard deviation (whitened non-negative least
-squares). The §3.1 construction is what makes this possible: without region
+10 action directions d_a that best explains c, weighting c by the inverse of
+its scatter over the neutral training frames (generalised non-negative least
+squares: the scatter is what noise, lighting and small pose changes do to c). The §3.1 construction is what makes this possible: without region
 samples the two actions of an expression always co-occur and their directions
 coincide. Raise and lowering of a brow come out as separate non-negative
 values. ``readout="mode"`` gives the paper's single-mode read-out.
@@ -120,16 +120,35 @@ def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndar
     return {"actions": table, "missing": [a for a in ACTIONS if a not in table]}
 
 
-def unmix_directions(c: np.ndarray, directions: np.ndarray, mode_sd: np.ndarray) -> np.ndarray:
-    """Whitened non-negative least squares: alpha >= 0 minimising |W (c - D alpha)|, W = diag(1 / sd).
+def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0.03) -> np.ndarray:
+    """W with W^T W = inverse of the neutral frames' covariance of c, shrunk towards the mode variances.
 
-    ``c`` (F, k), ``directions`` (A, k); returns (F, A).
+    The neutral frames' scatter is what sensor noise, lighting drift and small
+    pose changes do to c, so weighting by its inverse is the generalised least
+    squares estimate of the action mix.
+    """
+    var = np.asarray(mode_sd, dtype=np.float64) ** 2
+    if len(neutral_c) > 2:
+        cov = np.cov(np.asarray(neutral_c, dtype=np.float64).T)
+        cov = cov + shrink * np.diag(var) * (np.trace(cov) / var.sum())
+    else:
+        cov = np.diag(var)
+    return np.linalg.cholesky(np.linalg.inv(cov)).T
+
+
+def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray) -> np.ndarray:
+    """Generalised non-negative least squares: alpha >= 0 minimising |W (c - D^T alpha)|.
+
+    ``c`` (F, k), ``directions`` D (A, k), ``whitener`` W (k, k) or the mode sd (k,)
+    (then W = diag(1 / sd)); returns (F, A).
     """
     from scipy.optimize import nnls
 
-    w = 1.0 / np.maximum(mode_sd, 1e-12)
-    dw = (directions * w).T  # (k, A)
-    cw = np.atleast_2d(c) * w
+    w_mat = np.asarray(whitener, dtype=np.float64)
+    if w_mat.ndim == 1:
+        w_mat = np.diag(1.0 / np.maximum(w_mat, 1e-12))
+    dw = w_mat @ directions.T  # (k, A)
+    cw = np.atleast_2d(c) @ w_mat.T
     out = np.empty((len(cw), len(directions)))
     pinv = np.linalg.pinv(dw)
     for i, ci in enumerate(cw):
@@ -151,7 +170,7 @@ def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) ->
     if readout == "directions" and table.get("directions"):
         names = [a for a in ACTIONS if a in table["directions"]]
         d = np.array([table["directions"][a] for a in names])
-        alpha = unmix_directions(c, d, np.asarray(table["mode_sd"]))
+        alpha = unmix_directions(c, d, np.asarray(table.get("whitener", table["mode_sd"])))
         for j, a in enumerate(names):
             out[:, ACTIONS.index(a)] = alpha[:, j]
         return out
@@ -163,10 +182,12 @@ def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) ->
 
 
 def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_sd: np.ndarray,
-                          training_c: np.ndarray) -> None:
-    """Store the action directions and their training limits in ``table`` and make them the read-out."""
+                          training_c: np.ndarray, neutral_c: np.ndarray | None = None) -> None:
+    """Store the action directions, the noise whitener and the training limits in ``table``; make them the read-out."""
     table["directions"] = {a: np.asarray(d).tolist() for a, d in directions.items()}
     table["mode_sd"] = np.asarray(mode_sd).tolist()
+    if neutral_c is not None:
+        table["whitener"] = noise_whitener(neutral_c, mode_sd).tolist()
     alpha = raw_action_values(training_c, {**table, "readout": "directions"})
     table["direction_max"] = {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in directions}
     table["readout"] = "directions"
@@ -216,5 +237,5 @@ def action_values(model, c: np.ndarray, limits: str = "training", readout: str |
 
 
 __all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
-           "nonnegative_weights", "action_values", "unmix_directions",
+           "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
            "add_direction_readout"]

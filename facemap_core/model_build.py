@@ -17,6 +17,7 @@ from .appearance import (
     sample_texture,
 )
 from .errors import FaceMapError
+from .labels import frames_mask
 from .pca import DEFAULT_VARIANCE
 from .progress import Progress
 from .regions import artificial_training_set, point_masks, texture_masks
@@ -164,7 +165,10 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         table = identify_action_modes(dirs, train_c)
         table["frames"] = counts
         full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
-        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c)
+        neutral = frames_mask(labels, "neutral", data.frames)
+        if not neutral.any():  # no neutral ranges: frames with no action label stand in
+            neutral = ~np.any([frames_mask(labels, a, data.frames) for a in ACTIONS], axis=0)
+        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral])
         model.actions = table
     return model
 

@@ -36,8 +36,10 @@ DEFAULT_OFF_ACTION = 1.0
 
 class CombinedRefiner:
     def __init__(self, model: AppearanceModel, delta: float = DEFAULT_DELTA, prior: float = DEFAULT_PRIOR,
-                 refine_pose: bool = False, off_action: float | None = DEFAULT_OFF_ACTION):
+                 refine_pose: bool = False, off_action: float | None = DEFAULT_OFF_ACTION,
+                 noise_prior: bool = True):
         self.model = model
+        self.noise_prior = noise_prior
         frame = model.frame
         ch = model.channels
         sd = np.sqrt(model.combined_pca.variances)
@@ -68,7 +70,12 @@ class CombinedRefiner:
         table = model.actions or {}
         if table.get("directions") and off_action is not None:
             d = np.array([np.asarray(table["directions"][a]) * table["direction_max"][a] for a in table["directions"]])
-            cov = off_action * np.diag(sd**2) + d.T @ d
+            if table.get("whitener") and self.noise_prior:
+                w = np.asarray(table["whitener"])
+                off = np.linalg.inv(w.T @ w)  # the neutral frames' scatter of c
+            else:
+                off = np.diag(sd**2)
+            cov = off_action * off + d.T @ d
         precision = np.linalg.inv(cov)
         self.precision = prior * precision
         reg = np.zeros((4 + k, 4 + k))

@@ -1,0 +1,85 @@
+#!/usr/bin/env python
+"""Accuracy on synthetic actors: orthogonality (Eq. 2), projection and tracking against the truth.
+
+Usage: .venv/bin/python scripts/evaluate_synthetic.py [--identities 21,22] [--seed-offset 0] [--workdir DIR]
+
+For each identity: the training take builds the action-specific and the
+standard model; the performance take is projected with its true landmarks
+(issue 2) and tracked from detection alone (issue 3). Prints one table row
+per identity and model, and the lowest Pearson r over the 10 actions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.labels import read_labels  # noqa: E402
+from facemap_core.landmarks_io import read_landmarks_csv  # noqa: E402
+from facemap_core.metrics import mean_off_diagonal, trajectory_correlations  # noqa: E402
+from facemap_core.model_build import build_model, load_training_data  # noqa: E402
+from facemap_core.projection import project_video  # noqa: E402
+from facemap_core.report import orthogonality_for  # noqa: E402
+from facemap_core.schemes import inter_ocular_distance  # noqa: E402
+from facemap_core.synth import make_take, write_take  # noqa: E402
+from facemap_core.tracking import fit_video  # noqa: E402
+from facemap_core.trajectories import read_trajectories  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--identities", default="21,22,23")
+    ap.add_argument("--seed-offset", type=int, default=1000, help="performance seed = identity + this")
+    ap.add_argument("--workdir", default=None)
+    args = ap.parse_args()
+    work = Path(args.workdir or tempfile.mkdtemp(prefix="facemap_eval_"))
+    rows = []
+    for ident in (int(s) for s in args.identities.split(",")):
+        d = work / f"id{ident}"
+        write_take(make_take(ident, "training"), d / "train")
+        write_take(make_take(ident, "performance", seed=ident + args.seed_offset), d / "perf")
+        labels = read_labels(d / "train" / "labels.json")
+        data = load_training_data(d / "train" / "video.mp4", d / "train" / "landmarks.csv")
+        frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
+        truth = read_trajectories(d / "perf" / "truth.csv").values
+        for standard in (False, True):
+            model = build_model(data, labels=labels, standard=standard)
+            ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labels))
+            traj, _ = project_video(model, d / "perf" / "video.mp4", frames, pts)
+            r_proj = trajectory_correlations(traj.values, truth)
+            row = {"identity": ident, "model": model.kind, "modes": model.n_modes, "ortho": ortho,
+                   "r_proj": r_proj}
+            if not standard:
+                track = fit_video(model, d / "perf" / "video.mp4")
+                err = np.linalg.norm(track.landmarks - pts, axis=2).mean(axis=1) / inter_ocular_distance(
+                    pts, model.scheme)
+                row.update(r_fit=trajectory_correlations(track.values, truth), err=float(np.nanmedian(err)),
+                           lost=track.n_lost)
+            rows.append(row)
+            print(f"  identity {ident} {model.kind} done", file=sys.stderr)
+    print(f"\nsynthetic evaluation (performance seed = identity + {args.seed_offset}, 300 frames)")
+    print(f"{'id':>3} {'model':<16} {'modes':>5} {'Eq.2 mean':>9} {'min r proj':>10} {'min r fit':>9} "
+          f"{'med err IOD':>11} {'lost':>4}  weakest action (fit)")
+    for r in rows:
+        fit = r.get("r_fit")
+        weakest = min(fit, key=fit.get) if fit else ""
+        print(f"{r['identity']:>3} {r['model']:<16} {r['modes']:>5} {r['ortho']:>9.3f} "
+              f"{min(r['r_proj'].values()):>10.3f} "
+              f"{(min(fit.values()) if fit else float('nan')):>9.3f} {r.get('err', float('nan')):>11.4f} "
+              f"{r.get('lost', 0):>4}  {weakest}")
+    print("\nper-action r (action-specific model, tracked):")
+    print("   " + " ".join(f"{a[:9]:>9}" for a in ACTIONS))
+    for r in rows:
+        if "r_fit" in r:
+            print(f"{r['identity']:>3}" + " ".join(f"{r['r_fit'][a]:>9.3f}" for a in ACTIONS))
+
+
+if __name__ == "__main__":
+    main()
