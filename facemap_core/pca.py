@@ -84,7 +84,7 @@ def fit_pca(data: np.ndarray, variance: float = DEFAULT_VARIANCE, max_modes: int
     """PCA of ``data`` (N, D) keeping ``variance`` of the total (0 < variance <= 1).
 
     Exact (through the smaller Gram matrix) while min(N, D) <= 1500; beyond
-    that a randomised SVD whose rank doubles from 128 until the kept modes
+    that a randomised SVD whose rank starts at max(128, N / 8) and doubles until the kept modes
     explain ``variance`` of the total, capped at ``max_modes`` (default 1024).
     """
     if not 0.0 < variance <= 1.0:
@@ -100,7 +100,7 @@ def fit_pca(data: np.ndarray, variance: float = DEFAULT_VARIANCE, max_modes: int
         s, v = _exact_small_side(x, limit)
     else:
         cap = min(limit, MAX_RANK)
-        rank = min(START_RANK, cap)
+        rank = min(max(START_RANK, n // 8), cap)  # most sets need about n / 12 modes: usually one pass
         while True:
             s, v = _randomised_svd(x, rank)
             if (s.astype(np.float64) ** 2).sum() / denom >= variance * total or rank >= cap:
