@@ -109,7 +109,10 @@ def run_demo(out: Path, fast: bool = False) -> int:
     from .retarget import retarget_video
 
     target_video = out / "retarget_B.mp4"
-    retarget_video(traj_a, models["B"], target_video, landmarks_out=out / "retarget_B_landmarks.csv")
+    b_train = dirs["B_training"]
+    retarget_video(traj_a, models["B"], target_video, landmarks_out=out / "retarget_B_landmarks.csv",
+                   background=b_train / "video.mp4", background_frame=0,
+                   background_landmarks=b_train / "landmarks.csv")
     # fidelity: B's own model, tracking B's retargeted video, should read A's performance back
     traj_b = fit_video(models["B"], target_video).to_trajectories()
     r_b = trajectory_correlations(traj_b.values, traj_a.values)
