@@ -152,6 +152,9 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
     out = np.empty((len(cw), len(directions)))
     pinv = np.linalg.pinv(dw)
     for i, ci in enumerate(cw):
+        if not np.isfinite(ci).all():  # a lost frame: no value is invented
+            out[i] = np.nan
+            continue
         try:
             out[i] = nnls(dw, ci, maxiter=50 * dw.shape[1])[0]
         except RuntimeError:  # did not converge: fall back to clipped least squares

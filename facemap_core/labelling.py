@@ -75,7 +75,8 @@ MEASURES: dict[str, str] = {
 #: How each action's score is made from the measures (positive = action present).
 SCORES: dict[str, str] = {
     "surprised_forehead": "min(left_brow_height, right_brow_height): both brows raised",
-    "smile": "0.5 * mouth_corner_spread + mouth_corner_height",
+    "smile": "0.5 * mouth_corner_spread + mouth_corner_height - max(mouth_open, 0): an open mouth (talking) "
+             "raises the corners too, so only the part beyond it counts",
     "sad_forehead": "brow_obliqueness",
     "frown": "-mouth_corner_height - 0.5 * max(mouth_corner_spread, 0) - max(-nose_lip_distance, 0): corners "
              "down, not because the upper lip went up",
@@ -228,7 +229,8 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     with np.errstate(invalid="ignore"):
         s = {
             "surprised_forehead": np.minimum(lb, rb),
-            "smile": 0.5 * spread + corner,
+            # an open mouth (talking) also raises the corners: only the part of the smile beyond it counts
+            "smile": 0.5 * spread + corner - 0.5 * np.maximum(m["mouth_open"], 0.0),
             "sad_forehead": m["brow_obliqueness"],
             "frown": -corner - 0.5 * np.maximum(spread, 0.0) - np.maximum(-m["nose_lip_distance"], 0.0),
             "annoyed_forehead": -m["brow_distance"] + np.maximum(np.minimum(-lb, -rb), 0.0),

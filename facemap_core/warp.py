@@ -14,14 +14,42 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
+#: Hull slivers with a corner below this many degrees are dropped (they stall warp updates).
+MIN_ANGLE_DEG = 1.0
 
-def triangulate(points: np.ndarray) -> np.ndarray:
-    """Delaunay triangles (T, 3) of ``points`` (n, 2), dropping degenerate slivers."""
-    tri = Delaunay(np.asarray(points, dtype=np.float64)).simplices.astype(np.int32)
+
+def _min_angles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Smallest corner angle (degrees) of each triangle."""
+    v = p[tri]  # (T, 3, 2)
+    out = np.full(len(tri), 180.0)
+    for k in range(3):
+        a, b, c = v[:, k], v[:, (k + 1) % 3], v[:, (k + 2) % 3]
+        u, w = b - a, c - a
+        cos = np.sum(u * w, axis=1) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-12)
+        out = np.minimum(out, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return out
+
+
+def triangulate(points: np.ndarray, min_angle: float = MIN_ANGLE_DEG) -> np.ndarray:
+    """Delaunay triangles (T, 3) of ``points`` (n, 2), without degenerate slivers.
+
+    Delaunay triangulation of a face's outline leaves needle-thin triangles on
+    the convex hull (e.g. along the jaw). A triangle with a corner under
+    ``min_angle`` degrees is dropped, thinnest first, as long as each of its
+    points still belongs to another triangle.
+    """
     p = np.asarray(points, dtype=np.float64)
-    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
-    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-    return tri[area > 1e-9 * max(area.max(), 1e-12)]
+    tri = Delaunay(p).simplices.astype(np.int32)
+    angles = _min_angles(p, tri)
+    keep = np.ones(len(tri), dtype=bool)
+    uses = np.bincount(tri.ravel(), minlength=len(p))
+    for t in np.argsort(angles):
+        if angles[t] >= min_angle:
+            break
+        if np.all(uses[tri[t]] > 1):
+            keep[t] = False
+            uses[tri[t]] -= 1
+    return tri[keep]
 
 
 def rasterize_triangles(points: np.ndarray, triangles: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -83,3 +83,17 @@ def test_derived_forehead_lies_above_brows():
     assert ext.shape == (3, 77, 2)
     brow_y = pts68[:, 17:27, 1].min(axis=1)
     assert np.all(ext[:, 68:, 1].max(axis=1) < brow_y)  # image y grows downwards
+
+
+def test_triangulate_drops_hull_slivers():
+    from scipy.spatial import Delaunay
+
+    from facemap_core.warp import MIN_ANGLE_DEG, _min_angles
+
+    pts = np.array([[0.0, 0.0], [1.0, 0.002], [2.0, 0.0], [1.0, 1.0]])  # a nearly straight outline at the bottom
+    raw = Delaunay(pts).simplices
+    assert any(set(t) == {0, 1, 2} for t in raw.tolist())  # Delaunay keeps the sliver
+    clean = triangulate(pts)
+    assert len(clean) == len(raw) - 1
+    assert set(np.unique(clean)) == set(range(len(pts)))  # no point is orphaned
+    assert _min_angles(pts, clean).min() >= MIN_ANGLE_DEG

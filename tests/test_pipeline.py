@@ -32,7 +32,7 @@ def test_every_action_has_a_mode(action_model_path: Path):
     modes = {}
     for a, e in model.actions["actions"].items():
         modes.setdefault(e["mode"], []).append(a)
-    for k, names in modes.items():  # only a brow's raise and lowering may share a mode
+    for names in modes.values():  # only a brow's raise and lowering may share a mode
         if len(names) > 1:
             assert len(names) == 2 and names[0].rsplit("_", 1)[0] == names[1].rsplit("_", 1)[0], names
 
@@ -49,6 +49,10 @@ def test_trajectories_follow_the_truth(action_model_path: Path, synth_performanc
     # the paper's one-mode read-out gives values in [-1, 1] too
     by_mode = action_values(model, c, readout="mode")
     assert np.nanmax(np.abs(by_mode)) <= 1.0
+    with_lost = c.copy()
+    with_lost[5] = np.nan  # a lost frame stays NaN: no value is invented
+    v_lost = action_values(model, with_lost)
+    assert np.isnan(v_lost[5]).all() and np.isfinite(v_lost[4]).all()
     take_norm = action_values(model, c, limits="take")
     assert np.allclose(np.nanmax(take_norm, axis=0), 1.0)
 
