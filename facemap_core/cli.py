@@ -73,7 +73,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     check_writable(args.output)
     t0 = time.perf_counter()
     data = load_training_data(args.video, args.landmarks, args.scheme, every=args.every,
-                              texture_width=args.texture_width, channels=1 if args.gray else 3)
+                              texture_width=args.texture_width, channels=1 if args.gray else 3,
+                              skip_missing=args.skip_missing)
     model = build_model(data, labels=labels, standard=args.standard, variance=args.variance)
     _note_replace(args.output)
     save_model(args.output, model)
@@ -227,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
     b.add_argument("--texture-width", type=int, default=64, help="reference frame width in pixels (default 64)")
     b.add_argument("--gray", action="store_true", help="grey-level texture instead of colour")
+    b.add_argument("--skip-missing", action="store_true",
+                   help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap annotate`)")
     b.add_argument("-o", "--output", required=True, help="model file (.npz)")
     b.set_defaults(func=cmd_build)
 

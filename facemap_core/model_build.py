@@ -42,20 +42,32 @@ class TrainingData:
     video: str
 
 
-def read_any_landmarks(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(frames, points) from any supported landmark file; NaN frames are errors."""
-    try:
-        from .landmark_formats import read_landmarks
-    except ImportError:  # formats module not present: CSV only
-        from .landmarks_io import read_landmarks_csv
+def read_any_landmarks(path: str | Path, skip_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, points) from any supported landmark file.
 
-        return read_landmarks_csv(path)
+    NaN landmarks are an error naming the file and line. With ``skip_missing``,
+    frames marked as having no face (every coordinate empty or NaN, as
+    ``facemap fit`` and ``facemap annotate`` write lost frames) are left out,
+    with a note; a frame with only some coordinates missing is still an error.
+    """
+    import sys
+
+    from .landmark_formats import read_landmarks
+
     ls = read_landmarks(path)
-    bad = np.nonzero(~np.isfinite(ls.points).all(axis=(1, 2)))[0]
+    finite = np.isfinite(ls.points)
+    empty = ~finite.any(axis=(1, 2))
+    partial = ~finite.all(axis=(1, 2)) & ~empty
+    bad = np.nonzero(partial | (empty & (not skip_missing)))[0]
     if len(bad):
-        raise FaceMapError(f"NaN or missing landmarks in frame {int(ls.frames[bad[0]])} "
-                           f"({len(bad)} frame(s)); drop or fill those frames first", path)
-    return ls.frames, ls.points
+        i = int(bad[0])
+        file, line = ls.location(i)
+        hint = "" if partial[i] else " (pass --skip-missing to leave out frames without a face)"
+        raise FaceMapError(f"NaN or missing landmarks in frame {int(ls.frames[i])} "
+                           f"({len(bad)} frame(s) affected){hint}", file or path, line)
+    if empty.any():
+        print(f"note: {path}: left out {int(empty.sum())} frame(s) without landmarks", file=sys.stderr)
+    return ls.frames[~empty], ls.points[~empty]
 
 
 def resolve_scheme(scheme: str | Scheme | None, n_points: int, landmarks_path: str | Path) -> Scheme:
@@ -77,11 +89,11 @@ def resolve_scheme(scheme: str | Scheme | None, n_points: int, landmarks_path: s
 
 def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | Scheme | None = None,
                        every: int = 1, texture_width: int = DEFAULT_TEXTURE_WIDTH, channels: int = 3,
-                       max_frames: int | None = None) -> TrainingData:
+                       max_frames: int | None = None, skip_missing: bool = False) -> TrainingData:
     """Align the shapes and sample the shape-free textures of a training take (§2)."""
     if every < 1:
         raise FaceMapError(f"--every must be at least 1, got {every}")
-    frames, pts = read_any_landmarks(landmarks)
+    frames, pts = read_any_landmarks(landmarks, skip_missing)
     sch = resolve_scheme(scheme, pts.shape[1], landmarks)
     keep = np.arange(0, len(frames), every)
     if max_frames:

@@ -137,3 +137,17 @@ def test_synth_command(tmp_path: Path):
     header = (tmp_path / "s" / "truth.csv").read_text().splitlines()[0]
     assert header == "frame,time_s," + ",".join(ACTIONS)
     assert shutil.which("true")  # environment sanity for the subprocess PATH
+
+
+def test_build_skips_frames_without_a_face_only_when_asked(tmp_path: Path, synth_training: Path):
+    lines = (synth_training / "landmarks.csv").read_text().splitlines()
+    cells = lines[10].split(",")
+    lines[10] = cells[0] + "," * (len(cells) - 1)  # frame 9 marked as having no face
+    lms = tmp_path / "lost.csv"
+    lms.write_text("\n".join(lines) + "\n")
+    args = ["build", "--video", synth_training / "video.mp4", "--landmarks", lms, "--labels",
+            synth_training / "labels.json", "-o", tmp_path / "m.npz"]
+    assert_one_line_error(run(*args), "lost.csv:11", "--skip-missing")
+    proc = run(*args, "--skip-missing")
+    assert proc.returncode == 0, proc.stderr
+    assert "left out 1 frame(s)" in proc.stderr and (tmp_path / "m.npz").exists()
