@@ -82,7 +82,7 @@ import numpy as np
 from .appearance import AppearanceModel, normalise_texture, sample_texture
 from .detect import BoxCalibration, FaceDetector
 from .errors import FaceMapError
-from .fileio import write_bytes_atomic, write_text_atomic
+from .fileio import ensure_dir, write_bytes_atomic, write_text_atomic
 from .fitting import FitResult, Fitter, get_fitter
 from .landmark_formats import LandmarkSet, check_in_image, format_landmarks_json, read_landmarks, write_landmarks
 from .landmarks_io import landmarks_header
@@ -90,7 +90,7 @@ from .model_build import TrainingData, build_model, resolve_scheme
 from .progress import Progress
 from .schemes import Scheme, inter_ocular_distance
 from .shapes import Similarity, generalised_procrustes
-from .tracking import DEFAULT_LOST_FACTOR, DEFAULT_LOST_RESIDUAL, DEFAULT_MAX_RESIDUAL
+from .tracking import DEFAULT_LOST_FACTOR, DEFAULT_LOST_RESIDUAL, DEFAULT_MAX_RESIDUAL, face_inside_image
 from .video_io import VideoReader
 from .warp import ReferenceFrame
 
@@ -354,15 +354,7 @@ class _Propagator:
 
     def _inside(self, pts: np.ndarray) -> bool:
         w, h = self.store.size
-        if not np.isfinite(pts).all():
-            return False
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        size = hi - lo
-        if size.min() < 8:
-            return False
-        ix = max(0.0, min(hi[0], w) - max(lo[0], 0.0))
-        iy = max(0.0, min(hi[1], h) - max(lo[1], 0.0))
-        return ix * iy >= 0.7 * size[0] * size[1]
+        return face_inside_image(pts, w, h)
 
     def _threshold(self, recent: deque, floor: float, cap: float) -> float:
         base = floor
@@ -882,13 +874,7 @@ def summary(ann: Annotation) -> dict:
 def write_review(out_dir: str | Path, ann: Annotation, video: str | Path, n_sheet: int = 24) -> dict[str, Path]:
     """``review.csv`` (ranking), ``review.png`` (contact sheet of the ``n_sheet`` worst frames),
     ``quality.png`` and ``annotate.json`` in ``out_dir``."""
-    d = Path(out_dir)
-    if d.exists() and not d.is_dir():
-        raise FaceMapError("report path exists and is not a folder", d)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise FaceMapError(f"cannot create the report folder: {e.strerror}", d) from None
+    d = ensure_dir(out_dir, "report folder")
     paths = {"review": d / "review.csv", "sheet": d / "review.png", "quality": d / "quality.png",
              "summary": d / "annotate.json"}
     write_text_atomic(paths["review"], format_review_csv(ann))

@@ -20,14 +20,9 @@ from .progress import set_progress
 
 
 def _out_dir(path: str | Path) -> Path:
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise FaceMapError("output path exists and is not a folder", p)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise FaceMapError(f"cannot create output folder: {e.strerror}", p) from None
-    return p
+    from .fileio import ensure_dir
+
+    return ensure_dir(path)
 
 
 def _note_replace(path: str | Path) -> None:

@@ -42,6 +42,18 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+def ensure_dir(path: str | Path, what: str = "output folder") -> Path:
+    """Create folder ``path`` (and parents) or fail with a message naming it."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise FaceMapError(f"{what} path exists and is not a folder", p)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise FaceMapError(f"cannot create the {what}: {e.strerror}", p) from None
+    return p
+
+
 def write_text_atomic(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import FaceMapError
-from .fileio import write_text_atomic
+from .fileio import ensure_dir, write_text_atomic
 
 _CSS = """
 body{font-family:-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:0 auto;max-width:1100px;
@@ -170,12 +170,7 @@ def write_html_report(out_dir: str | Path, sections: Sequence[Section | Mapping[
     missing = [str(f.path) for s in secs for f in s.figures if not Path(f.path).is_file()]
     if missing:
         raise FaceMapError(f"report figure(s) not found: {', '.join(missing)}")
-    if out.exists() and not out.is_dir():
-        raise FaceMapError("report output path exists and is not a folder", out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise FaceMapError(f"cannot create the report folder: {e.strerror}", out) from None
+    ensure_dir(out, "report folder")
     copied: dict[str, Path] = {}
 
     def figure_src(p: Path) -> str:

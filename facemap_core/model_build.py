@@ -23,7 +23,7 @@ from .progress import Progress
 from .regions import artificial_training_set, point_masks, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
 from .shapes import generalised_procrustes
-from .video_io import VideoReader
+from .video_io import VideoReader, iter_selected
 from .warp import ReferenceFrame
 
 
@@ -114,17 +114,11 @@ def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndar
     ``photometric``, if given (N, 2), receives each frame's removed offset and gain.
     """
     reader = VideoReader(video)
-    wanted = {int(f): i for i, f in enumerate(frames)}
     textures = np.empty((len(frames), frame.n_pixels * channels), dtype=np.float32)
     got = np.zeros(len(frames), dtype=bool)
     bar = Progress(len(frames), "sampling textures")
     last = int(np.max(frames))
-    for f, image in enumerate(reader):
-        if f > last:
-            break
-        i = wanted.get(f)
-        if i is None:
-            continue
+    for i, image in iter_selected(reader, frames):
         textures[i], offset, gain = normalise_texture(sample_texture(frame, image, image_points[i], channels))
         if photometric is not None:
             photometric[i] = (offset, gain)

@@ -11,7 +11,7 @@ from .appearance import AppearanceModel
 from .errors import FaceMapError
 from .progress import Progress
 from .trajectories import Trajectories
-from .video_io import VideoReader
+from .video_io import VideoReader, iter_selected
 
 
 def check_model_has_actions(model: AppearanceModel, path: str | Path = "model") -> None:
@@ -28,17 +28,11 @@ def project_video(model: AppearanceModel, video: str | Path, frames: np.ndarray,
         raise FaceMapError(f"landmark count {points.shape[1]} does not match the model's scheme {sch.name} "
                            f"({sch.n_points} points)")
     ext = sch.extend(points)
-    wanted = {int(f): i for i, f in enumerate(frames)}
     c = np.full((len(frames), model.n_modes), np.nan)
     reader = VideoReader(video)
     bar = Progress(len(frames), "projecting")
     last = int(frames.max())
-    for f, image in enumerate(reader):
-        if f > last:
-            break
-        i = wanted.get(f)
-        if i is None:
-            continue
+    for i, image in iter_selected(reader, frames):
         c[i], _ = model.project(image, ext[i])
         bar.update()
     bar.close()

@@ -257,6 +257,19 @@ def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarra
         t.join(timeout=5)
 
 
+def face_inside_image(points: np.ndarray, width: int, height: int, min_fraction: float = 0.7) -> bool:
+    """True when the landmarks' box is at least 8 px and ``min_fraction`` of it lies in the image."""
+    if not np.isfinite(points).all():
+        return False
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    size = hi - lo
+    if size.min() < 8:
+        return False
+    ix = max(0.0, min(hi[0], width) - max(lo[0], 0.0))
+    iy = max(0.0, min(hi[1], height) - max(lo[1], 0.0))
+    return ix * iy >= min_fraction * size[0] * size[1]
+
+
 def check_frame_size(model: AppearanceModel, width: int, height: int, source: str | None = None) -> None:
     """Refuse a video far smaller than the model's reference frame (the face could not be resolved)."""
     fw, fh = model.frame.size
@@ -310,18 +323,7 @@ class _Tracker:
         return min(max(REFIT_FLOOR, self.refit_factor * self._baseline), self.threshold)
 
     def _inside(self, fit: FitResult, shape: tuple[int, ...]) -> bool:
-        h, w = shape[:2]
-        pts = fit.points
-        if not np.isfinite(pts).all():
-            return False
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        size = hi - lo
-        if size.min() < 8:
-            return False
-        # at least 70 % of the face box within the image
-        ix = max(0.0, min(hi[0], w) - max(lo[0], 0.0))
-        iy = max(0.0, min(hi[1], h) - max(lo[1], 0.0))
-        return ix * iy >= 0.7 * size[0] * size[1]
+        return face_inside_image(fit.points, shape[1], shape[0])
 
     def step(self, image: np.ndarray) -> tuple[FitResult | None, bool]:
         """Fit one frame; returns (fit or None if lost, whether a detection was run)."""

@@ -74,6 +74,19 @@ class VideoReader:
         self._cap.release()
 
 
+def iter_selected(reader: VideoReader, frames: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """(position in ``frames``, image) for each listed frame number, decoding the video once, in order."""
+    wanted = {int(f): i for i, f in enumerate(frames)}
+    last = int(np.max(frames))
+    for f, image in enumerate(reader):
+        if f > last:
+            break
+        i = wanted.get(f)
+        if i is not None:
+            yield i, image
+    reader.close()
+
+
 def read_gray_frames(path: str | Path) -> Iterator[np.ndarray]:
     for frame in VideoReader(path):
         yield cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
