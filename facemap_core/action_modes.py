@@ -196,6 +196,40 @@ def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_s
     table["readout"] = "directions"
 
 
+#: Weight of the tracker's own errors (measured on the training take) in the tracked read-out's metric.
+TRACKING_NOISE_WEIGHT = 0.15
+
+
+def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
+                       weight: float = TRACKING_NOISE_WEIGHT) -> None:
+    """Store a read-out metric for tracked frames: the neutral scatter plus the tracker's own errors.
+
+    ``fitted_c`` and ``true_c`` (N, k) are c of the same training frames from the
+    tracker and from the annotated landmarks. Where the tracker confuses two
+    actions (the surprised forehead with both brow raises, say, which differ
+    mostly in weakly seen forehead points), its errors lie along that confusion,
+    and the generalised least squares then trusts that direction less.
+    """
+    ok = np.isfinite(fitted_c).all(axis=1) & np.isfinite(true_c).all(axis=1)
+    if ok.sum() < 10 or "whitener" not in table:
+        return
+    w = np.asarray(table["whitener"])
+    cov = np.linalg.inv(w.T @ w) + weight * np.cov((fitted_c[ok] - true_c[ok]).T)
+    whitener = np.linalg.cholesky(np.linalg.inv(cov)).T
+    alpha = raw_action_values(true_c, {**table, "whitener": whitener.tolist()})
+    table["whitener_tracking"] = whitener.tolist()
+    table["direction_max_tracking"] = {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9))
+                                       for a in table["directions"]}
+    table["tracking_frames"] = int(ok.sum())
+
+
+def for_tracking(table: dict) -> dict:
+    """The action table with the tracked read-out's metric, where the model has one."""
+    if "whitener_tracking" not in table:
+        return table
+    return {**table, "whitener": table["whitener_tracking"], "direction_max": table["direction_max_tracking"]}
+
+
 def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", readout: str | None = None
                      ) -> np.ndarray:
     """Normalise raw values to [-1, 1] (§3.2), dividing by the max or |min|.
@@ -234,11 +268,18 @@ def nonnegative_weights(values: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
 
 
-def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None) -> np.ndarray:
-    """The 10 normalised action values for parameters c (F, k) -> (F, 10)."""
-    return normalise_values(raw_action_values(c, model.actions, readout), model.actions, limits, readout)
+def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None,
+                  tracked: bool = False) -> np.ndarray:
+    """The 10 normalised action values for parameters c (F, k) -> (F, 10).
+
+    ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
+    metric that also allows for the tracker's errors (``add_tracking_noise``), if the model has it.
+    """
+    table = for_tracking(model.actions) if tracked else model.actions
+    return normalise_values(raw_action_values(c, table, readout), table, limits, readout)
 
 
 __all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
            "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
-           "add_direction_readout"]
+           "add_direction_readout",
+           "add_tracking_noise", "for_tracking"]

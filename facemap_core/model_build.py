@@ -144,8 +144,14 @@ def samples_for_model(model: AppearanceModel, video: str | Path, frames: np.ndar
 
 
 def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
-                variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None) -> AppearanceModel:
-    """The standard model (§2) or the action-specific model (§3.1), with its action table."""
+                variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None,
+                tracking_noise: bool = True) -> AppearanceModel:
+    """The standard model (§2) or the action-specific model (§3.1), with its action table.
+
+    With labels and ``tracking_noise``, the training video is also tracked once with the new
+    model, and the tracker's errors there (against the annotated landmarks) give the metric of
+    the read-out for tracked takes (``action_modes.add_tracking_noise``).
+    """
     mean_aligned = data.shapes.mean(axis=0)
     mean_tex = data.textures.mean(axis=0)
     t_masks = texture_masks(data.frame, data.scheme)
@@ -176,7 +182,31 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
             neutral = ~np.any([frames_mask(labels, a, data.frames) for a in ACTIONS], axis=0)
         add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral])
         model.actions = table
+        if tracking_noise:
+            _add_tracking_noise(model, data, full_c)
     return model
+
+
+def _add_tracking_noise(model: AppearanceModel, data: TrainingData, true_c: np.ndarray) -> None:
+    """Track the training video with the model; record the tracker's errors in the action table."""
+    import sys
+
+    from .action_modes import add_tracking_noise
+    from .tracking import fit_video
+
+    try:
+        track = fit_video(model, data.video, require_face=False, progress=True)
+    except FaceMapError as e:  # the metric for tracked takes then stays the neutral one
+        print(f"note: tracking the training video failed ({e}); tracked takes use the neutral metric",
+              file=sys.stderr)
+        return
+    index = {int(f): i for i, f in enumerate(track.frames)}
+    rows = [index.get(int(f), -1) for f in data.frames]
+    fitted = np.full_like(true_c, np.nan)
+    for j, r in enumerate(rows):
+        if r >= 0:
+            fitted[j] = track.params[r]
+    add_tracking_noise(model.actions, fitted, true_c)
 
 
 def label_report(model: AppearanceModel) -> list[str]:
