@@ -66,7 +66,7 @@ def main() -> None:
         print(f"  N={n} done", file=sys.stderr)
     print(f"\nbuild benchmark (action-specific model, texture width {args.texture_width}, colour, "
           f"{os.cpu_count()} cores)")
-    print(f"{'N frames':>9} {'sample s':>9} {'PCA s':>8} {'save s':>7} {'total s':>8} {'peak RSS MB':>12} "
+    print(f"{'N frames':>9} {'sample s':>9} {'model s':>8} {'save s':>7} {'total s':>8} {'peak RSS MB':>12} "
           f"{'modes':>6} {'model MB':>9}")
     for r in rows:
         print(f"{r['n']:>9} {r['sample_s']:>9.2f} {r['pca_s']:>8.2f} {r['save_s']:>7.2f} {r['total_s']:>8.2f} "
