@@ -27,6 +27,11 @@ def training(synth_training: Path):
 def test_every_action_has_a_mode(action_model_path: Path):
     model = load_model(action_model_path)
     assert model.kind == "action_specific"
+    # the build tracked its own training take once, for the tracked read-out's metric
+    assert model.actions["tracking_frames"] > 100
+    k = model.n_modes
+    assert np.asarray(model.actions["whitener_tracking"]).shape == (k, k)
+    assert set(model.actions["direction_max_tracking"]) == set(ACTIONS)
     assert set(model.actions["actions"]) == set(ACTIONS)
     assert model.actions["missing"] == []
     modes = {}
