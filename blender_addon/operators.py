@@ -265,12 +265,4 @@ class FACEMAP_OT_clear(bpy.types.Operator):
 CLASSES = (FACEMAP_OT_load_trajectories, FACEMAP_OT_auto_map, FACEMAP_OT_mapping_add, FACEMAP_OT_mapping_remove,
            FACEMAP_OT_load_preset, FACEMAP_OT_save_preset, FACEMAP_OT_bake, FACEMAP_OT_clear)
 
-
-def register() -> None:
-    for c in CLASSES:
-        bpy.utils.register_class(c)
-
-
-def unregister() -> None:
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -129,12 +129,4 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
 
 CLASSES = (FACEMAP_UL_mapping, VIEW3D_PT_facemap)
 
-
-def register() -> None:
-    for c in CLASSES:
-        bpy.utils.register_class(c)
-
-
-def unregister() -> None:
-    for c in reversed(CLASSES):
-        bpy.utils.unregister_class(c)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -42,6 +42,18 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+def read_text(path: str | Path, what: str) -> str:
+    """The text of a file that must exist and not be empty; errors name the file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise FaceMapError(f"cannot read {what}: {e}", p) from None
+    if not text.strip():
+        raise FaceMapError(f"{what} is empty", p)
+    return text
+
+
 def ensure_dir(path: str | Path, what: str = "output folder") -> Path:
     """Create folder ``path`` (and parents) or fail with a message naming it."""
     p = Path(path)

@@ -512,13 +512,10 @@ def save_mapping(path: str | Path, mapping: Mapping) -> None:
 
 def load_mapping(path: str | Path) -> Mapping:
     """Read and validate a preset JSON; every error names the file (and line for bad JSON)."""
+    from .fileio import read_text  # local: keeps this module importable alone in Blender
+
     p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read mapping preset: {e}", p) from None
-    if not text.strip():
-        raise FaceMapError("mapping preset is empty", p)
+    text = read_text(p, "mapping preset")
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:

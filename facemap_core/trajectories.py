@@ -92,13 +92,10 @@ def read_trajectories(path: str | Path, require_all: bool = False, allow_nan: bo
     ``require_all`` insists on all 10 action columns; otherwise any non-empty
     subset of known actions is accepted. ``allow_nan=False`` rejects NaN values.
     """
+    from .fileio import read_text  # local: keeps this module importable alone in Blender
+
     p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read trajectories file: {e}", p) from None
-    if not text.strip():
-        raise FaceMapError("trajectories file is empty", p)
+    text = read_text(p, "trajectories file")
     traj = _parse_json(text, p) if text.lstrip().startswith("{") else _parse_csv(text, p)
     if require_all:
         missing = [a for a in ACTIONS if a not in traj.actions]
