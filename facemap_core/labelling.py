@@ -75,13 +75,15 @@ MEASURES: dict[str, str] = {
 #: How each action's score is made from the measures (positive = action present).
 SCORES: dict[str, str] = {
     "surprised_forehead": "min(left_brow_height, right_brow_height): both brows raised",
-    "smile": "0.5 * mouth_corner_spread + mouth_corner_height - max(mouth_open, 0): an open mouth (talking) "
-             "raises the corners too, so only the part beyond it counts",
+    "smile": "mouth_corner_spread + mouth_corner_height - 0.5 * max(mouth_open, 0): the corners pulled out "
+             "and up; an open mouth (talking) raises the corners over the lips' centre too, so only the part "
+             "beyond it counts",
     "sad_forehead": "brow_obliqueness",
     "frown": "-mouth_corner_height - 0.5 * max(mouth_corner_spread, 0) - max(-nose_lip_distance, 0): corners "
              "down, not because the upper lip went up",
     "annoyed_forehead": "-brow_distance + max(min(-left_brow_height, -right_brow_height), 0)",
-    "nose_wrinkle": "min(-nose_lip_distance - max(smile score, 0), 2 * nostril_height): the upper lip drawn "
+    "nose_wrinkle": "min(-nose_lip_distance - max(0.5 * mouth_corner_spread + mouth_corner_height, 0), "
+                    "2 * nostril_height): the upper lip drawn "
                     "up to the nose beyond what a smile does, with the nostrils raised (pursed or stretched lips "
                     "shorten the nose-lip distance too, but do not raise the nostrils)",
     "left_brow_raise": "left_brow_height - max(right_brow_height, 0): the left brow more than the right",
@@ -230,7 +232,7 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         s = {
             "surprised_forehead": np.minimum(lb, rb),
             # an open mouth (talking) also raises the corners: only the part of the smile beyond it counts
-            "smile": 0.5 * spread + corner - 0.5 * np.maximum(m["mouth_open"], 0.0),
+            "smile": spread + corner - 0.5 * np.maximum(m["mouth_open"], 0.0),
             "sad_forehead": m["brow_obliqueness"],
             "frown": -corner - 0.5 * np.maximum(spread, 0.0) - np.maximum(-m["nose_lip_distance"], 0.0),
             "annoyed_forehead": -m["brow_distance"] + np.maximum(np.minimum(-lb, -rb), 0.0),
