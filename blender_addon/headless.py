@@ -115,7 +115,7 @@ def resolve_mapping(obj: bpy.types.Object, mapping: core_mapping.Mapping | str |
     """
     names = _bake.shape_key_names(obj)
     if mapping is None:
-        m = core_mapping.auto_match(names, sign_mode or "positive")
+        m = core_mapping.auto_match(names, sign_mode or "signed")
         if not m.entries:
             raise FaceMapError(f"no shape key of '{obj.name}' matches a FaceMap action or an ARKit name "
                                f"(it has {names}); give a mapping preset")

@@ -22,8 +22,9 @@ _SIDE_ITEMS = [
     ("negative", "-", "Driven by the negative part of the action (Signed mode only)"),
 ]
 _SIGN_ITEMS = [
-    ("positive", "All Positive", "The paper's §3.3: use |value| for every action"),
     ("signed", "Signed", "Positive part to '+' rows, negative part to '-' rows: a paired action drives two keys"),
+    ("positive", "All Positive", "The paper's §3.3: use |value| for every action (an action's opposite "
+     "then drives its key too)"),
 ]
 _NEUTRAL_ITEMS = [
     ("none", "None", "Use the trajectories as they are"),
@@ -48,7 +49,7 @@ class FaceMapSettings(bpy.types.PropertyGroup):
     traj_info: StringProperty(name="Loaded", default="")
     mapping: CollectionProperty(type=FaceMapMappingItem)
     mapping_index: IntProperty(name="Row", default=0)
-    sign_mode: EnumProperty(name="Sign Mode", items=_SIGN_ITEMS, default="positive")
+    sign_mode: EnumProperty(name="Sign Mode", items=_SIGN_ITEMS, default="signed")
     neutral: EnumProperty(name="Neutral", items=_NEUTRAL_ITEMS, default="none",
                           description="Neutral calibration of the trajectories")
     neutral_frame: IntProperty(name="Neutral Frame", default=0, description="Trajectory frame number")

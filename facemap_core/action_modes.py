@@ -18,12 +18,38 @@ action assumes PCA put each action on its own mode; with sensor noise and
 lighting drift in the training take it does so only partly (an action's share
 of its best mode can be well under 0.5), so one mode is a weak read-out. By
 default FaceMap therefore solves, per frame, for the non-negative mix of the
-10 action directions d_a that best explains c, weighting c by the inverse of
-its scatter over the neutral training frames (generalised non-negative least
-squares: the scatter is what noise, lighting and small pose changes do to c). The §3.1 construction is what makes this possible: without region
-samples the two actions of an expression always co-occur and their directions
-coincide. Raise and lowering of a brow come out as separate non-negative
-values. ``readout="mode"`` gives the paper's single-mode read-out.
+10 action directions d_a that best explains c - c_neutral, weighting it by the
+inverse of c's scatter over the neutral training frames (generalised
+non-negative least squares: the scatter is what noise, lighting and small pose
+changes do to c). The §3.1 construction is what makes this possible: without
+region samples the two actions of an expression always co-occur and their
+directions coincide. Raise and lowering of a brow come out as separate
+non-negative values. ``readout="mode"`` gives the paper's single-mode read-out.
+
+Neutral offset. The directions are offsets from the neutral frames' mean c, so
+the mix explains c minus that mean (``neutral_c``). c = 0 is not neutral: it is
+the mean of all the training samples, a little of every action, so a model
+without the offset read a neutral face as slightly "negative" on every action
+and clipped small intensities of an action to 0 (a dead zone). For tracked
+takes the offset is the tracker's own reading of the neutral training frames
+(``neutral_c_tracking``, from the build's tracking pass), so its bias there
+cancels too. On a webcam take (a model of the first half, tracking the second)
+this lifted the smile trajectory's correlation with mouth-corner spread from
+0.37 to 0.65. Models written before the offset existed are read without it.
+
+Signed read-out (``opposite_sides``; ``facemap build --signed``). The
+non-negative mix reads 0 for an action whenever the face lies on the far side
+of neutral from it (a mouth narrower than neutral). A signed model reports
+instead, for an action the mix leaves at 0, the generalised least-squares
+coefficient of the mix's residual on the action's direction (<= 0 at the
+optimum), as the paper's §3.2 trajectories are signed in [-1, 1]. Both sides
+are normalised by the action's training maximum, so the read-out is linear
+along d_a. A brow's raise and lowering stay >= 0 (each is the other's opposite
+side). Shape keys use the positive part (§3.3, ``mapping``); retargeting
+synthesises the positive part only. It is not the default: on the synthetic
+actor, whose actions have no opposite, the negative side is cross-talk and
+lowers the tracked trajectories' correlation with the truth (lowest r 0.905 to
+0.947 non-negative, 0.905 to 0.942 signed, identities 21-24).
 
 Paired actions. When a raise and a lowering share a mode, each gets its own
 side of the mode: the raise column is the positive part of the mode, the
@@ -162,10 +188,38 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
     return out
 
 
+def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, alpha: np.ndarray,
+                   two_sided: np.ndarray) -> np.ndarray:
+    """Signed values: ``alpha`` where positive; elsewhere how far c lies on the action's opposite side.
+
+    For an action the non-negative mix leaves at 0, the opposite-side value is the
+    generalised least-squares coefficient of the mix's residual on the action's
+    direction, which the optimality of the mix makes <= 0: a mouth narrower than
+    neutral gives a negative smile, as the paper's signed mode parameters do
+    (§3.2). Only actions flagged in ``two_sided`` (A,) get one; the others (a brow's
+    raise and lowering, whose opposite side is the other action) stay >= 0.
+    """
+    w_mat = np.asarray(whitener, dtype=np.float64)
+    if w_mat.ndim == 1:
+        w_mat = np.diag(1.0 / np.maximum(w_mat, 1e-12))
+    dw = directions @ w_mat.T  # (A, k)
+    residual = (np.atleast_2d(c) - alpha @ directions) @ w_mat.T
+    beta = residual @ dw.T / np.maximum(np.sum(dw**2, axis=1), 1e-300)
+    negative = np.minimum(beta, 0.0) * np.asarray(two_sided, dtype=bool)[None, :]
+    return np.where(alpha > 0, alpha, negative)
+
+
+def two_sided_actions(names: list[str]) -> np.ndarray:
+    """Which of ``names`` get a negative side: those whose opposite action is not among them."""
+    return np.array([OPPOSITE_ACTION.get(a) not in names for a in names])
+
+
 def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) -> np.ndarray:
     """Raw action values (F, 10); NaN for actions the model lacks.
 
     ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
+    With directions, values are signed (``opposite_sides``) where the table says so
+    (``"signed"``, chosen at build time by ``choose_signed``), else >= 0.
     """
     c = np.atleast_2d(c)
     out = np.full((len(c), len(ACTIONS)), np.nan)
@@ -173,7 +227,12 @@ def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) ->
     if readout == "directions" and table.get("directions"):
         names = [a for a in ACTIONS if a in table["directions"]]
         d = np.array([table["directions"][a] for a in names])
-        alpha = unmix_directions(c, d, np.asarray(table.get("whitener", table["mode_sd"])))
+        whitener = np.asarray(table.get("whitener", table["mode_sd"]))
+        if table.get("neutral_c") is not None:  # the directions are offsets from neutral: so is c
+            c = c - np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
+        alpha = unmix_directions(c, d, whitener)
+        if table.get("signed", False):
+            alpha = opposite_sides(c, d, whitener, alpha, two_sided_actions(names))
         for j, a in enumerate(names):
             out[:, ACTIONS.index(a)] = alpha[:, j]
         return out
@@ -185,15 +244,26 @@ def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) ->
 
 
 def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_sd: np.ndarray,
-                          training_c: np.ndarray, neutral_c: np.ndarray | None = None) -> None:
-    """Store the action directions, the noise whitener and the training limits in ``table``; make them the read-out."""
+                          training_c: np.ndarray, neutral_c: np.ndarray | None = None, signed: bool = False,
+                          ) -> None:
+    """Store the action directions, the noise whitener and the training limits in ``table``; make them the read-out.
+
+    ``signed``: values below 0 say how far a frame lies on an action's opposite side (``opposite_sides``).
+    """
     table["directions"] = {a: np.asarray(d).tolist() for a, d in directions.items()}
     table["mode_sd"] = np.asarray(mode_sd).tolist()
     if neutral_c is not None:
         table["whitener"] = noise_whitener(neutral_c, mode_sd).tolist()
-    alpha = raw_action_values(training_c, {**table, "readout": "directions"})
-    table["direction_max"] = {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in directions}
+        table["neutral_c"] = np.asarray(neutral_c).mean(axis=0).tolist()
+    table["signed"] = bool(signed)
+    table.update(_direction_limits(raw_action_values(training_c, {**table, "readout": "directions"}), directions))
     table["readout"] = "directions"
+
+
+def _direction_limits(alpha: np.ndarray, names, suffix: str = "") -> dict:
+    """``direction_max``: each action's largest value over the training frames (the §3.2 normalisation limit,
+    for both sides: a signed value is normalised by it too, so the read-out stays linear along d_a)."""
+    return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in names}}
 
 
 #: Weight of the tracker's own errors (measured on the training take) in the tracked read-out's metric.
@@ -201,7 +271,7 @@ TRACKING_NOISE_WEIGHT = 0.15
 
 
 def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
-                       weight: float = TRACKING_NOISE_WEIGHT) -> None:
+                       weight: float = TRACKING_NOISE_WEIGHT, neutral: np.ndarray | None = None) -> None:
     """Store a read-out metric for tracked frames: the neutral scatter plus the tracker's own errors.
 
     ``fitted_c`` and ``true_c`` (N, k) are c of the same training frames from the
@@ -218,16 +288,22 @@ def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
     whitener = np.linalg.cholesky(np.linalg.inv(cov)).T
     alpha = raw_action_values(true_c, {**table, "whitener": whitener.tolist()})
     table["whitener_tracking"] = whitener.tolist()
-    table["direction_max_tracking"] = {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9))
-                                       for a in table["directions"]}
+    table.update(_direction_limits(alpha, table["directions"], "_tracking"))
     table["tracking_frames"] = int(ok.sum())
+    if neutral is not None and "neutral_c" in table:
+        sel = ok & np.asarray(neutral, dtype=bool)
+        if sel.sum() >= 5:  # the tracker's own reading of the neutral face
+            table["neutral_c_tracking"] = fitted_c[sel].mean(axis=0).tolist()
 
 
 def for_tracking(table: dict) -> dict:
     """The action table with the tracked read-out's metric, where the model has one."""
     if "whitener_tracking" not in table:
         return table
-    return {**table, "whitener": table["whitener_tracking"], "direction_max": table["direction_max_tracking"]}
+    out = {**table, "whitener": table["whitener_tracking"], "direction_max": table["direction_max_tracking"]}
+    if "neutral_c_tracking" in table:
+        out["neutral_c"] = table["neutral_c_tracking"]
+    return out
 
 
 def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", readout: str | None = None
@@ -248,7 +324,7 @@ def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", rea
         if by_directions:
             finite = v[np.isfinite(v)]
             hi = float(max(finite.max(), 1e-9)) if limits == "take" and len(finite) else table["direction_max"][a]
-            out[:, i] = np.clip(v / hi, 0.0, 1.0)
+            out[:, i] = np.clip(v / hi, -1.0 if table.get("signed") else 0.0, 1.0)
             continue
         if limits == "take":
             finite = v[np.isfinite(v)]
@@ -281,5 +357,5 @@ def action_values(model, c: np.ndarray, limits: str = "training", readout: str |
 
 __all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
            "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
-           "add_direction_readout",
+           "add_direction_readout", "opposite_sides", "two_sided_actions",
            "add_tracking_noise", "for_tracking"]

@@ -70,7 +70,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     data = load_training_data(args.video, args.landmarks, args.scheme, every=args.every,
                               texture_width=args.texture_width, channels=1 if args.gray else 3,
                               skip_missing=args.skip_missing)
-    model = build_model(data, labels=labels, standard=args.standard, variance=args.variance)
+    model = build_model(data, labels=labels, standard=args.standard, variance=args.variance, signed=args.signed)
     _note_replace(args.output)
     save_model(args.output, model)
     kind = model.kind.replace("_", "-")
@@ -223,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
     b.add_argument("--texture-width", type=int, default=64, help="reference frame width in pixels (default 64)")
     b.add_argument("--gray", action="store_true", help="grey-level texture instead of colour")
+    b.add_argument("--signed", action="store_true",
+                   help="signed trajectories in [-1, 1]: below 0, how far a frame lies on an action's opposite "
+                        "side (a mouth narrower than neutral: a negative smile); default: in [0, 1]")
     b.add_argument("--skip-missing", action="store_true",
                    help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap annotate`)")
     b.add_argument("-o", "--output", required=True, help="model file (.npz)")

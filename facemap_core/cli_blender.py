@@ -27,8 +27,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="mapping preset (JSON); without it shape keys are matched to actions by name "
                         "(FaceMap action names or ARKit names such as mouthSmile_L, browDownLeft)")
     p.add_argument("--sign-mode", choices=SIGN_MODES, default=None,
-                   help="'positive' = the paper's |value| (default for auto-matching); 'signed' = positive part "
-                        "to one key, negative part to its pair")
+                   help="'signed' (default) = positive part to one key, negative part to its pair; 'positive' = "
+                        "the paper's |value|, so an action's opposite drives its key too")
     p.add_argument("--head", choices=_HEADS, default="default",
                    help="which default head to build when --blend is omitted (dense ~25k vertices; arkit = "
                         "ARKit-named shape keys)")

@@ -28,15 +28,18 @@ key, with a ``gain``, an ``offset`` and a clamp::
 where ``x`` is the action's (neutral-calibrated) trajectory value after the
 sign mode is applied:
 
-``"positive"``
-    The paper's §3.3: "setting all these values to positive". ``x = |v|``.
-    Entries whose ``side`` is ``"negative"`` are not used in this mode.
-``"signed"``
+``"signed"`` (the default)
     Trajectory values are signed (positive = the action is present, negative =
-    its opposite). An entry with ``side="positive"`` gets ``x = max(v, 0)``, one
-    with ``side="negative"`` gets ``x = max(-v, 0)``. A paired action therefore
+    its opposite: a mouth narrower than neutral reads as a negative smile). An
+    entry with ``side="positive"`` gets ``x = max(v, 0)``, one with
+    ``side="negative"`` gets ``x = max(-v, 0)``. A paired action therefore
     drives two shape keys: its positive part one key, its negative part the
     other (e.g. ``left_brow_raise`` > 0 raises the left brow, < 0 lowers it).
+``"positive"``
+    The paper's §3.3: "setting all these values to positive". ``x = |v|``.
+    Entries whose ``side`` is ``"negative"`` are not used in this mode. With
+    signed trajectories this makes the opposite of an action drive the action's
+    key too (a narrowed mouth would smile), which is why it is not the default.
 
 An action may drive several keys, and several entries may drive one key: a key's
 weight is the sum of its entries' (clamped) weights, clipped again to the widest
@@ -106,7 +109,7 @@ class Mapping:
     """A mapping table plus its sign mode and timing options."""
 
     entries: list[MappingEntry] = field(default_factory=list)
-    sign_mode: str = "positive"
+    sign_mode: str = "signed"
     timing: Timing = field(default_factory=Timing)
 
     def shape_keys(self) -> list[str]:
@@ -388,7 +391,7 @@ def _match_groups(action: str, index: dict[tuple[str, str], str]) -> list[str]:
     return []
 
 
-def auto_match(shape_keys: Sequence[str], sign_mode: str = "positive", timing: Timing | None = None) -> Mapping:
+def auto_match(shape_keys: Sequence[str], sign_mode: str = "signed", timing: Timing | None = None) -> Mapping:
     """Build a mapping by matching shape-key names to actions (FaceMap names or ARKit spellings).
 
     ``shape_keys`` should not include the reference (Basis) key. Every action's
@@ -457,7 +460,7 @@ def mapping_from_json(doc: object, source: str | Path | None = None) -> Mapping:
     unknown = sorted(set(doc) - {"format", "version", "sign_mode", "entries", "timing"})
     if unknown:
         raise FaceMapError(f"unknown preset field(s) {unknown}", source)
-    sign_mode = doc.get("sign_mode", "positive")
+    sign_mode = doc.get("sign_mode", "signed")
     if sign_mode not in SIGN_MODES:
         raise FaceMapError(f"sign_mode must be one of {list(SIGN_MODES)}, not {sign_mode!r}", source)
     raw = doc.get("entries")

@@ -145,12 +145,14 @@ def samples_for_model(model: AppearanceModel, video: str | Path, frames: np.ndar
 
 def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
                 variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None,
-                tracking_noise: bool = True) -> AppearanceModel:
+                tracking_noise: bool = True, signed: bool = False) -> AppearanceModel:
     """The standard model (§2) or the action-specific model (§3.1), with its action table.
 
     With labels and ``tracking_noise``, the training video is also tracked once with the new
     model, and the tracker's errors there (against the annotated landmarks) give the metric of
     the read-out for tracked takes (``action_modes.add_tracking_noise``).
+    ``signed``: trajectories may go negative, by how far a frame lies on an action's opposite side
+    (``action_modes.opposite_sides``); by default they are non-negative.
     """
     mean_aligned = data.shapes.mean(axis=0)
     mean_tex = data.textures.mean(axis=0)
@@ -180,14 +182,16 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         neutral = frames_mask(labels, "neutral", data.frames)
         if not neutral.any():  # no neutral ranges: frames with no action label stand in
             neutral = ~np.any([frames_mask(labels, a, data.frames) for a in ACTIONS], axis=0)
-        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral])
+        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral],
+                              signed=signed)
         model.actions = table
         if tracking_noise:
-            _add_tracking_noise(model, data, full_c)
+            _add_tracking_noise(model, data, full_c, neutral)
     return model
 
 
-def _add_tracking_noise(model: AppearanceModel, data: TrainingData, true_c: np.ndarray) -> None:
+def _add_tracking_noise(model: AppearanceModel, data: TrainingData, true_c: np.ndarray,
+                        neutral: np.ndarray | None = None) -> None:
     """Track the training video with the model; record the tracker's errors in the action table."""
     import sys
 
@@ -206,7 +210,7 @@ def _add_tracking_noise(model: AppearanceModel, data: TrainingData, true_c: np.n
     for j, r in enumerate(rows):
         if r >= 0:
             fitted[j] = track.params[r]
-    add_tracking_noise(model.actions, fitted, true_c)
+    add_tracking_noise(model.actions, fitted, true_c, neutral=neutral)
 
 
 def label_report(model: AppearanceModel) -> list[str]:
@@ -221,6 +225,8 @@ def label_report(model: AppearanceModel) -> list[str]:
             shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
             lines.append(f"  {a:<20} mode {e['mode']:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
                          f"share {e['share']:.2f}{shared}")
+    if model.actions.get("signed"):
+        lines.append("trajectories: signed, in [-1, 1] (--signed): below 0 on an action's opposite side")
     return lines
 
 

@@ -10,13 +10,16 @@ Inverse read-out. ``trajectories_to_params`` inverts the read-out of
 ``action_modes`` for the target model:
 
 * ``readout="directions"`` (the default for models that have them):
-  ``c = sum_a value_a * direction_max_a * d_a``, where ``d_a`` is the target's
+  ``c = c_neutral + sum_a value_a * direction_max_a * d_a``, where ``c_neutral``
+  is the mean c of the target's neutral training frames and ``d_a`` is the target's
   action direction (the mean c offset of its region samples of the action
   from neutral, §3.1) and ``direction_max_a`` the largest unmixed value of the
   action over the target's training take. A value of 1 therefore reproduces
   the target's strongest trained instance of the action, and the target
-  model's own read-out of the synthesised c gives the values back. The
-  direction read-out is non-negative, so negative values are taken as 0.
+  model's own read-out of the synthesised c gives the values back. Negative
+  values (an action's opposite side, ``action_modes.opposite_sides``: a mouth
+  narrower than neutral, say) are taken as 0: only actions are synthesised, so
+  the target's read-out of its frames gives the positive parts back exactly.
 * ``readout="mode"`` (the paper's): ``c[mode_a] = sign_a * value_a * max_a``
   for positive values and ``sign_a * value_a * |min_a|`` for negative ones,
   ``max_a`` / ``min_a`` being the largest and smallest value the mode took over
@@ -215,6 +218,8 @@ def _params(values: np.ndarray, model: AppearanceModel, readout: str) -> tuple[n
     c = np.zeros((len(values), k))
     clipped = 0
     if readout == "directions":
+        if table.get("neutral_c") is not None:  # no action = the target's neutral face, not its mean sample
+            c += np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
         for j, a in enumerate(ACTIONS):
             v = values[:, j]
             if a not in table["directions"] or np.isnan(v).all():
@@ -243,8 +248,8 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
 
     The union of: +-PARAM_LIMIT_SD training standard deviations; for each action mode, the range the mode
     took over the training set (the action table's max / min); and, where the model has directions, the
-    range reachable by a lower-face action plus either a forehead action or a left- and a right-brow action,
-    each at its trained maximum ``direction_max_a * d_a``.
+    range reachable from the neutral face (``neutral_c``) by a lower-face action plus either a forehead action
+    or a left- and a right-brow action, each at its trained maximum ``direction_max_a * d_a``.
     """
     sd = np.sqrt(np.asarray(model.combined_pca.variances, dtype=np.float64))
     lo, hi = -PARAM_LIMIT_SD * sd, PARAM_LIMIT_SD * sd
@@ -268,7 +273,8 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
         # the forehead region holds both brows: a forehead action, or a left- and a right-brow action
         up_lo = np.minimum(fore[0], left[0] + right[0])
         up_hi = np.maximum(fore[1], left[1] + right[1])
-        lo, hi = np.minimum(lo, up_lo + lower[0]), np.maximum(hi, up_hi + lower[1])
+        base = np.asarray(table.get("neutral_c", np.zeros_like(sd)), dtype=np.float64)  # actions start from neutral
+        lo, hi = np.minimum(lo, base + up_lo + lower[0]), np.maximum(hi, base + up_hi + lower[1])
     return np.stack([lo, hi], axis=1)
 
 

@@ -27,7 +27,7 @@ import blender_addon  # noqa: E402
 from blender_addon import bake as fm_bake  # noqa: E402
 from blender_addon import headless as fm  # noqa: E402
 from facemap_core import mapping as M  # noqa: E402
-from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.actions import ACTIONS, OPPOSITE_ACTION  # noqa: E402
 from facemap_core.cli import main as cli_main  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
 from facemap_core.trajectories import Trajectories, write_trajectories  # noqa: E402
@@ -433,8 +433,14 @@ def test_bad_input_on_the_command_line(tmp_path: Path, capfd: pytest.CaptureFixt
 def test_dense_arkit_head_auto_maps_bakes_renders_and_matches_eq1(tmp_path: Path) -> None:
     obj = fm.make_default_head("ProdHead", arkit=True, dense=True, arkit_spelling="apple")
     assert 22_000 < len(obj.data.vertices) < 28_000
-    m = fm.resolve_mapping(obj)  # auto-match by name
-    got = {a: sorted(e.shape_key for e in m.entries if e.action == a) for a in ACTIONS}
+    m = fm.resolve_mapping(obj)  # auto-match by name, in the default signed mode
+    assert m.sign_mode == "signed"
+    got = {a: sorted(e.shape_key for e in m.entries if e.action == a and e.side == "positive") for a in ACTIONS}
+    negative = {a: sorted(e.shape_key for e in m.entries if e.action == a and e.side == "negative")
+                for a in ACTIONS}
+    # a brow action's negative part drives its opposite's key; no other action has a negative-side row
+    assert negative["left_brow_raise"] == ["browDownLeft"] and negative["right_brow_lower"] == ["browOuterUpRight"]
+    assert all(not negative[a] for a in ACTIONS if a not in OPPOSITE_ACTION)
     assert got["smile"] == ["mouthSmileLeft", "mouthSmileRight"]
     assert got["frown"] == ["mouthFrownLeft", "mouthFrownRight"]
     assert got["nose_wrinkle"] == ["noseSneerLeft", "noseSneerRight"]

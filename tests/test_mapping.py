@@ -176,7 +176,7 @@ ARKIT_SPELLINGS = {
 def test_auto_match_arkit_spellings(spelling: str) -> None:
     names = ARKIT_SPELLINGS[spelling]
     m = M.auto_match(names)
-    got = {a: sorted(e.shape_key for e in m.entries if e.action == a) for a in ACTIONS}
+    got = {a: sorted(e.shape_key for e in m.entries if e.action == a and e.side == "positive") for a in ACTIONS}
     n = names
     assert got["smile"] == sorted([n[5], n[6]])
     assert got["frown"] == sorted([n[7], n[8]])
@@ -193,10 +193,12 @@ def test_auto_match_arkit_spellings(spelling: str) -> None:
 def test_auto_match_facemap_names_and_priority() -> None:
     names = ["Basis_unused", *ACTIONS, "mouthSmile_L"]
     m = M.auto_match(names)
-    assert [(e.action, e.shape_key) for e in m.entries] == [(a, a) for a in ACTIONS]
+    assert [(e.action, e.shape_key) for e in m.entries if e.side == "positive"] == [(a, a) for a in ACTIONS]
     m = M.auto_match(["Smile", "LeftBrowRaise", "left-brow-lower"])
-    assert {(e.action, e.shape_key) for e in m.entries} == {("smile", "Smile"), ("left_brow_raise", "LeftBrowRaise"),
-                                                             ("left_brow_lower", "left-brow-lower")}
+    assert {(e.action, e.shape_key, e.side) for e in m.entries} == {
+        ("smile", "Smile", "positive"), ("left_brow_raise", "LeftBrowRaise", "positive"),
+        ("left_brow_lower", "left-brow-lower", "positive"), ("left_brow_raise", "left-brow-lower", "negative"),
+        ("left_brow_lower", "LeftBrowRaise", "negative")}
     assert M.auto_match(["Key 1", "Key 2"]).entries == []
 
 
@@ -321,7 +323,7 @@ def test_weights_csv_and_trajectory_file_round_trip(tmp_path: Path) -> None:
     p = tmp_path / "t.csv"
     write_trajectories(p, _traj(vals))
     t = read_trajectories(p)
-    frames, w = M.compute_weights(t, M.auto_match(ACTIONS))
+    frames, w = M.compute_weights(t, M.auto_match(ACTIONS, "positive"))
     text = M.weights_csv(frames, w)
     rows = text.strip().splitlines()
     assert rows[0] == "frame," + ",".join(ACTIONS) and len(rows) == 21
@@ -365,3 +367,15 @@ def test_head_dense_and_arkit_names() -> None:
     np.testing.assert_allclose(smile, fm.targets["smile"] - fm.verts, atol=1e-12)
     with pytest.raises(ValueError):
         core_head.make_head(naming="maya")
+
+
+def test_default_sign_mode_keeps_an_actions_opposite_off_its_key() -> None:
+    """A negative smile (a mouth narrower than neutral) must not smile the mesh: signed is the default."""
+    m = M.auto_match(["smile", "frown", "left_brow_raise", "left_brow_lower"])
+    assert m.sign_mode == "signed" and M.Mapping().sign_mode == "signed"
+    _, w = M.compute_weights(_ramp(), m)
+    v = np.linspace(-1, 1, 11)
+    np.testing.assert_allclose(w["smile"], np.maximum(v, 0))
+    # the paper's all-positive mode would drive the smile key from the negative half too
+    _, w_abs = M.compute_weights(_ramp(), M.Mapping(m.entries, "positive", m.timing))
+    np.testing.assert_allclose(w_abs["smile"], np.abs(v))

@@ -111,3 +111,64 @@ def test_artificial_samples_confine_change_to_their_region(training):
     # blended boundary: some pixels are strictly between 0 and 1
     m = t_masks["lower_face"]
     assert ((m > 0.05) & (m < 0.95)).sum() > 10
+
+
+# --------------------------------------------------------------------------- signed read-out
+
+
+def _neutral_mask(labels: dict, frames: np.ndarray) -> np.ndarray:
+    m = np.zeros(len(frames), dtype=bool)
+    for a, b in labels["neutral"]:
+        m |= (frames >= a) & (frames <= b)
+    return m
+
+
+def test_neutral_reads_zero_and_weak_actions_are_not_clipped(training, action_model_path: Path):
+    """The read-out explains c minus the neutral frames' mean: neutral is 0, and a weak action reads weak."""
+    data, labels = training
+    model = load_model(action_model_path)
+    table = model.actions
+    assert table["signed"] is False and len(table["neutral_c"]) == model.n_modes
+    assert len(table["neutral_c_tracking"]) == model.n_modes  # the tracker's own reading of neutral
+    c = model.params_from_sample(data.shapes, data.textures)
+    neutral = _neutral_mask(labels, data.frames)
+    vals = action_values(model, c[neutral])
+    assert np.median(np.abs(vals)) < 0.02 and np.percentile(vals, 95) < 0.1
+    c0 = np.asarray(table["neutral_c"])
+    for a in ("smile", "surprised_forehead", "left_brow_raise"):
+        d, hi = np.asarray(table["directions"][a]), table["direction_max"][a]
+        for s in (0.05, 0.1, 0.3):
+            got = action_values(model, c0 + s * hi * d)[0]
+            assert abs(got[ACTIONS.index(a)] - s) < 0.02, (a, s, got)
+            assert np.abs(np.delete(got, ACTIONS.index(a))).max() < 0.02, (a, s, got)
+
+
+def test_signed_readout_keeps_the_mix_and_reads_the_opposite_side(training):
+    from facemap_core.action_modes import normalise_values, raw_action_values
+
+    data, labels = training
+    model = build_model(data, labels=labels, tracking_noise=False, signed=True)
+    table = model.actions
+    c = model.params_from_sample(data.shapes, data.textures)
+    signed = raw_action_values(c, table)
+    plain = raw_action_values(c, {**table, "signed": False})
+    # wherever the non-negative mix has an action, the signed read-out has the same value
+    on = plain > 0
+    np.testing.assert_array_equal(signed[on], plain[on])
+    assert (plain >= 0).all() and (signed[~on] <= 0).all()
+    # a brow's raise and lowering are each other's opposite side: never negative
+    for a in ("left_brow_raise", "left_brow_lower", "right_brow_raise", "right_brow_lower"):
+        assert (signed[:, ACTIONS.index(a)] >= 0).all(), a
+    # a face on the far side of neutral from the smile: a negative smile, and no other action invented
+    c0 = c[_neutral_mask(labels, data.frames)].mean(axis=0)
+    d = np.asarray(table["directions"]["smile"])
+    hi = table["direction_max"]["smile"]
+    frames = c0 + np.outer([0.0, 0.2, 0.4], -hi * d)
+    vals = action_values(model, frames)
+    smile = vals[:, ACTIONS.index("smile")]
+    assert smile[2] < smile[1] < smile[0] + 1e-9 and smile[2] < -0.15, smile
+    assert np.abs(np.delete(vals[2] - vals[0], ACTIONS.index("smile"))).max() < 0.5 * abs(smile[2] - smile[0])
+    # the non-negative read-out clips the same frames' smile to 0
+    plain_table = {**table, "signed": False}
+    flat = normalise_values(raw_action_values(frames, plain_table), plain_table)
+    np.testing.assert_allclose(flat[:, ACTIONS.index("smile")], 0.0, atol=1e-9)

@@ -7,7 +7,8 @@
 * Real actions on "another take": we have one take of this person, so its
   second half is the other take. As a new user would: ``facemap label``'s
   proposals (``propose_labels``) on the first half's landmarks give the labels,
-  an action-specific model is built from the first half (every 5th frame) and
+  an action-specific model is built from the first half (every 2nd frame, as the
+  README's walkthrough does) and
   fitted to the second half with no landmarks (``fit_video``); its brow-raise
   and smile trajectories are correlated with geometric measures
   (``geometric_measures``) of the second half's reference landmarks.
@@ -117,7 +118,7 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
     proposal = propose_labels(first.points, "ibug68")
     write_labels(d / "labels.json", {k: [(int(a), int(b)) for a, b in v] for k, v in proposal.labels.items()})
     labels = read_labels(d / "labels.json")
-    data = load_training_data(VIDEO, d / "first_half.csv", "ibug68", every=5)
+    data = load_training_data(VIDEO, d / "first_half.csv", "ibug68", every=2)
     model = build_model(data, labels=labels)
     track = fit_video(model, _frames_from(VIDEO, half), fps=25.0)
     measures = geometric_measures(reference.points, "ibug68", reference.points[proposal.neutral_frame])
@@ -164,7 +165,4 @@ def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
     r = _r(v, other_take["measures"]["mouth_corner_spread"])
     print(f"\n[actions] smile: r = {r:.3f} against mouth_corner_spread (trajectory zero in "
           f"{np.nanmean(v == 0):.0%} of tracked frames)")
-    # Issue 5 asks for r >= 0.6; this clip's first half shows one short closed-mouth smile (the rest is
-    # talking), so the model's smile direction is poorly estimated: measured r = 0.40 (0.58 with the
-    # paper's one-mode read-out). The bar below guards what is reached; see the README's limits.
-    assert r >= 0.3
+    assert r >= MIN_R

@@ -463,3 +463,20 @@ def test_html_report(tmp_path: Path):
         write_html_report(tmp_path / "r2", [{"title": "x", "figures": [tmp_path / "missing.png"]}])
     embedded = write_html_report(tmp_path / "r3", [{"title": "x", "figures": [fig]}], embed=True).read_text()
     assert "data:image/png;base64," in embedded
+
+
+def test_negative_values_synthesise_no_action(world: dict):
+    """A signed trajectory's negative part (an action's opposite side) is not synthesised: as 0."""
+    from facemap_core.retarget import trajectories_to_params
+
+    traj = world["traj"]
+    rng = np.random.default_rng(5)
+    signed = traj.values.copy()
+    dip = rng.random(signed.shape) < 0.3
+    signed[dip] = -rng.uniform(0.05, 0.8, int(dip.sum()))
+    neg = Trajectories(traj.frames, traj.time_s, signed, fps=traj.fps)
+    clipped = Trajectories(traj.frames, traj.time_s, np.maximum(signed, 0.0), fps=traj.fps)
+    stats: dict = {}
+    c_neg = trajectories_to_params(neg, world["B"], stats=stats)
+    np.testing.assert_allclose(c_neg, trajectories_to_params(clipped, world["B"]))
+    assert stats["clipped_values"] == 0  # negative values are not counted as out of range
