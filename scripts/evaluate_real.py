@@ -1,0 +1,129 @@
+#!/usr/bin/env python
+"""Real actions: a model of one part of a real take, fitted to the rest, against landmark geometry.
+
+Usage: .venv/bin/python scripts/evaluate_real.py [VIDEO LANDMARKS] [--splits 0.5:fwd,0.5:rev,0.4:fwd]
+                                                 [--every 2] [--workdir DIR]
+
+With no VIDEO, ``../shared/data/person_c_take1.mp4`` and its reference landmarks.
+Each split ``S:fwd`` builds the model from the frames before S (a fraction of
+the take) and fits the frames after it; ``S:rev`` the other way round. As a new
+user would (and as ``tests/test_real_footage.py`` does for 0.5:fwd): the labels
+are ``facemap label``'s proposals on the training part's landmarks, the
+action-specific model is built from every ``--every``-th training frame, and the
+other part is tracked from detection alone. Prints, per split, Pearson r of the
+smile trajectory with the reference landmarks' mouth-corner spread and of the
+surprised-forehead trajectory with their brow height (``geometric_measures``),
+over the tracked frames, and the frames lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.errors import FaceMapError  # noqa: E402
+from facemap_core.labelling import geometric_measures, propose_labels  # noqa: E402
+from facemap_core.labels import read_labels, write_labels  # noqa: E402
+from facemap_core.landmark_formats import LandmarkSet, write_landmarks  # noqa: E402
+from facemap_core.model_build import build_model, load_training_data, read_any_landmarks  # noqa: E402
+from facemap_core.tracking import fit_video  # noqa: E402
+from facemap_core.video_io import VideoReader  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data"
+PAIRS = (("smile", "mouth_corner_spread"), ("surprised_forehead", "brow_height"))
+
+
+def _frames(video: Path, lo: int, hi: int) -> Iterator[np.ndarray]:
+    reader = VideoReader(video)
+    for i, frame in enumerate(reader):
+        if i >= hi:
+            break
+        if i >= lo:
+            yield frame
+    reader.close()
+
+
+def _pearson(a: np.ndarray, b: np.ndarray) -> float:
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 10 or np.std(a[ok]) == 0 or np.std(b[ok]) == 0:
+        return float("nan")
+    return float(np.corrcoef(a[ok], b[ok])[0, 1])
+
+
+def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: int, work: Path) -> dict:
+    frames, points = read_any_landmarks(landmarks)
+    n = len(frames)
+    cut = int(round(n * split))
+    train, test = ((0, cut), (cut, n)) if direction == "fwd" else ((cut, n), (0, cut))
+    t0, t1 = train
+    part = work / f"{split}_{direction}"
+    part.mkdir(parents=True, exist_ok=True)
+    write_landmarks(part / "train.csv", LandmarkSet(frames[t0:t1], points[t0:t1]))
+    proposal = propose_labels(points[t0:t1], "ibug68")
+    labels = {a: [(int(s) + t0, int(e) + t0) for s, e in v] for a, v in proposal.labels.items()}
+    write_labels(part / "labels.json", labels)
+    model = build_model(load_training_data(video, part / "train.csv", "ibug68", every=every),
+                        labels=read_labels(part / "labels.json"))
+    track = fit_video(model, _frames(video, *test), fps=VideoReader(video).fps)
+    measures = geometric_measures(points, "ibug68", points[proposal.neutral_frame + t0])
+    row = {"split": f"{split}:{direction}", "train": f"{t0}-{t1 - 1}", "test": f"{test[0]}-{test[1] - 1}",
+           "lost": f"{track.n_lost}/{len(track)}",
+           "labels": ", ".join(f"{a} {len(v)}" for a, v in labels.items() if v and a != "neutral")}
+    for action, measure in PAIRS:
+        v = track.values[:, ACTIONS.index(action)].copy()
+        v[track.lost] = np.nan
+        row[action] = _pearson(v, measures[measure][test[0]:test[1]])
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("video", nargs="?", default=str(DATA / "person_c_take1.mp4"))
+    ap.add_argument("landmarks", nargs="?", default=None,
+                    help="68 iBUG landmarks per frame (default: VIDEO's .landmarks68.csv)")
+    ap.add_argument("--splits", default="0.5:fwd,0.5:rev,0.4:fwd,0.6:fwd")
+    ap.add_argument("--every", type=int, default=2)
+    ap.add_argument("--workdir", default=None)
+    args = ap.parse_args()
+    video = Path(args.video)
+    landmarks = Path(args.landmarks) if args.landmarks else video.with_suffix(".landmarks68.csv")
+    for p in (video, landmarks):
+        if not p.exists():
+            print(f"evaluate_real.py: error: {p}: no such file", file=sys.stderr)
+            return 2
+    splits = []
+    for item in args.splits.split(","):
+        s, _, d = item.partition(":")
+        if d not in ("fwd", "rev"):
+            print(f"evaluate_real.py: error: split {item!r}: want FRACTION:fwd or FRACTION:rev", file=sys.stderr)
+            return 2
+        splits.append((float(s), d))
+    work = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="facemap_real_"))
+    rows = []
+    try:
+        for s, d in splits:
+            print(f"  {video.name} {s}:{d} ...", file=sys.stderr, flush=True)
+            rows.append(evaluate(video, landmarks, s, d, args.every, work))
+    except FaceMapError as e:
+        print(f"evaluate_real.py: error: {e}", file=sys.stderr)
+        return 2
+    print(f"\n{video.name}: model of the train frames (--every {args.every}, proposed labels), "
+          "tracking the test frames; r over tracked frames")
+    print(f"{'split':>9} {'train':>9} {'test':>9} {'smile~spread':>13} {'brow~height':>12} {'lost':>9}  labels")
+    for r in rows:
+        print(f"{r['split']:>9} {r['train']:>9} {r['test']:>9} {r['smile']:13.3f} {r['surprised_forehead']:12.3f} "
+              f"{r['lost']:>9}  {r['labels']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
