@@ -64,6 +64,8 @@ shared ones.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from .actions import ACTION_REGION, ACTIONS, OPPOSITE_ACTION, REGIONS
@@ -162,6 +164,12 @@ def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0
     return np.linalg.cholesky(np.linalg.inv(cov)).T
 
 
+def _whitener_matrix(whitener: np.ndarray) -> np.ndarray:
+    """W (k, k); a (k,) vector is taken as the modes' sd, W = diag(1 / sd)."""
+    w_mat = np.asarray(whitener, dtype=np.float64)
+    return np.diag(1.0 / np.maximum(w_mat, 1e-12)) if w_mat.ndim == 1 else w_mat
+
+
 def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray) -> np.ndarray:
     """Generalised non-negative least squares: alpha >= 0 minimising |W (c - D^T alpha)|.
 
@@ -170,9 +178,7 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
     """
     from scipy.optimize import nnls
 
-    w_mat = np.asarray(whitener, dtype=np.float64)
-    if w_mat.ndim == 1:
-        w_mat = np.diag(1.0 / np.maximum(w_mat, 1e-12))
+    w_mat = _whitener_matrix(whitener)
     dw = w_mat @ directions.T  # (k, A)
     cw = np.atleast_2d(c) @ w_mat.T
     out = np.empty((len(cw), len(directions)))
@@ -199,9 +205,7 @@ def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, 
     (§3.2). Only actions flagged in ``two_sided`` (A,) get one; the others (a brow's
     raise and lowering, whose opposite side is the other action) stay >= 0.
     """
-    w_mat = np.asarray(whitener, dtype=np.float64)
-    if w_mat.ndim == 1:
-        w_mat = np.diag(1.0 / np.maximum(w_mat, 1e-12))
+    w_mat = _whitener_matrix(whitener)
     dw = directions @ w_mat.T  # (A, k)
     residual = (np.atleast_2d(c) - alpha @ directions) @ w_mat.T
     beta = residual @ dw.T / np.maximum(np.sum(dw**2, axis=1), 1e-300)
@@ -219,7 +223,7 @@ def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) ->
 
     ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
     With directions, values are signed (``opposite_sides``) where the table says so
-    (``"signed"``, chosen at build time by ``choose_signed``), else >= 0.
+    (``"signed"``: ``facemap build --signed``), else >= 0.
     """
     c = np.atleast_2d(c)
     out = np.full((len(c), len(ACTIONS)), np.nan)
@@ -260,7 +264,7 @@ def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_s
     table["readout"] = "directions"
 
 
-def _direction_limits(alpha: np.ndarray, names, suffix: str = "") -> dict:
+def _direction_limits(alpha: np.ndarray, names: Iterable[str], suffix: str = "") -> dict:
     """``direction_max``: each action's largest value over the training frames (the §3.2 normalisation limit,
     for both sides: a signed value is normalised by it too, so the read-out stays linear along d_a)."""
     return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in names}}

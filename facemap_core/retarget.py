@@ -46,9 +46,10 @@ together with single-brow actions, which would raise the brows past anything
 in the target's training. The model file does not store every mode's
 training range, so this is the nearest it allows.
 
-Neutral. All values 0 gives c = 0, the target's mean face, which its read-out
-reads as no action. (The mean of a training take is close to, not exactly, its
-neutral frames: it carries a trace of every trained action.)
+Neutral. All values 0 give the target's neutral face (the mean c of its
+neutral training frames), which its read-out reads as no action. (The model's
+mean face, c = 0, is not neutral: it carries a trace of every trained action.
+Models written before ``neutral_c`` existed start from it, as before.)
 
 Missing values. NaN values (lost frames of a tracked take) hold the last
 tracked value, and are 0 before the first; the summary says how many.
