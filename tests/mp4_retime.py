@@ -61,6 +61,10 @@ def retime(src: str | Path, dst: str | Path, runs: Sequence[tuple[int, int]]) ->
     chain = _find(buf, ["moov", "trak", "mdia", "minf", "stbl", "stts"])
     if chain is None:
         raise ValueError(f"{src}: no stts box")
+    stsz = _find(buf, ["moov", "trak", "mdia", "minf", "stbl", "stsz"])
+    n_frames = struct.unpack(">I", buf[stsz[-1][0] + 16:stsz[-1][0] + 20])[0] if stsz else None
+    if n_frames is not None and sum(n for n, _ in runs) != n_frames:
+        raise ValueError(f"{src}: the runs cover {sum(n for n, _ in runs)} frames, the video has {n_frames}")
     i, size, _ = chain[-1]
     version_flags = struct.unpack(">I", buf[i + 8:i + 12])[0]
     payload = struct.pack(">II", version_flags, len(runs)) + b"".join(struct.pack(">II", n, d) for n, d in runs)
