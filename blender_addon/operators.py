@@ -70,8 +70,7 @@ class FACEMAP_OT_load_trajectories(bpy.types.Operator, ImportHelper):
         s.take_name = Path(path).stem
         msg = f"Loaded {Path(path).name}: {s.traj_info}."
         if len(s.mapping) == 0 and obj.data.shape_keys is not None:
-            names = [kb.name for kb in obj.data.shape_keys.key_blocks if kb != obj.data.shape_keys.reference_key]
-            m = core_mapping.auto_match(names, s.sign_mode)
+            m = core_mapping.auto_match(_bake.shape_key_names(obj), s.sign_mode)
             if m.entries:
                 settings_from_mapping(s, m, with_timing=False)
                 msg += f" Auto-mapped {len(m.entries)} row(s) by name."
