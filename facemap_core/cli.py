@@ -98,7 +98,7 @@ def cmd_project(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     check_model_has_actions(model, args.model)
     check_writable(args.output)
-    frames, points = read_any_landmarks(args.landmarks)
+    frames, points = read_any_landmarks(args.landmarks, skip_missing=args.skip_missing)
     if points.shape[1] != model.scheme.n_points:
         raise FaceMapError(f"landmark count {points.shape[1]} does not match the model's scheme "
                            f"{model.scheme.name} ({model.scheme.n_points} points)", args.landmarks)
@@ -239,6 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--limits", choices=["training", "take"], default="training",
                     help="normalise by the training set's mode limits (default) or this take's own max/min")
     pr.add_argument("--params-out", help="also save c per frame (.npy)")
+    pr.add_argument("--skip-missing", action="store_true",
+                    help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap fit "
+                         "--landmarks-out`)")
     pr.add_argument("-o", "--output", required=True, help="trajectories file (.csv or .json)")
     pr.set_defaults(func=cmd_project)
 

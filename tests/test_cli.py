@@ -151,3 +151,21 @@ def test_build_skips_frames_without_a_face_only_when_asked(tmp_path: Path, synth
     proc = run(*args, "--skip-missing")
     assert proc.returncode == 0, proc.stderr
     assert "left out 1 frame(s)" in proc.stderr and (tmp_path / "m.npz").exists()
+
+
+def test_project_skips_frames_without_landmarks(tmp_path: Path, action_model_path: Path, synth_performance: Path):
+    """Lost frames of `facemap fit --landmarks-out` (empty rows) are an error unless --skip-missing."""
+    rows = (synth_performance / "landmarks.csv").read_text().splitlines()
+    blank = {5, 6, 40}
+    lines = [rows[0]] + [r.split(",")[0] + "," * (len(r.split(",")) - 1) if i in blank else r
+                         for i, r in enumerate(rows[1:])]
+    lms = tmp_path / "tracked.csv"
+    lms.write_text("\n".join(lines) + "\n")
+    traj = tmp_path / "t.csv"
+    args = ("project", action_model_path, "--video", synth_performance / "video.mp4", "--landmarks", lms, "-o", traj)
+    assert_one_line_error(run(*args), "tracked.csv")
+    assert not traj.exists()
+    proc = run(*args, "--skip-missing")
+    assert proc.returncode == 0, proc.stderr
+    frames = [int(r.split(",")[0]) for r in traj.read_text().splitlines()[1:]]
+    assert frames == [f for f in range(len(rows) - 1) if f not in blank]
