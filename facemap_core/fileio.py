@@ -42,14 +42,14 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             tmp_path.unlink()
 
 
-def read_text(path: str | Path, what: str) -> str:
-    """The text of a file that must exist and not be empty; errors name the file."""
+def read_text(path: str | Path, what: str, allow_empty: bool = False) -> str:
+    """The text of a file that must exist and (unless ``allow_empty``) not be empty; errors name the file."""
     p = Path(path)
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise FaceMapError(f"cannot read {what}: {e}", p) from None
-    if not text.strip():
+    if not allow_empty and not text.strip():
         raise FaceMapError(f"{what} is empty", p)
     return text
 

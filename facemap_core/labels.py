@@ -15,7 +15,7 @@ import numpy as np
 
 from .actions import ACTIONS
 from .errors import FaceMapError
-from .fileio import write_text_atomic
+from .fileio import read_text, write_text_atomic
 
 FORMAT = "facemap-labels"
 VERSION = 1
@@ -99,11 +99,9 @@ def validate_labels(d: object, source: str | Path = "<labels>", text: str | None
 
 def read_labels(path: str | Path) -> dict[str, list[tuple[int, int]]]:
     p = Path(path)
+    text = read_text(p, "labels", allow_empty=True)
     try:
-        text = p.read_text()
         d = json.loads(text)
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read labels: {e}", p) from None
     except json.JSONDecodeError as e:
         raise FaceMapError(f"invalid JSON: {e.msg}", p, e.lineno) from None
     return validate_labels(d, p, text)

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceMapError
-from .fileio import write_text_atomic
+from .fileio import read_text, write_text_atomic
 from .landmarks_io import read_landmarks_csv, write_landmarks_csv
 
 JSON_FORMAT = "facemap-landmarks"
@@ -306,11 +306,7 @@ def parse_pts(text: str, path: str | Path = "<pts>") -> np.ndarray:
 def read_pts(path: str | Path) -> np.ndarray:
     """One iBUG ``.pts`` file; (n, 2) float64."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read .pts file: {e}", p) from None
-    return parse_pts(text, p)
+    return parse_pts(read_text(p, ".pts file", allow_empty=True), p)
 
 
 def format_pts(points: np.ndarray, decimals: int = 3) -> str:
@@ -386,14 +382,8 @@ def write_pts_folder(folder: str | Path, landmarks: LandmarkSet, name: str = PTS
 
 def _csv_lines(path: Path) -> tuple[str, list[tuple[int, str]]]:
     """(text, [(1-based line number, line)] of the non-blank lines)."""
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read landmarks file: {e}", path) from None
-    rows = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip()]
-    if not rows:
-        raise FaceMapError("landmarks file is empty", path)
-    return text, rows
+    text = read_text(path, "landmarks file")
+    return text, [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip()]
 
 
 def _xy_columns(header: list[str], path: Path, line: int) -> tuple[list[int], list[int]]:
@@ -591,11 +581,7 @@ def parse_landmarks_json(text: str, path: str | Path = "<json>") -> LandmarkSet:
 
 def read_landmarks_json(path: str | Path) -> LandmarkSet:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read landmarks file: {e}", p) from None
-    return parse_landmarks_json(text, p)
+    return parse_landmarks_json(read_text(p, "landmarks file", allow_empty=True), p)
 
 
 def format_landmarks_json(landmarks: LandmarkSet, decimals: int = 3, **meta: object) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceMapError
-from .fileio import write_text_atomic
+from .fileio import read_text, write_text_atomic
 
 
 def landmarks_header(n_points: int) -> list[str]:
@@ -27,13 +27,7 @@ def read_landmarks_csv(path: str | Path, allow_missing: bool = False) -> tuple[n
     NaN/empty coordinates unless ``allow_missing``.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceMapError(f"cannot read landmarks file: {e}", p) from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines:
-        raise FaceMapError("landmarks file is empty", p)
+    lines = [ln for ln in read_text(p, "landmarks file").splitlines() if ln.strip()]
     header = [h.strip() for h in lines[0].split(",")]
     xs = [h for h in header if h.startswith("x_")]
     n = len(xs)
