@@ -9,18 +9,15 @@ repository (``import blender_addon`` with the venv's bpy), the top-level
 from __future__ import annotations
 
 try:
-    from ._vendor.facemap_core import (  # type: ignore[import-not-found]
-        actions,
-        errors,
-        head,
-        mapping,
-        progress,
-        trajectories,
-    )
+    from ._vendor.facemap_core import actions, errors, progress  # type: ignore[import-not-found]
+    from ._vendor.facemap_core.io import trajectories  # type: ignore[import-not-found]
+    from ._vendor.facemap_core.targets import head, mapping  # type: ignore[import-not-found]
 except ModuleNotFoundError as _e:  # not the built extension: the repository layout
     if "_vendor" not in str(_e.name):
         raise
-    from facemap_core import actions, errors, head, mapping, progress, trajectories
+    from facemap_core import actions, errors, progress
+    from facemap_core.io import trajectories
+    from facemap_core.targets import head, mapping
 
 FaceMapError = errors.FaceMapError
 

@@ -1,7 +1,7 @@
 """The bpy adapter: write per-frame shape-key weights as one Action per take.
 
 All the mathematics (mapping, sign modes, calibration, retiming) happens in
-``facemap_core.mapping``; this module only moves arrays into Blender:
+``facemap_core.targets.mapping``; this module only moves arrays into Blender:
 
 * The Action lives on the mesh's **Key** datablock (``mesh.shape_keys``), with
   one F-curve per shape key, data path ``key_blocks["NAME"].value``.

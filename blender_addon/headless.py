@@ -204,7 +204,7 @@ def _materials() -> list[bpy.types.Material]:
 
 def make_default_head(name: str = DEFAULT_HEAD_NAME, arkit: bool = False, dense: bool = False,
                       arkit_spelling: str = "underscore", scene: bpy.types.Scene | None = None) -> bpy.types.Object:
-    """Create FaceMap's procedural head (``facemap_core.head``) as a mesh object with shape keys.
+    """Create FaceMap's procedural head (``facemap_core.targets.head``) as a mesh object with shape keys.
 
     ``arkit=False``: 10 targets named after FaceMap's actions (the 6 of Fig. 8
     plus the 4 single-brow targets). ``arkit=True``: per-side ARKit-style names

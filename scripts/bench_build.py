@@ -23,10 +23,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def one(n: int, width: int, workdir: Path) -> dict:
-    from facemap_core.labels import read_labels
-    from facemap_core.model_build import build_model, load_training_data
-    from facemap_core.model_io import save_model
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels
+    from facemap_core.model.build import load_training_data
+    from facemap_core.model.storage import save_model
+    from facemap_core.synth.actor import make_take, write_take
 
     d = workdir / f"n{n}"
     if not (d / "video.mp4").exists():
@@ -36,7 +37,7 @@ def one(n: int, width: int, workdir: Path) -> dict:
     t0 = time.perf_counter()
     data = load_training_data(d / "video.mp4", d / "landmarks.csv", texture_width=width)
     t1 = time.perf_counter()
-    model = build_model(data, labels=read_labels(d / "labels.json"))
+    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
     t2 = time.perf_counter()
     save_model(d / "model.npz", model)
     t3 = time.perf_counter()

@@ -40,15 +40,15 @@ def _worker(args: argparse.Namespace) -> None:
     cv2.setNumThreads(args.threads)
     import numpy as np
 
-    from facemap_core.tracking import set_threads
+    from facemap_core.fit.tracking import set_threads
 
     set_threads(args.threads)
 
-    from facemap_core.fitting import get_fitter
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.model_io import load_model
-    from facemap_core.tracking import fit_video
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.search import get_fitter
+    from facemap_core.fit.tracking import fit_video
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.storage import load_model
 
     model = load_model(args.model)
     fitter = get_fitter(model)
@@ -100,11 +100,12 @@ def memory(video: Path, landmarks: Path, every: int) -> None:
     import tracemalloc
 
     sys.path.insert(0, str(REPO))
-    from facemap_core.model_build import build_model, load_training_data
-    from facemap_core.tracking import TrackWriter, fit_video
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.fit.tracking import TrackWriter, fit_video
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.build import load_training_data
 
-    model = build_model(load_training_data(video, landmarks, "ibug68", every=every), standard=True, variance=0.95)
+    model = build_tracked_model(load_training_data(video, landmarks, "ibug68", every=every), standard=True, variance=0.95)
     reader = VideoReader(video)
     total = reader.frame_count or 1
     tmp = Path(tempfile.mkdtemp(prefix="facemap_bench_mem_"))
@@ -164,8 +165,9 @@ def main() -> None:
         memory(video, args.landmarks or video.with_suffix(".landmarks68.csv"), args.every)
         return
     sys.path.insert(0, str(REPO))
-    from facemap_core.model_build import build_model, load_training_data
-    from facemap_core.model_io import save_model
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.model.build import load_training_data
+    from facemap_core.model.storage import save_model
 
     tmp = Path(tempfile.mkdtemp(prefix="facemap_bench_fit_"))
     video, landmarks = args.video, args.landmarks
@@ -173,18 +175,18 @@ def main() -> None:
         if (DATA / "person_c_take1.mp4").exists():
             video, landmarks = DATA / "person_c_take1.mp4", DATA / "person_c_take1.landmarks68.csv"
         else:
-            from facemap_core.synth import make_take, write_take
+            from facemap_core.synth.actor import make_take, write_take
 
             write_take(make_take(11, "performance"), tmp / "take")
             video, landmarks = tmp / "take" / "video.mp4", tmp / "take" / "landmarks.csv"
     if landmarks is None:
         raise SystemExit("--landmarks is needed with --video")
     data = load_training_data(video, landmarks, "ibug68" if "68" in landmarks.name else None, every=args.every)
-    model = build_model(data, standard=True, variance=0.95)  # the `facemap build --standard` default
+    model = build_tracked_model(data, standard=True, variance=0.95)  # the `facemap build --standard` default
     model_path = tmp / "model.npz"
     save_model(model_path, model)
 
-    from facemap_core.fitting import get_fitter
+    from facemap_core.fit.search import get_fitter
 
     fitter = get_fitter(model)
     pre = sum(lv.update.nbytes + lv.basis.nbytes + lv.template.nbytes for lv in fitter.levels)

@@ -33,8 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 ADDON = ROOT / "blender_addon"
 CORE = ROOT / "facemap_core"
 
-#: facemap_core modules the add-on needs; they must import only numpy and the stdlib.
-VENDORED = ("__init__", "actions", "errors", "fileio", "trajectories", "mapping", "head", "progress")
+#: facemap_core modules the add-on needs (paths inside the package); they must import only numpy and the stdlib.
+VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/files", "io/trajectories",
+            "targets/__init__", "targets/mapping", "targets/head")
 ADDON_THIRD_PARTY = {"bpy", "bpy_extras", "numpy", "mathutils", "facemap_core"}
 CORE_THIRD_PARTY = {"numpy"}
 _TIMESTAMP = (1980, 1, 1, 0, 0, 0)  # fixed: the zip is reproducible
@@ -146,10 +147,16 @@ def check_imports(path: Path, allowed: set[str]) -> list[str]:
 
 
 def check_vendored_relative(path: Path) -> list[str]:
+    """Relative imports of a vendored module that resolve to a module outside VENDORED."""
     errs = []
+    package = path.relative_to(CORE).parent.parts
     for mod, level, line in imports_of(path):
-        if level == 1 and mod and mod.split(".")[0] not in VENDORED:
-            errs.append(f"{path.relative_to(ROOT)}:{line}: imports .{mod}, which is not vendored")
+        if level == 0:
+            continue
+        base = package[: len(package) - (level - 1)] if level > 1 else package
+        target = "/".join([*base, *mod.split(".")]) if mod else "/".join(base)
+        if target not in VENDORED and f"{target}/__init__" not in VENDORED:
+            errs.append(f"{path.relative_to(ROOT)}:{line}: imports {'.' * level}{mod}, which is not vendored")
     return errs
 
 

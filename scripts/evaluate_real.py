@@ -30,13 +30,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.annotate.labelling import geometric_measures, propose_labels  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
-from facemap_core.labelling import geometric_measures, propose_labels  # noqa: E402
-from facemap_core.labels import read_labels, write_labels  # noqa: E402
-from facemap_core.landmark_formats import LandmarkSet, write_landmarks  # noqa: E402
-from facemap_core.model_build import build_model, load_training_data, read_any_landmarks  # noqa: E402
-from facemap_core.tracking import fit_video  # noqa: E402
-from facemap_core.video_io import VideoReader  # noqa: E402
+from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
+from facemap_core.fit.tracking import fit_video  # noqa: E402
+from facemap_core.io.labels import read_labels, write_labels  # noqa: E402
+from facemap_core.io.landmark_formats import LandmarkSet, write_landmarks  # noqa: E402
+from facemap_core.io.video import VideoReader  # noqa: E402
+from facemap_core.model.build import load_training_data, read_any_landmarks  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
 PAIRS = (("smile", "mouth_corner_spread"), ("surprised_forehead", "brow_height"))
@@ -71,7 +72,7 @@ def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: 
     proposal = propose_labels(points[t0:t1], "ibug68")
     labels = {a: [(int(s) + t0, int(e) + t0) for s, e in v] for a, v in proposal.labels.items()}
     write_labels(part / "labels.json", labels)
-    model = build_model(load_training_data(video, part / "train.csv", "ibug68", every=every),
+    model = build_tracked_model(load_training_data(video, part / "train.csv", "ibug68", every=every),
                         labels=read_labels(part / "labels.json"))
     track = fit_video(model, _frames(video, *test), fps=VideoReader(video).fps)
     measures = geometric_measures(points, "ibug68", points[proposal.neutral_frame + t0])

@@ -21,16 +21,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from facemap_core.actions import ACTIONS  # noqa: E402
-from facemap_core.labels import read_labels  # noqa: E402
-from facemap_core.landmarks_io import read_landmarks_csv  # noqa: E402
-from facemap_core.metrics import mean_off_diagonal, trajectory_correlations  # noqa: E402
-from facemap_core.model_build import build_model, load_training_data  # noqa: E402
-from facemap_core.projection import project_video  # noqa: E402
-from facemap_core.report import orthogonality_for  # noqa: E402
-from facemap_core.schemes import inter_ocular_distance  # noqa: E402
-from facemap_core.synth import make_take, write_take  # noqa: E402
-from facemap_core.tracking import fit_video  # noqa: E402
-from facemap_core.trajectories import read_trajectories  # noqa: E402
+from facemap_core.evaluate.metrics import mean_off_diagonal, trajectory_correlations  # noqa: E402
+from facemap_core.evaluate.report import orthogonality_for  # noqa: E402
+from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
+from facemap_core.fit.projection import project_video  # noqa: E402
+from facemap_core.fit.tracking import fit_video  # noqa: E402
+from facemap_core.io.labels import read_labels  # noqa: E402
+from facemap_core.io.landmarks import read_landmarks_csv  # noqa: E402
+from facemap_core.io.trajectories import read_trajectories  # noqa: E402
+from facemap_core.model.build import load_training_data  # noqa: E402
+from facemap_core.model.schemes import inter_ocular_distance  # noqa: E402
+from facemap_core.synth.actor import make_take, write_take  # noqa: E402
 
 
 def main() -> None:
@@ -50,7 +51,7 @@ def main() -> None:
         frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
         truth = read_trajectories(d / "perf" / "truth.csv").values
         for standard in (False, True):
-            model = build_model(data, labels=labels, standard=standard)
+            model = build_tracked_model(data, labels=labels, standard=standard)
             ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labels))
             traj, _ = project_video(model, d / "perf" / "video.mp4", frames, pts)
             r_proj = trajectory_correlations(traj.values, truth)

@@ -28,7 +28,7 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A training take of the test identity, written as files."""
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.synth.actor import make_take, write_take
 
     out = tmp_path_factory.mktemp("synth_training")
     write_take(make_take(TEST_IDENTITY, "training"), out)
@@ -37,7 +37,7 @@ def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.synth.actor import make_take, write_take
 
     out = tmp_path_factory.mktemp("synth_performance")
     write_take(make_take(TEST_IDENTITY, "performance", n_frames=200), out)
@@ -46,13 +46,14 @@ def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.labels import read_labels
-    from facemap_core.model_build import build_model, load_training_data
-    from facemap_core.model_io import save_model
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels
+    from facemap_core.model.build import load_training_data
+    from facemap_core.model.storage import save_model
 
     d = synth_training
     data = load_training_data(d / "video.mp4", d / "landmarks.csv")
-    model = build_model(data, labels=read_labels(d / "labels.json"))
+    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
     path = tmp_path_factory.mktemp("models") / "action.npz"
     save_model(path, model)
     return path

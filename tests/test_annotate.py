@@ -9,13 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
-from facemap_core import annotate as an
-from facemap_core.cli import main
+from facemap_core.annotate import propagate as an
+from facemap_core.cli.main import main
 from facemap_core.errors import FaceMapError
-from facemap_core.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
-from facemap_core.schemes import load_scheme
-from facemap_core.synth import make_take, write_take
-from facemap_core.video_io import VideoReader, VideoWriter
+from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.io.video import VideoReader, VideoWriter
+from facemap_core.model.schemes import load_scheme
+from facemap_core.synth.actor import make_take, write_take
 
 IDENTITY = 12
 N_FRAMES = 90

@@ -26,11 +26,11 @@ if str(ROOT) not in sys.path:  # the repository's blender_addon package, whateve
 import blender_addon  # noqa: E402
 from blender_addon import bake as fm_bake  # noqa: E402
 from blender_addon import headless as fm  # noqa: E402
-from facemap_core import mapping as M  # noqa: E402
 from facemap_core.actions import ACTIONS, OPPOSITE_ACTION  # noqa: E402
-from facemap_core.cli import main as cli_main  # noqa: E402
+from facemap_core.cli.main import main as cli_main  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
-from facemap_core.trajectories import Trajectories, write_trajectories  # noqa: E402
+from facemap_core.io.trajectories import Trajectories, write_trajectories  # noqa: E402
+from facemap_core.targets import mapping as M  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -468,7 +468,7 @@ def test_workbench_render_changes_at_the_mouth_not_the_forehead(tmp_path: Path) 
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
 
-    from facemap_core import head as core_head
+    from facemap_core.targets import head as core_head
 
     obj = fm.make_default_head()
     vals = np.zeros((2, 10))
@@ -520,7 +520,7 @@ def test_cycles_render_is_small_and_cleans_up(tmp_path: Path) -> None:
 
 def _run_cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), FACEMAP_PROGRESS="0")
-    code = f"import sys; from facemap_core.cli import main; sys.exit(main({args!r}))"
+    code = f"import sys; from facemap_core.cli.main import main; sys.exit(main({args!r}))"
     return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
 
 
@@ -606,12 +606,12 @@ def test_build_addon_zip(tmp_path: Path) -> None:
     import zipfile
 
     names = zipfile.ZipFile(tmp_path / "facemap-0.1.0.zip").namelist()
-    assert "blender_manifest.toml" in names and "_vendor/facemap_core/mapping.py" in names
+    assert "blender_manifest.toml" in names and "_vendor/facemap_core/targets/mapping.py" in names
     assert not any("numpy" in n or n.endswith(".whl") for n in names)
 
 
 def test_cli_handlers_are_registered() -> None:
-    from facemap_core import cli_blender
+    from facemap_core.cli import blender as cli_blender
 
     p = argparse.ArgumentParser()
     sub = p.add_subparsers()

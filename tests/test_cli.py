@@ -14,7 +14,7 @@ import pytest
 
 from facemap_core.actions import ACTIONS
 
-FACEMAP = [sys.executable, "-m", "facemap_core.cli"]
+FACEMAP = [sys.executable, "-m", "facemap_core.cli.main"]
 
 
 def run(*args: str | Path) -> subprocess.CompletedProcess:

@@ -10,10 +10,10 @@ import pytest
 
 from facemap_core.actions import ACTIONS
 from facemap_core.errors import FaceMapError
-from facemap_core.labels import read_labels, validate_labels, write_labels
-from facemap_core.landmarks_io import read_landmarks_csv, write_landmarks_csv
-from facemap_core.model_io import load_model, save_model
-from facemap_core.trajectories import Trajectories, read_trajectories, write_trajectories
+from facemap_core.io.labels import read_labels, validate_labels, write_labels
+from facemap_core.io.landmarks import read_landmarks_csv, write_landmarks_csv
+from facemap_core.io.trajectories import Trajectories, read_trajectories, write_trajectories
+from facemap_core.model.storage import load_model, save_model
 
 
 def _traj(n: int = 30) -> Trajectories:

@@ -19,7 +19,7 @@ import pytest
 
 from facemap_core.actions import ACTIONS
 from facemap_core.errors import FaceMapError
-from facemap_core.schemes import inter_ocular_distance
+from facemap_core.model.schemes import inter_ocular_distance
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -28,7 +28,7 @@ needs_real_data = pytest.mark.skipif(not (SHARED_DATA / "person_c_take1.mp4").ex
 
 FIT_IDENTITY = 11
 PERF_SEED = 110
-FACEMAP = [sys.executable, "-m", "facemap_core.cli"]
+FACEMAP = [sys.executable, "-m", "facemap_core.cli.main"]
 
 
 def run(*args: str | Path) -> subprocess.CompletedProcess:
@@ -53,7 +53,7 @@ def errors_iod(points: np.ndarray, reference: np.ndarray, scheme) -> np.ndarray:
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def synth_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.synth.actor import make_take, write_take
 
     out = tmp_path_factory.mktemp("fit_synth")
     write_take(make_take(FIT_IDENTITY, "training", n_frames=300), out / "train")
@@ -63,16 +63,17 @@ def synth_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def synth_model(synth_dir: Path):
-    from facemap_core.labels import read_labels
-    from facemap_core.model_build import build_model, load_training_data
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels
+    from facemap_core.model.build import load_training_data
 
     d = synth_dir / "train"
-    return build_model(load_training_data(d / "video.mp4", d / "landmarks.csv"), labels=read_labels(d / "labels.json"))
+    return build_tracked_model(load_training_data(d / "video.mp4", d / "landmarks.csv"), labels=read_labels(d / "labels.json"))
 
 
 @pytest.fixture(scope="module")
 def synth_model_path(synth_model, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.model_io import save_model
+    from facemap_core.model.storage import save_model
 
     p = tmp_path_factory.mktemp("fit_models") / "action.npz"
     save_model(p, synth_model)
@@ -81,16 +82,17 @@ def synth_model_path(synth_model, tmp_path_factory: pytest.TempPathFactory) -> P
 
 @pytest.fixture(scope="module")
 def real_model():
-    from facemap_core.model_build import build_model, load_training_data
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.model.build import load_training_data
 
     data = load_training_data(SHARED_DATA / "person_c_take1.mp4", SHARED_DATA / "person_c_take1.landmarks68.csv",
                               "ibug68", every=5)
-    return build_model(data, standard=True, variance=0.95)
+    return build_tracked_model(data, standard=True, variance=0.95)
 
 
 @pytest.fixture(scope="module")
 def real_model_path(real_model, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.model_io import save_model
+    from facemap_core.model.storage import save_model
 
     p = tmp_path_factory.mktemp("fit_models") / "person_c.npz"
     save_model(p, real_model)
@@ -113,9 +115,9 @@ def short_clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # ----------------------------------------------------------------------------- the search
 def test_fast_projection_equals_model_projection(synth_dir: Path, synth_model):
-    from facemap_core.fitting import get_fitter
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.search import get_fitter
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.video import VideoReader
 
     _, pts = read_landmarks_csv(synth_dir / "perf" / "landmarks.csv")
     fitter = get_fitter(synth_model)
@@ -129,10 +131,10 @@ def test_fast_projection_equals_model_projection(synth_dir: Path, synth_model):
 
 def test_search_converges_from_a_displaced_start(synth_dir: Path, synth_model):
     """Pose off by 6 % in scale, 4 degrees and 5 px, mean shape: the search comes back to the truth."""
-    from facemap_core.fitting import get_fitter
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.shapes import Similarity
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.search import get_fitter
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.shapes import Similarity
 
     _, pts = read_landmarks_csv(synth_dir / "perf" / "landmarks.csv")
     fitter = get_fitter(synth_model)
@@ -151,12 +153,12 @@ def test_search_converges_from_a_displaced_start(synth_dir: Path, synth_model):
 
 def test_synthetic_performance_from_detection(synth_dir: Path, synth_model):
     """§3.2 on synthetic data: no landmarks given; landmark error and action trajectories against the truth."""
-    from facemap_core.action_modes import action_values
-    from facemap_core.fitting import get_fitter
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.tracking import fit_video
-    from facemap_core.trajectories import read_trajectories
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.search import get_fitter
+    from facemap_core.fit.tracking import fit_video
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.trajectories import read_trajectories
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.action_modes import action_values
 
     perf = synth_dir / "perf"
     track = fit_video(synth_model, perf / "video.mp4")
@@ -181,8 +183,8 @@ def test_synthetic_performance_from_detection(synth_dir: Path, synth_model):
 
 def test_lost_frames_are_marked_and_never_invented(synth_dir: Path, synth_model):
     """Frames with the face blanked out are lost: NaN (or the held value), and tracking recovers after them."""
-    from facemap_core.tracking import fit_video
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.tracking import fit_video
+    from facemap_core.io.video import VideoReader
 
     frames = [img for img in itertools.islice(VideoReader(synth_dir / "perf" / "video.mp4"), 40)]
     gone = range(15, 22)
@@ -203,8 +205,8 @@ def test_lost_frames_are_marked_and_never_invented(synth_dir: Path, synth_model)
 
 
 def test_smoothing_is_optional_and_reduces_jitter(synth_dir: Path, synth_model):
-    from facemap_core.tracking import OneEuroFilter, fit_video
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.tracking import OneEuroFilter, fit_video
+    from facemap_core.io.video import VideoReader
 
     f = OneEuroFilter(min_cutoff=1.0, beta=0.0)
     rng = np.random.default_rng(0)
@@ -219,10 +221,10 @@ def test_smoothing_is_optional_and_reduces_jitter(synth_dir: Path, synth_model):
 
 
 def test_streaming_sink_without_keeping_arrays(synth_dir: Path, synth_model, tmp_path: Path):
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.tracking import TrackWriter, fit_video
-    from facemap_core.trajectories import read_trajectories
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.tracking import TrackWriter, fit_video
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.trajectories import read_trajectories
+    from facemap_core.io.video import VideoReader
 
     frames = itertools.islice(VideoReader(synth_dir / "perf" / "video.mp4"), 25)
     writer = TrackWriter(tmp_path / "t.csv", synth_model.scheme.n_points, synth_model.n_modes,
@@ -247,7 +249,7 @@ def test_streaming_sink_without_keeping_arrays(synth_dir: Path, synth_model, tmp
 
 
 def test_detector_calibration_is_stored_in_the_model(synth_dir: Path, synth_model):
-    from facemap_core.detect import calibrate_detector, model_calibration
+    from facemap_core.fit.detect import calibrate_detector, model_calibration
 
     cal = calibrate_detector(synth_model, synth_dir / "train" / "video.mp4", synth_dir / "train" / "landmarks.csv",
                              every=20)
@@ -261,7 +263,7 @@ def test_detector_calibration_is_stored_in_the_model(synth_dir: Path, synth_mode
 
 # ----------------------------------------------------------------------------- command line and bad input
 def test_cli_fit_writes_all_outputs(synth_dir: Path, synth_model_path: Path, tmp_path: Path):
-    from facemap_core.trajectories import read_trajectories
+    from facemap_core.io.trajectories import read_trajectories
 
     proc = run("fit", synth_model_path, synth_dir / "perf" / "video.mp4", "-o", tmp_path / "traj.csv",
                "--landmarks-out", tmp_path / "lm.csv", "--params-out", tmp_path / "c.csv", "--lost", "hold",
@@ -309,7 +311,7 @@ def test_cli_model_of_another_format_version(synth_model_path: Path, synth_dir: 
 
 @needs_real_data
 def test_cli_truncated_video_keeps_the_frames_read(real_model_path: Path, tmp_path: Path):
-    from facemap_core.trajectories import read_trajectories
+    from facemap_core.io.trajectories import read_trajectories
 
     data = (SHARED_DATA / "person_c_take1.mp4").read_bytes()
     video = tmp_path / "cut.mp4"
@@ -326,9 +328,9 @@ def test_cli_truncated_video_keeps_the_frames_read(real_model_path: Path, tmp_pa
 @needs_real_data
 def test_real_video_from_detection(real_model, short_clip: Path):
     """person_c_take1, model from every 5th frame, 200 frames fitted from detection alone."""
-    from facemap_core.landmarks_io import read_landmarks_csv
-    from facemap_core.tracking import fit_video
-    from facemap_core.video_io import VideoReader
+    from facemap_core.fit.tracking import fit_video
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.video import VideoReader
 
     frames = itertools.islice(VideoReader(SHARED_DATA / "person_c_take1.mp4"), 200)
     track = fit_video(real_model, frames)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facemap_core.pca import fit_pca
-from facemap_core.schemes import load_scheme
-from facemap_core.shapes import Similarity, fit_similarity, generalised_procrustes
-from facemap_core.warp import ReferenceFrame, triangulate, warp_triangles
+from facemap_core.model.pca import fit_pca
+from facemap_core.model.schemes import load_scheme
+from facemap_core.model.shapes import Similarity, fit_similarity, generalised_procrustes
+from facemap_core.model.warp import ReferenceFrame, triangulate, warp_triangles
 
 
 def test_fit_similarity_recovers_transform():
@@ -75,7 +75,7 @@ def test_pca_keeps_requested_variance():
 def test_derived_forehead_lies_above_brows():
     scheme = load_scheme("ibug68")
     rng = np.random.default_rng(4)
-    from facemap_core.synth import make_take  # any plausible iBUG layout will do
+    from facemap_core.synth.actor import make_take  # any plausible iBUG layout will do
 
     take = make_take(5, "performance", n_frames=3)
     pts68 = take.landmarks[:, :68]
@@ -88,7 +88,7 @@ def test_derived_forehead_lies_above_brows():
 def test_triangulate_drops_hull_slivers():
     from scipy.spatial import Delaunay
 
-    from facemap_core.warp import MIN_ANGLE_DEG, _min_angles
+    from facemap_core.model.warp import MIN_ANGLE_DEG, _min_angles
 
     pts = np.array([[0.0, 0.0], [1.0, 0.002], [2.0, 0.0], [1.0, 1.0]])  # a nearly straight outline at the bottom
     raw = Delaunay(pts).simplices

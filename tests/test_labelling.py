@@ -10,10 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from facemap_core import cli_landmarks
 from facemap_core.actions import ACTIONS
-from facemap_core.errors import FaceMapError
-from facemap_core.labelling import (
+from facemap_core.annotate.labelling import (
     MEASURES,
     contact_sheet_png,
     geometric_measures,
@@ -23,9 +21,11 @@ from facemap_core.labelling import (
     similarity_align,
     write_contact_sheets,
 )
-from facemap_core.labels import read_labels, validate_labels, write_labels
-from facemap_core.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
-from facemap_core.schemes import load_scheme
+from facemap_core.cli import landmarks as cli_landmarks
+from facemap_core.errors import FaceMapError
+from facemap_core.io.labels import read_labels, validate_labels, write_labels
+from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.model.schemes import load_scheme
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 needs_data = pytest.mark.skipif(not (DATA / "person_c_take1.landmarks68.csv").exists(),
@@ -226,7 +226,7 @@ def test_pick_neutral_frame_skips_missing_frames() -> None:
 
 
 def _write_video(path: Path, pts: np.ndarray, size: tuple[int, int] = (400, 300)) -> None:
-    from facemap_core.video_io import VideoWriter
+    from facemap_core.io.video import VideoWriter
 
     with VideoWriter(path, 25, size) as w:
         for p in pts:

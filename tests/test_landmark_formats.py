@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facemap_core import autolandmarks, cli_landmarks
+from facemap_core.annotate import autolandmarks
+from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
-from facemap_core.landmark_formats import (
+from facemap_core.io.landmark_formats import (
     LandmarkSet,
     check_in_image,
     format_openface_csv,
@@ -415,7 +416,7 @@ def test_dlib_extra_matches_reference_and_marks_faceless_frames(tmp_path: Path) 
     pytest.importorskip("dlib")
     if not autolandmarks.extra_available():
         pytest.skip("face-recognition-models (the 'landmarks' extra) is not installed")
-    from facemap_core.video_io import VideoReader, VideoWriter
+    from facemap_core.io.video import VideoReader, VideoWriter
 
     # 12 real frames, then 3 black ones
     src = VideoReader(DATA / "person_c_take1.mp4")

@@ -1,5 +1,5 @@
-"""facemap_core.mapping (numpy only): sign modes, gain/offset/clamp, calibration, retiming, auto-matching,
-presets, Eq. 1; and facemap_core.head."""
+"""facemap_core.targets.mapping (numpy only): sign modes, gain/offset/clamp, calibration, retiming, auto-matching,
+presets, Eq. 1; and facemap_core.targets.head."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facemap_core import head as core_head
-from facemap_core import mapping as M
 from facemap_core.actions import ACTIONS
 from facemap_core.errors import FaceMapError
-from facemap_core.trajectories import Trajectories, read_trajectories, write_trajectories
+from facemap_core.io.trajectories import Trajectories, read_trajectories, write_trajectories
+from facemap_core.targets import head as core_head
+from facemap_core.targets import mapping as M
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -33,7 +33,7 @@ def _ramp(n: int = 11) -> Trajectories:
 
 
 def test_numpy_only_imports() -> None:
-    for name in ("mapping", "head"):
+    for name in ("targets/mapping", "targets/head"):
         tree = ast.parse((ROOT / "facemap_core" / f"{name}.py").read_text())
         mods = set()
         for node in ast.walk(tree):

@@ -7,15 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facemap_core.action_modes import action_values
 from facemap_core.actions import ACTIONS
-from facemap_core.labels import read_labels
-from facemap_core.metrics import mean_off_diagonal, trajectory_correlations
-from facemap_core.model_build import build_model, load_training_data, read_any_landmarks
-from facemap_core.model_io import load_model
-from facemap_core.projection import project_video
-from facemap_core.report import orthogonality_for
-from facemap_core.trajectories import read_trajectories
+from facemap_core.evaluate.metrics import mean_off_diagonal, trajectory_correlations
+from facemap_core.evaluate.report import orthogonality_for
+from facemap_core.fit.calibrate import build_tracked_model
+from facemap_core.fit.projection import project_video
+from facemap_core.io.labels import read_labels
+from facemap_core.io.trajectories import read_trajectories
+from facemap_core.model.action_modes import action_values
+from facemap_core.model.build import build_model, load_training_data, read_any_landmarks
+from facemap_core.model.storage import load_model
 
 
 @pytest.fixture(scope="module")
@@ -65,12 +66,12 @@ def test_trajectories_follow_the_truth(action_model_path: Path, synth_performanc
 def test_action_specific_model_is_more_orthogonal(training, action_model_path: Path):
     data, labels = training
     model = load_model(action_model_path)
-    from facemap_core.model_build import samples_for_model
+    from facemap_core.model.build import samples_for_model
 
     shapes, textures = samples_for_model(model, Path(data.video), data.frames,
                                          data.image_points[:, : model.scheme.n_points])
     ortho = orthogonality_for(model, shapes, textures, data.frames, labels)
-    standard = build_model(data, labels=labels, standard=True)
+    standard = build_tracked_model(data, labels=labels, standard=True)
     ortho_std = orthogonality_for(standard, data.shapes, data.textures, data.frames, labels)
     assert np.allclose(np.diag(ortho), 1.0)
     assert np.allclose(ortho, ortho.T)
@@ -84,7 +85,7 @@ def test_action_specific_model_is_more_orthogonal(training, action_model_path: P
 def test_partial_labels_leave_actions_out(training):
     data, labels = training
     partial = {k: v for k, v in labels.items() if k not in ("frown", "left_brow_lower")}
-    model = build_model(data, labels=partial)
+    model = build_tracked_model(data, labels=partial)
     assert sorted(model.actions["missing"]) == ["frown", "left_brow_lower"]
     c = model.params_from_sample(data.shapes[:5], data.textures[:5])
     vals = action_values(model, c)
@@ -93,7 +94,7 @@ def test_partial_labels_leave_actions_out(training):
 
 
 def test_artificial_samples_confine_change_to_their_region(training):
-    from facemap_core.regions import artificial_training_set, point_masks, texture_masks
+    from facemap_core.model.regions import artificial_training_set, point_masks, texture_masks
 
     data, _ = training
     p_masks = point_masks(data.scheme)
@@ -144,10 +145,10 @@ def test_neutral_reads_zero_and_weak_actions_are_not_clipped(training, action_mo
 
 
 def test_signed_readout_keeps_the_mix_and_reads_the_opposite_side(training):
-    from facemap_core.action_modes import normalise_values, raw_action_values
+    from facemap_core.model.action_modes import normalise_values, raw_action_values
 
     data, labels = training
-    model = build_model(data, labels=labels, tracking_noise=False, signed=True)
+    model = build_model(data, labels=labels, signed=True)
     table = model.actions
     c = model.params_from_sample(data.shapes, data.textures)
     signed = raw_action_values(c, table)

@@ -25,14 +25,15 @@ import numpy as np
 import pytest
 
 from facemap_core.actions import ACTIONS
-from facemap_core.annotate import KEYFRAME, LOST, annotate_video, landmark_error
-from facemap_core.labelling import geometric_measures, propose_labels
-from facemap_core.labels import read_labels, write_labels
-from facemap_core.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
-from facemap_core.model_build import build_model, load_training_data
-from facemap_core.schemes import load_scheme
-from facemap_core.tracking import fit_video
-from facemap_core.video_io import VideoReader
+from facemap_core.annotate.labelling import geometric_measures, propose_labels
+from facemap_core.annotate.propagate import KEYFRAME, LOST, annotate_video, landmark_error
+from facemap_core.fit.calibrate import build_tracked_model
+from facemap_core.fit.tracking import fit_video
+from facemap_core.io.labels import read_labels, write_labels
+from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.io.video import VideoReader
+from facemap_core.model.build import load_training_data
+from facemap_core.model.schemes import load_scheme
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 VIDEO = DATA / "person_c_take1.mp4"
@@ -119,7 +120,7 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
     write_labels(d / "labels.json", {k: [(int(a), int(b)) for a, b in v] for k, v in proposal.labels.items()})
     labels = read_labels(d / "labels.json")
     data = load_training_data(VIDEO, d / "first_half.csv", "ibug68", every=2)
-    model = build_model(data, labels=labels)
+    model = build_tracked_model(data, labels=labels)
     track = fit_video(model, _frames_from(VIDEO, half), fps=25.0)
     measures = geometric_measures(reference.points, "ibug68", reference.points[proposal.neutral_frame])
     second = {k: v[half:] for k, v in measures.items()}

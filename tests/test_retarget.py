@@ -13,10 +13,10 @@ import cv2
 import numpy as np
 import pytest
 
-from facemap_core.action_modes import action_values
 from facemap_core.actions import ACTIONS
 from facemap_core.errors import FaceMapError
-from facemap_core.trajectories import Trajectories, write_trajectories
+from facemap_core.io.trajectories import Trajectories, write_trajectories
+from facemap_core.model.action_modes import action_values
 
 A_ID, B_ID = 5, 6
 TRAIN_FRAMES = 232  # a shortened training schedule: every action, fewer frames (keeps the suite quick)
@@ -24,15 +24,16 @@ PERF_FRAMES = 150
 
 
 def _build(identity: int, out: Path):
-    from facemap_core.labels import read_labels
-    from facemap_core.model_build import build_model, load_training_data
-    from facemap_core.model_io import save_model
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels
+    from facemap_core.model.build import load_training_data
+    from facemap_core.model.storage import save_model
+    from facemap_core.synth.actor import make_take, write_take
 
     d = out / f"train{identity}"
     write_take(make_take(identity, "training", n_frames=TRAIN_FRAMES), d)
     data = load_training_data(d / "video.mp4", d / "landmarks.csv")
-    model = build_model(data, labels=read_labels(d / "labels.json"))
+    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
     save_model(out / f"model{identity}.npz", model)
     return model, d
 
@@ -40,9 +41,9 @@ def _build(identity: int, out: Path):
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Models of A and B, A's performance take and A's trajectories from projecting it with A's model."""
-    from facemap_core.model_build import read_any_landmarks
-    from facemap_core.projection import project_video
-    from facemap_core.synth import make_take, write_take
+    from facemap_core.fit.projection import project_video
+    from facemap_core.model.build import read_any_landmarks
+    from facemap_core.synth.actor import make_take, write_take
 
     root = tmp_path_factory.mktemp("retarget")
     model_a, train_a = _build(A_ID, root)
@@ -60,7 +61,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict:
 @pytest.fixture(scope="module")
 def retargeted(world: dict) -> dict:
     """A's trajectories rendered on B (default placement), with PNGs and the rendered landmarks."""
-    from facemap_core.retarget import retarget_video
+    from facemap_core.targets.retarget import retarget_video
 
     root = world["root"]
     summary = retarget_video(world["traj"], world["B"], root / "B.mp4", png_dir=root / "B_png",
@@ -79,7 +80,7 @@ class CliResult:
 @pytest.fixture
 def run_cli(capsys: pytest.CaptureFixture[str]):
     """Run ``facemap ARGS`` in-process (as the console script does) and capture its output."""
-    from facemap_core.cli import main
+    from facemap_core.cli.main import main
 
     def run(*args: str | Path) -> CliResult:
         capsys.readouterr()
@@ -96,7 +97,7 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
 
 # ----------------------------------------------------------------------------- the inverse read-out
 def test_inverse_of_the_direction_readout_is_exact(world: dict):
-    from facemap_core.retarget import trajectories_to_params
+    from facemap_core.targets.retarget import trajectories_to_params
 
     traj = world["traj"]
     c = trajectories_to_params(traj, world["B"])
@@ -107,7 +108,7 @@ def test_inverse_of_the_direction_readout_is_exact(world: dict):
 
 
 def test_inverse_of_the_paper_mode_readout_is_exact(world: dict):
-    from facemap_core.retarget import trajectories_to_params
+    from facemap_core.targets.retarget import trajectories_to_params
 
     model = world["B"]
     rng = np.random.default_rng(0)
@@ -127,7 +128,7 @@ def test_inverse_of_the_paper_mode_readout_is_exact(world: dict):
 
 
 def test_values_are_clipped_nans_held_and_counted(world: dict):
-    from facemap_core.retarget import trajectories_to_params
+    from facemap_core.targets.retarget import trajectories_to_params
 
     frames = np.arange(6)
     vals = np.zeros((6, len(ACTIONS)))
@@ -141,7 +142,7 @@ def test_values_are_clipped_nans_held_and_counted(world: dict):
 
 
 def test_a_subset_of_actions_drives_only_those(world: dict):
-    from facemap_core.retarget import trajectories_to_params
+    from facemap_core.targets.retarget import trajectories_to_params
 
     frames = np.arange(3)
     traj = Trajectories(frames, frames / 25.0, np.array([[0.0], [0.5], [1.0]]), ("frown",))
@@ -155,8 +156,8 @@ def test_a_subset_of_actions_drives_only_those(world: dict):
 # ----------------------------------------------------------------------------- fidelity
 def test_fidelity_b_model_recovers_a_trajectories(world: dict, retargeted: dict):
     """Project the retargeted B video with B's model (at the rendered landmarks): r >= 0.9 per action."""
-    from facemap_core.model_build import read_any_landmarks
-    from facemap_core.projection import project_video
+    from facemap_core.fit.projection import project_video
+    from facemap_core.model.build import read_any_landmarks
 
     s = retargeted["summary"]
     assert s.n_frames == PERF_FRAMES and s.size == (256, 256) and s.readout == "directions"
@@ -172,7 +173,7 @@ def test_fidelity_b_model_recovers_a_trajectories(world: dict, retargeted: dict)
 
 
 def test_png_frames_match_the_video(retargeted: dict):
-    from facemap_core.video_io import VideoReader
+    from facemap_core.io.video import VideoReader
 
     pngs = sorted(retargeted["png"].glob("frame_*.png"))
     assert len(pngs) == PERF_FRAMES and pngs[0].name == "frame_0000.png"
@@ -185,9 +186,9 @@ def test_png_frames_match_the_video(retargeted: dict):
 # ----------------------------------------------------------------------------- look (automated proxies)
 def test_no_holes_or_tears_inside_the_face(world: dict):
     """On a magenta background, no pixel inside the synthesised face is background (no gaps at triangle edges)."""
-    from facemap_core.render import render_frame
-    from facemap_core.retarget import default_pose, trajectories_to_params
-    from facemap_core.warp import rasterize_triangles
+    from facemap_core.model.warp import rasterize_triangles
+    from facemap_core.targets.render import render_frame
+    from facemap_core.targets.retarget import default_pose, trajectories_to_params
 
     model = world["B"]
     traj = world["traj"]
@@ -205,9 +206,9 @@ def test_no_holes_or_tears_inside_the_face(world: dict):
 
 def test_retargeted_face_is_b_not_a(world: dict, retargeted: dict):
     """The retargeted neutral face's shape-free texture is much closer to B's real face than to A's."""
-    from facemap_core.appearance import normalise_texture, sample_texture
-    from facemap_core.model_build import read_any_landmarks
-    from facemap_core.video_io import VideoReader
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.appearance import normalise_texture, sample_texture
+    from facemap_core.model.build import read_any_landmarks
 
     model = world["B"]
     neutral = int(np.argmin(world["traj"].values.sum(axis=1)))
@@ -229,8 +230,8 @@ def test_retargeted_face_is_b_not_a(world: dict, retargeted: dict):
 
 
 def test_background_with_landmarks_places_the_face_there(world: dict, tmp_path: Path):
-    from facemap_core.model_build import read_any_landmarks
-    from facemap_core.retarget import retarget_video
+    from facemap_core.model.build import read_any_landmarks
+    from facemap_core.targets.retarget import retarget_video
 
     short = Trajectories(world["traj"].frames[:5], world["traj"].time_s[:5], world["traj"].values[:5])
     tb = world["train_b"]
@@ -248,8 +249,8 @@ def test_background_with_landmarks_places_the_face_there(world: dict, tmp_path: 
 # ----------------------------------------------------------------------------- bad input
 @pytest.fixture(scope="module")
 def bad_models(world: dict) -> dict:
-    from facemap_core.model_io import load_model, save_model
-    from facemap_core.schemes import load_scheme
+    from facemap_core.model.schemes import load_scheme
+    from facemap_core.model.storage import load_model, save_model
 
     root = world["root"]
     lacking = load_model(world["B_path"])
@@ -301,7 +302,7 @@ def test_cli_target_of_another_scheme(world: dict, bad_models: dict, tmp_path: P
     assert not list(tmp_path.iterdir())
     # background landmarks of the wrong scheme
     lm = tmp_path / "lm68.csv"
-    from facemap_core.landmarks_io import write_landmarks_csv
+    from facemap_core.io.landmarks import write_landmarks_csv
 
     write_landmarks_csv(lm, np.array([0]), np.zeros((1, 68, 2)))
     line = _one_line_error(run_cli("retarget", world["traj_path"], "--model", world["B_path"], "-o", out,
@@ -332,7 +333,7 @@ def test_cli_unwritable_outputs_fail_before_work(world: dict, tmp_path: Path, ca
 
 
 def test_failure_mid_render_leaves_nothing(world: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    from facemap_core import retarget
+    from facemap_core.targets import retarget
 
     calls = {"n": 0}
     real = retarget.render_frame
@@ -351,8 +352,8 @@ def test_failure_mid_render_leaves_nothing(world: dict, tmp_path: Path, monkeypa
 
 
 def test_api_errors_are_facemap_errors(world: dict, bad_models: dict, tmp_path: Path):
-    from facemap_core.model_io import load_model
-    from facemap_core.retarget import retarget_video, trajectories_to_params
+    from facemap_core.model.storage import load_model
+    from facemap_core.targets.retarget import retarget_video, trajectories_to_params
 
     with pytest.raises(FaceMapError, match="nose_wrinkle"):
         trajectories_to_params(world["traj"], load_model(bad_models["lacking"]))
@@ -365,7 +366,7 @@ def test_api_errors_are_facemap_errors(world: dict, bad_models: dict, tmp_path: 
 
 # ----------------------------------------------------------------------------- montage
 def _video(path: Path, n: int, colour: tuple[int, int, int], size: tuple[int, int] = (128, 96)) -> Path:
-    from facemap_core.video_io import VideoWriter
+    from facemap_core.io.video import VideoWriter
 
     with VideoWriter(path, 25.0, size) as w:
         for i in range(n):
@@ -376,8 +377,8 @@ def _video(path: Path, n: int, colour: tuple[int, int, int], size: tuple[int, in
 
 
 def test_montage_three_columns_from_a_png_folder(tmp_path: Path):
-    from facemap_core.montage import montage
-    from facemap_core.video_io import VideoReader
+    from facemap_core.io.video import VideoReader
+    from facemap_core.targets.montage import montage
 
     src = _video(tmp_path / "s.mp4", 12, (40, 40, 160))
     tgt = _video(tmp_path / "t.mp4", 12, (40, 160, 40))
@@ -400,7 +401,7 @@ def test_montage_three_columns_from_a_png_folder(tmp_path: Path):
 
 
 def test_montage_without_head_and_with_a_head_video(tmp_path: Path):
-    from facemap_core.montage import montage
+    from facemap_core.targets.montage import montage
 
     src = _video(tmp_path / "s.mp4", 10, (40, 40, 160))
     tgt = _video(tmp_path / "t.mp4", 8, (40, 160, 40))
@@ -412,7 +413,7 @@ def test_montage_without_head_and_with_a_head_video(tmp_path: Path):
 
 
 def test_expressive_frames_pick_neutral_and_peaks():
-    from facemap_core.montage import expressive_frames
+    from facemap_core.targets.montage import expressive_frames
 
     v = np.zeros((100, len(ACTIONS)))
     v[:, 0] = 0.05
@@ -425,7 +426,7 @@ def test_expressive_frames_pick_neutral_and_peaks():
 
 
 def test_montage_bad_input(tmp_path: Path):
-    from facemap_core.montage import montage, parse_frames
+    from facemap_core.targets.montage import montage, parse_frames
 
     src = _video(tmp_path / "s.mp4", 5, (40, 40, 160))
     with pytest.raises(FaceMapError, match="past the end"):
@@ -442,7 +443,7 @@ def test_montage_bad_input(tmp_path: Path):
 
 # ----------------------------------------------------------------------------- HTML report
 def test_html_report(tmp_path: Path):
-    from facemap_core.html_report import write_html_report
+    from facemap_core.evaluate.page import write_html_report
 
     fig = tmp_path / "elsewhere" / "fig.png"
     fig.parent.mkdir()
@@ -467,7 +468,7 @@ def test_html_report(tmp_path: Path):
 
 def test_negative_values_synthesise_no_action(world: dict):
     """A signed trajectory's negative part (an action's opposite side) is not synthesised: as 0."""
-    from facemap_core.retarget import trajectories_to_params
+    from facemap_core.targets.retarget import trajectories_to_params
 
     traj = world["traj"]
     rng = np.random.default_rng(5)

@@ -11,13 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
-from facemap_core import synth
 from facemap_core.actions import ACTION_REGION, ACTIONS, EXPRESSIONS
-from facemap_core.labels import read_labels
-from facemap_core.landmarks_io import landmarks_header, read_landmarks_csv
-from facemap_core.schemes import load_scheme
-from facemap_core.trajectories import read_trajectories
-from facemap_core.warp import warp_triangles
+from facemap_core.io.labels import read_labels
+from facemap_core.io.landmarks import landmarks_header, read_landmarks_csv
+from facemap_core.io.trajectories import read_trajectories
+from facemap_core.model.schemes import load_scheme
+from facemap_core.model.warp import warp_triangles
+from facemap_core.synth import actor as synth
 
 SCHEME = load_scheme("facemap77")
 FOREHEAD_ACTIONS = ("surprised_forehead", "sad_forehead", "annoyed_forehead")

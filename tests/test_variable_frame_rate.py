@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from mp4_retime import retime, timescale
 
-from facemap_core.cli import main as cli_main
-from facemap_core.video_io import VideoReader
+from facemap_core.cli.main import main as cli_main
+from facemap_core.io.video import VideoReader
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +48,8 @@ def test_fit_writes_container_times(vfr_take, action_model_path: Path, tmp_path:
 
 def test_retimed_bake_keeps_real_time(vfr_take, action_model_path: Path, tmp_path: Path):
     """Keyframes land at the container times: a slow stretch of the take covers more scene frames."""
-    from facemap_core import mapping as M
-    from facemap_core.trajectories import read_trajectories
+    from facemap_core.io.trajectories import read_trajectories
+    from facemap_core.targets import mapping as M
 
     path, expected = vfr_take
     out = tmp_path / "t.csv"

@@ -1,0 +1,1 @@
+"""Getting landmarks and labels for a training take: keyframe propagation, automatic landmarks, label proposals."""

@@ -1,0 +1,1 @@
+"""The ``facemap`` command line: the only place that parses arguments or prints."""

@@ -1,0 +1,92 @@
+"""The ``facemap keyframe`` and ``facemap export`` commands (Blender, through the ``bpy`` module).
+
+``register(subparsers)`` adds the subcommands; the handlers import
+``blender_addon.headless`` (and so ``bpy``) only when they run, so importing
+``facemap_core`` never imports bpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+from types import ModuleType
+
+from ..errors import FaceMapError
+from ..targets.mapping import SIGN_MODES
+
+_HEADS = ("default", "dense", "arkit", "dense-arkit")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--blend", metavar="IN.blend",
+                   help="scene to bake into (read only; never modified). Omit it to use a fresh scene with "
+                        "FaceMap's procedural default head")
+    p.add_argument("--object", metavar="NAME",
+                   help="mesh object with shape keys (default: the active one, or the only one; "
+                        "FaceMapHead for the default head)")
+    p.add_argument("--map", metavar="mapping.json",
+                   help="mapping preset (JSON); without it shape keys are matched to actions by name "
+                        "(FaceMap action names or ARKit names such as mouthSmile_L, browDownLeft)")
+    p.add_argument("--sign-mode", choices=SIGN_MODES, default=None,
+                   help="'signed' (default) = positive part to one key, negative part to its pair; 'positive' = "
+                        "the paper's |value|, so an action's opposite drives its key too")
+    p.add_argument("--head", choices=_HEADS, default="default",
+                   help="which default head to build when --blend is omitted (dense ~25k vertices; arkit = "
+                        "ARKit-named shape keys)")
+    p.add_argument("--start-frame", type=int, default=None, help="scene frame of the take's first frame (default 1)")
+    p.add_argument("--neutral-frame", type=int, default=None,
+                   help="neutral calibration: subtract each action's value at this trajectory frame")
+    p.add_argument("--neutral-range", metavar="A:B", default=None,
+                   help="neutral calibration: subtract each action's mean over trajectory frames A..B")
+    p.add_argument("--no-retime", action="store_true",
+                   help="keep one key per trajectory frame instead of resampling to the scene's frame rate")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    k = subparsers.add_parser(
+        "keyframe", help="bake a trajectories file onto a mesh's shape keys in Blender (Eq. 1)",
+        description="Bake action trajectories onto shape keys as one Action on the mesh's Key datablock, "
+                    "and save a copy of the scene atomically. IN.blend is never modified. Without --blend a fresh "
+                    "scene with FaceMap's default head is used. Without --map shape keys are matched by name.")
+    k.add_argument("traj", metavar="TRAJ.csv", help="trajectories file (CSV or JSON)")
+    _common(k)
+    k.add_argument("-o", "--output", required=True, metavar="OUT.blend", help="the .blend to write")
+    k.add_argument("--take", default=None, help="take name (the action is FaceMap_<take>; default: file stem)")
+    k.add_argument("--render", metavar="DIR", default=None, help="also render frames to DIR as PNG")
+    k.add_argument("--frames", metavar="A:B", default=None,
+                   help="scene frames to render, A:B or A:B:STEP (default: the whole take)")
+    k.add_argument("--engine", choices=["WORKBENCH", "CYCLES"], default="WORKBENCH", type=str.upper,
+                   help="render engine (default WORKBENCH)")
+    k.add_argument("--resolution", metavar="WxH", default="256x256", help="render size (default 256x256)")
+    k.add_argument("--samples", type=int, default=4, help="Cycles samples (default 4)")
+    k.set_defaults(func=cmd_keyframe)
+
+    e = subparsers.add_parser(
+        "export", help="bake many takes; save .blend, .glb, .fbx and a weights CSV for each",
+        description="For each trajectories file: bake it (as `facemap keyframe`), then save OUTDIR/<take>.blend, "
+                    "OUTDIR/<take>.glb (glTF with morph-target animation), OUTDIR/<take>.fbx and "
+                    "OUTDIR/<take>_weights.csv, with Blender's own exporters. A failing take does not stop the "
+                    "others; the exit code is 1 if any failed. Prints a summary table.")
+    e.add_argument("trajs", nargs="+", metavar="TRAJ.csv", help="trajectories files (CSV or JSON)")
+    _common(e)
+    e.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder (created if needed)")
+    e.set_defaults(func=cmd_export)
+
+
+def _headless() -> ModuleType:
+    try:
+        import bpy  # noqa: F401
+    except ModuleNotFoundError:
+        raise FaceMapError("these commands need Blender's Python module: pip install bpy==5.0.1 "
+                           "(Python 3.11)") from None
+    from blender_addon import headless  # lazy: imports bpy
+
+    return headless
+
+
+def cmd_keyframe(args: argparse.Namespace) -> int:
+    return _headless().cmd_keyframe(args)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    return _headless().cmd_export(args)

@@ -1,0 +1,106 @@
+"""``facemap fit``: track a face through a video with its person's model, no landmarks needed (§3.2)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import FaceMapError
+
+FIT_HELP = """\
+Track the face through VIDEO with the person's model and write the 10 action
+trajectories (frame, time_s, the actions of Table 1, quality, lost).
+
+The face is found with OpenCV's Haar cascade, the model's mean shape is
+placed in the box, and the model is fitted by a project-out inverse
+compositional AAM search over two resolutions (pose, shape, appearance).
+Each frame starts from the previous frame's fit; a fit is scored by its
+texture residual (quality = 1 - residual), and a lost face is detected again.
+
+Lost frames have lost=1 and quality 0. Their values are never invented:
+--lost nan (default) writes NaN, --lost hold repeats the last tracked frame's
+values (NaN before the first tracked frame).
+
+A model built with no labels (--standard) tracks as well, but has no action
+modes: its action columns are NaN (use --landmarks-out / --params-out).
+
+A video that stops at a decoding fault keeps every frame read before it: the
+outputs are written, then the fault is reported and the exit status is 2.
+"""
+
+
+def _check_output(path: str | Path, suffixes: tuple[str, ...], what: str) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise FaceMapError(f"{what} must end in {' or '.join(suffixes)}", p)
+    return p
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from ..fit.tracking import TrackWriter, fit_video, set_threads
+    from ..io.video import VideoReader
+    from ..model.storage import load_model
+
+    if args.threads is not None:
+        if args.threads < 1:
+            raise FaceMapError(f"--threads must be at least 1, got {args.threads}")
+        set_threads(args.threads)
+    model = load_model(args.model)
+    out = _check_output(args.output, (".csv",), "the trajectories file (-o)")
+    lm = _check_output(args.landmarks_out, (".csv",), "--landmarks-out") if args.landmarks_out else None
+    pc = _check_output(args.params_out, (".csv", ".npz"), "--params-out") if args.params_out else None
+    names = [p.resolve() for p in (out, lm, pc) if p is not None]
+    if len(set(names)) != len(names):
+        raise FaceMapError("the output files must be different files")
+    reader = VideoReader(args.video)
+    no_actions = not (model.actions and model.actions.get("actions"))
+    writer = TrackWriter(out, model.scheme.n_points, model.n_modes, landmarks=lm, params=pc)
+    t0 = time.perf_counter()
+    try:
+        track = fit_video(model, reader, lost=args.lost, smooth=args.smooth, keep=False, sink=writer,
+                          progress=True, threads=args.threads)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.close()
+    dt = time.perf_counter() - t0
+    n = track.frames_read
+    lost = track.stats.get("lost", 0)  # type: ignore[attr-defined]
+    print(f"tracked {n - lost} of {n} frames ({lost} lost, {100.0 * lost / max(n, 1):.1f}%), "
+          f"{track.detections} detection(s), {n / max(dt, 1e-9):.0f} frames/s -> {out}")
+    if no_actions:
+        print("  note: the model has no action modes (built without labels): its action columns are NaN")
+    for p, what in ((lm, "landmarks"), (pc, "parameters")):
+        if p is not None:
+            print(f"  {what:<10} {p}")
+    if track.truncated:
+        expected = f" of the {reader.frame_count} the file declares" if reader.frame_count else ""
+        raise FaceMapError(f"the video is corrupt or truncated: decoding stopped after {n} frames{expected}; "
+                           f"those {n} frames were fitted and written", args.video)
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``fit`` command to an argparse subparsers object."""
+    p = subparsers.add_parser("fit", help="track a face in a video with its model (no landmarks needed)",
+                              description=FIT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("model", metavar="MODEL.npz", help="the person's model (facemap build)")
+    p.add_argument("video", metavar="VIDEO", help="the video to track")
+    p.add_argument("-o", "--output", required=True, metavar="TRAJ.csv", help="trajectories CSV to write")
+    p.add_argument("--landmarks-out", default=None, metavar="L.csv",
+                   help="also write the fitted landmarks (landmarks CSV layout; empty cells on lost frames)")
+    p.add_argument("--params-out", default=None, metavar="C.npz|C.csv",
+                   help="also write the appearance parameters c per frame (.npz: arrays frames, c; .csv: rows)")
+    p.add_argument("--lost", choices=("nan", "hold"), default="nan",
+                   help="values on lost frames: NaN (default) or the last tracked frame's, held")
+    p.add_argument("--smooth", action="store_true",
+                   help="One Euro filter over c and the landmarks (off by default: raw trajectories are better)")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="threads: OpenCV's thread count, and with 2 or more, video decoding runs in its own "
+                        "thread beside the fitting (default: OpenCV's default, decoding in line)")
+    p.set_defaults(func=cmd_fit)
+
+
+__all__ = ["register", "cmd_fit"]

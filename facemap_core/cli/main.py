@@ -1,0 +1,300 @@
+"""The ``facemap`` command line.
+
+Every command has ``--help``. User errors print one line,
+``facemap: error: <file>: <what is wrong>``, and exit with status 2; a
+traceback is shown only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import FaceMapError
+from ..progress import set_progress
+
+
+def _out_dir(path: str | Path) -> Path:
+    from ..io.files import ensure_dir
+
+    return ensure_dir(path)
+
+
+def _note_replace(path: str | Path) -> None:
+    if Path(path).exists():
+        print(f"note: replacing existing {path}", file=sys.stderr)
+
+
+# --- synth -------------------------------------------------------------------
+def cmd_synth(args: argparse.Namespace) -> int:
+    from ..synth.actor import make_take, write_take
+
+    size = _parse_size(args.size)
+    take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size)
+    out = _out_dir(args.output)
+    files = write_take(take, out)
+    print(f"synthetic actor {args.identity}, {args.take} take: {len(take.landmarks)} frames at {take.fps:g} fps")
+    for name, p in files.items():
+        print(f"  {name:<10} {p}")
+    return 0
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise FaceMapError(f"size must look like 256x256, got {text!r}") from None
+    if w < 64 or h < 64:
+        raise FaceMapError(f"size {text} is too small (at least 64x64)")
+    return w, h
+
+
+# --- build -------------------------------------------------------------------
+def cmd_build(args: argparse.Namespace) -> int:
+    from ..fit.calibrate import build_tracked_model
+    from ..io.labels import read_labels
+    from ..model.build import label_report, load_training_data
+    from ..model.storage import save_model
+
+    if not args.standard and not args.labels:
+        raise FaceMapError("an action-specific model needs --labels (or pass --standard for a tracking model)")
+    labels = read_labels(args.labels) if args.labels else None
+    from ..io.files import check_writable
+
+    check_writable(args.output)
+    t0 = time.perf_counter()
+    data = load_training_data(args.video, args.landmarks, args.scheme, every=args.every,
+                              texture_width=args.texture_width, channels=1 if args.gray else 3,
+                              skip_missing=args.skip_missing)
+    model = build_tracked_model(data, labels=labels, standard=args.standard, variance=args.variance, signed=args.signed)
+    _note_replace(args.output)
+    save_model(args.output, model)
+    kind = model.kind.replace("_", "-")
+    print(f"{kind} model of {len(data.frames)} frames ({data.scheme.name}, reference {model.frame.size[0]}x"
+          f"{model.frame.size[1]} px): {model.n_shape_modes} shape, {model.n_texture_modes} texture, "
+          f"{model.n_modes} appearance modes, {time.perf_counter() - t0:.1f} s -> {args.output}")
+    if labels:
+        print("action modes:")
+        print("\n".join(label_report(model)))
+        missing = model.actions.get("missing", [])
+        if missing:
+            print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",
+                  file=sys.stderr)
+    return 0
+
+
+# --- project -----------------------------------------------------------------
+def cmd_project(args: argparse.Namespace) -> int:
+    from ..fit.projection import check_model_has_actions, project_video
+    from ..io.files import check_writable
+    from ..io.trajectories import write_trajectories
+    from ..model.build import read_any_landmarks
+    from ..model.storage import load_model
+
+    model = load_model(args.model)
+    check_model_has_actions(model, args.model)
+    check_writable(args.output)
+    frames, points = read_any_landmarks(args.landmarks, skip_missing=args.skip_missing)
+    if points.shape[1] != model.scheme.n_points:
+        raise FaceMapError(f"landmark count {points.shape[1]} does not match the model's scheme "
+                           f"{model.scheme.name} ({model.scheme.n_points} points)", args.landmarks)
+    traj, c = project_video(model, args.video, frames, points, limits=args.limits)
+    _note_replace(args.output)
+    write_trajectories(args.output, traj)
+    if args.params_out:
+        from ..io.files import atomic_path
+
+        with atomic_path(args.params_out, suffix=".npy") as tmp:
+            np.save(tmp, c)
+    print(f"projected {len(traj)} frames -> {args.output}")
+    return 0
+
+
+# --- report ------------------------------------------------------------------
+def cmd_report(args: argparse.Namespace) -> int:
+    from ..evaluate import report as rp
+    from ..evaluate.metrics import mean_off_diagonal, trajectory_correlations
+    from ..fit.projection import check_model_has_actions
+    from ..io.labels import read_labels
+    from ..io.trajectories import read_trajectories
+    from ..model.action_modes import action_values
+    from ..model.build import build_model, load_training_data, read_any_landmarks, samples_for_model
+    from ..model.storage import load_model
+
+    model = load_model(args.model)
+    check_model_has_actions(model, args.model)
+    labels = read_labels(args.labels)
+    out = _out_dir(args.output)
+    frames, points = read_any_landmarks(args.landmarks)
+    if points.shape[1] != model.scheme.n_points:
+        raise FaceMapError(f"landmark count {points.shape[1]} does not match the model's scheme "
+                           f"{model.scheme.name}", args.landmarks)
+    shapes, textures = samples_for_model(model, args.video, frames, points, args.landmarks)
+    ortho = rp.orthogonality_for(model, shapes, textures, frames, labels)
+    result: dict = {"actions": list(rp.ACTIONS), "model_kind": model.kind, "orthogonality": ortho,
+                    "mean_off_diagonal": mean_off_diagonal(ortho), "action_modes": model.actions}
+    matrices = {f"{model.kind.replace('_', '-')} model": ortho}
+    other = None
+    if model.kind != "standard":
+        data = load_training_data(args.video, args.landmarks, model.scheme, texture_width=model.frame.size[0],
+                                  channels=model.channels)
+        other = build_model(data, labels=labels, standard=True, variance=model.info.get("variance", 0.95))
+        o_shapes, o_tex = data.shapes, data.textures
+        ortho_std = rp.orthogonality_for(other, o_shapes, o_tex, data.frames, labels)
+        result["orthogonality_standard"] = ortho_std
+        result["mean_off_diagonal_standard"] = mean_off_diagonal(ortho_std)
+        matrices = {"standard model": ortho_std, **matrices}
+    rp.plot_orthogonality(matrices, out / "orthogonality.png")
+    result["isolation_in_region"] = rp.plot_isolation(model, out / "isolation.png")
+    rp.plot_modes(model, out / "modes_action_specific.png" if model.kind != "standard" else out / "modes.png",
+                  title=f"Fig. {'6' if model.kind != 'standard' else '3'}: first modes, {model.kind} model")
+    if other is not None:
+        rp.plot_modes(other, out / "modes_standard.png", title="Fig. 3: first modes, standard model")
+    if args.trajectories:
+        traj = read_trajectories(args.trajectories)
+        values = np.full((len(traj), len(rp.ACTIONS)), np.nan)
+        for i, a in enumerate(rp.ACTIONS):
+            if a in traj.actions:
+                values[:, i] = traj.column(a)
+        times = traj.time_s
+        title = f"Fig. 7: action trajectories of {Path(args.trajectories).name}"
+    else:
+        c = model.params_from_sample(shapes, textures)
+        values = action_values(model, c)
+        times = frames / float(model.info.get("fps", 25.0))
+        title = "Fig. 7: action trajectories of the training take"
+    truth = None
+    if args.truth:
+        t = read_trajectories(args.truth, require_all=True)
+        truth = t.values
+        if len(truth) != len(values):
+            raise FaceMapError(f"truth has {len(truth)} frames but the trajectories have {len(values)}", args.truth)
+        result["correlations"] = trajectory_correlations(values, truth)
+    rp.plot_trajectories(values, times, out / "trajectories.png", truth, title)
+    rp.write_report_json(out / "report.json", result)
+    print(f"orthogonality (Eq. 2), mean off-diagonal: {result['mean_off_diagonal']:.3f} ({model.kind})"
+          + (f", {result['mean_off_diagonal_standard']:.3f} (standard)" if other is not None else ""))
+    if "correlations" in result:
+        r = result["correlations"]
+        print("trajectory r vs truth: " + ", ".join(f"{a} {v:.2f}" for a, v in r.items()))
+    print(f"report written to {out}/ (report.json, orthogonality.png, isolation.png, modes*.png, trajectories.png)")
+    return 0
+
+
+# --- demo --------------------------------------------------------------------
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(Path(args.output), fast=args.fast)
+
+
+# --- parser ------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="facemap", description="FaceMap: facial performance -> action trajectories -> "
+                                "other faces (Cosker et al.). Run `facemap COMMAND --help` for each command.")
+    p.add_argument("--version", action="version", version=f"facemap {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    s = sub.add_parser("synth", help="generate a synthetic actor's take (video, landmarks, truth, labels)",
+                       description="Render a deterministic synthetic actor performing Table 1's actions.")
+    s.add_argument("--identity", type=int, required=True, help="seed picking the person")
+    s.add_argument("--take", choices=["training", "performance"], default="training")
+    s.add_argument("--seed", type=int, default=None, help="seed of the performance (default: from identity and take)")
+    s.add_argument("--frames", type=int, default=None, help="number of frames (default: the take's own length)")
+    s.add_argument("--size", default="256x256", help="frame size WxH (default 256x256)")
+    s.add_argument("-o", "--output", required=True, help="output folder")
+    s.set_defaults(func=cmd_synth)
+
+    b = sub.add_parser("build", help="build a person's appearance model from an annotated training video",
+                       description="Build the action-specific appearance model of §3.1 (or, with --standard, the "
+                       "standard model of §2) from a training video, its landmarks and its action labels.")
+    b.add_argument("--video", required=True)
+    b.add_argument("--landmarks", required=True, help="landmarks file (CSV, OpenFace CSV, JSON, .pts folder)")
+    b.add_argument("--labels", help="labels JSON (required unless --standard)")
+    b.add_argument("--scheme", default=None, help="landmark scheme name or JSON (default: from the point count)")
+    b.add_argument("--standard", action="store_true", help="the standard model of §2 (no region construction)")
+    b.add_argument("--every", type=int, default=1, help="use every Nth frame (default 1)")
+    b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
+    b.add_argument("--texture-width", type=int, default=64, help="reference frame width in pixels (default 64)")
+    b.add_argument("--gray", action="store_true", help="grey-level texture instead of colour")
+    b.add_argument("--signed", action="store_true",
+                   help="signed trajectories in [-1, 1]: below 0, how far a frame lies on an action's opposite "
+                        "side (a mouth narrower than neutral: a negative smile); default: in [0, 1]")
+    b.add_argument("--skip-missing", action="store_true",
+                   help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap annotate`)")
+    b.add_argument("-o", "--output", required=True, help="model file (.npz)")
+    b.set_defaults(func=cmd_build)
+
+    pr = sub.add_parser("project", help="project an annotated video into a model: action trajectories CSV",
+                        description="Project each frame (image + landmarks) to c and read off the 10 actions (§3.2).")
+    pr.add_argument("model")
+    pr.add_argument("--video", required=True)
+    pr.add_argument("--landmarks", required=True)
+    pr.add_argument("--limits", choices=["training", "take"], default="training",
+                    help="normalise by the training set's mode limits (default) or this take's own max/min")
+    pr.add_argument("--params-out", help="also save c per frame (.npy)")
+    pr.add_argument("--skip-missing", action="store_true",
+                    help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap fit "
+                         "--landmarks-out`)")
+    pr.add_argument("-o", "--output", required=True, help="trajectories file (.csv or .json)")
+    pr.set_defaults(func=cmd_project)
+
+    r = sub.add_parser("report", help="figures and numbers of §4 (Table 2, Figs. 3, 6, 7, 10) for a model",
+                       description="Write orthogonality.png, isolation.png, modes*.png, trajectories.png and "
+                       "report.json for a model and its labelled training take.")
+    r.add_argument("model")
+    r.add_argument("--video", required=True)
+    r.add_argument("--landmarks", required=True)
+    r.add_argument("--labels", required=True)
+    r.add_argument("--trajectories", help="plot these trajectories as Fig. 7 (default: the training take's)")
+    r.add_argument("--truth", help="truth CSV to plot beside them and correlate")
+    r.add_argument("-o", "--output", required=True, help="output folder")
+    r.set_defaults(func=cmd_report)
+
+    d = sub.add_parser("demo", help="the whole pipeline on built-in synthetic actors (what `make demo` runs)")
+    d.add_argument("-o", "--output", default="demo_out")
+    d.add_argument("--fast", action="store_true", help="shorter takes (for smoke tests)")
+    d.set_defaults(func=cmd_demo)
+
+    from . import annotate, blender, fit, landmarks, retarget
+
+    for m in (fit, landmarks, annotate, retarget, blender):
+        m.register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.quiet:
+        set_progress(False)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except FaceMapError as e:
+        if args.debug:
+            raise
+        print(f"facemap: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("facemap: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug, not bad input
+        if args.debug:
+            raise
+        print(f"facemap: internal error: {type(e).__name__}: {e} (run with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""Figures and numbers of §4: Table 2 (Eq. 2), Fig. 10 isolation maps, Figs. 3/6 modes, Fig. 7 trajectories."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..actions import ACTIONS  # noqa: E402
+from ..io.files import atomic_path, write_text_atomic  # noqa: E402
+from ..model.action_modes import action_directions  # noqa: E402
+from ..model.appearance import AppearanceModel  # noqa: E402
+from ..targets.render import synthesise_in_frame  # noqa: E402
+from .metrics import isolation, mean_off_diagonal, orthogonality_matrix, region_isolation  # noqa: E402
+
+SHORT = ["1 surp. fh", "2 smile", "3 sad fh", "4 frown", "5 ann. fh", "6 nose wr.", "7 L raise", "8 L lower",
+         "9 R raise", "10 R lower"]
+
+
+def _save(fig: plt.Figure, path: Path) -> None:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def orthogonality_for(model: AppearanceModel, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
+                      labels: dict) -> np.ndarray:
+    """Table 2 for a model: Eq. 2 between the c of the 10 action-specific images (§4)."""
+    dirs, _ = action_directions(model, shapes, textures, frames, labels, region_specific=True)
+    return orthogonality_matrix(dirs)
+
+
+def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
+    fig, axes = plt.subplots(1, len(matrices), figsize=(6.2 * len(matrices), 5.4))
+    axes = np.atleast_1d(axes)
+    for ax, (title, m) in zip(axes, matrices.items()):
+        im = ax.imshow(m, vmin=0, vmax=1, cmap="magma_r")
+        for i in range(len(m)):
+            for j in range(len(m)):
+                if np.isfinite(m[i, j]):
+                    ax.text(j, i, f"{m[i, j]:.2f}", ha="center", va="center", fontsize=6.5,
+                            color="white" if m[i, j] > 0.55 else "black")
+        ax.set_xticks(range(10), SHORT, rotation=60, ha="right", fontsize=7)
+        ax.set_yticks(range(10), SHORT, fontsize=7)
+        ax.set_title(f"{title}\nmean off-diagonal {mean_off_diagonal(m):.3f}", fontsize=10)
+    fig.colorbar(im, ax=axes.tolist(), shrink=0.8, label="M(c_i, c_j), Eq. 2")
+    _save(fig, path)
+
+
+def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
+    """Fig. 10: texture change (heat) and shape offsets (arrows) per action mode at its limit."""
+    fig, axes = plt.subplots(2, 5, figsize=(13, 6.4))
+    shares = {}
+    mean_pts = model.to_frame_points(model.shape_from_params(np.zeros(model.n_modes)))
+    scale = model.frame.shape_to_frame[0]
+    texs = {a: isolation(model, a) for a in ACTIONS if a in model.actions.get("actions", {})}
+    vmax = max((t.max() for _, t in texs.values()), default=1.0)
+    for ax, a, label in zip(axes.ravel(), ACTIONS, SHORT):
+        ax.set_axis_off()
+        ax.set_title(label, fontsize=9)
+        if a not in texs:
+            ax.text(0.5, 0.5, "not labelled", ha="center", transform=ax.transAxes)
+            continue
+        d_shape, d_tex = texs[a]
+        ax.imshow(model.frame.to_image(d_tex.astype(np.float32), fill=np.nan), cmap="inferno", vmin=0, vmax=vmax)
+        ax.quiver(mean_pts[:, 0], mean_pts[:, 1], d_shape[:, 0] * scale, d_shape[:, 1] * scale, color="cyan",
+                  angles="xy", scale_units="xy", scale=1, width=0.006)
+        shares[a] = region_isolation(model, a)
+        ax.text(0.02, 0.02, f"in region: {shares[a]:.0%}", color="white", fontsize=7, transform=ax.transAxes)
+    fig.suptitle("Fig. 10: change from the mean with each action mode at its limit (texture heat, shape arrows)")
+    _save(fig, path)
+    return shares
+
+
+def plot_modes(model: AppearanceModel, path: Path, n_modes: int = 4, sds: float = 2.0, title: str = "") -> None:
+    """Figs. 3 / 6: the first modes of appearance variation at -sds, 0, +sds standard deviations."""
+    n = min(n_modes, model.n_modes)
+    fig, axes = plt.subplots(n, 3, figsize=(5.4, 2.3 * n))
+    axes = np.atleast_2d(axes)
+    sd = np.sqrt(model.combined_pca.variances)
+    for k in range(n):
+        for j, s in enumerate((-sds, 0.0, sds)):
+            c = np.zeros(model.n_modes)
+            c[k] = s * sd[k]
+            img = synthesise_in_frame(model, c)
+            ax = axes[k, j]
+            ax.imshow(img[..., ::-1] if img.ndim == 3 else img, cmap="gray")
+            ax.set_axis_off()
+            if k == 0:
+                ax.set_title(f"{s:+.0f} sd" if s else "mean", fontsize=9)
+        axes[k, 0].text(-0.1, 0.5, f"mode {k + 1}", transform=axes[k, 0].transAxes, rotation=90, va="center",
+                        ha="right", fontsize=9)
+    fig.suptitle(title or f"first modes, {model.kind.replace('_', '-')} model", fontsize=10)
+    _save(fig, path)
+
+
+def plot_trajectories(values: np.ndarray, time_s: np.ndarray, path: Path, truth: np.ndarray | None = None,
+                      title: str = "Fig. 7: action trajectories") -> None:
+    fig, axes = plt.subplots(len(ACTIONS), 1, figsize=(9, 11), sharex=True)
+    for i, (ax, label) in enumerate(zip(axes, SHORT)):
+        if truth is not None:
+            ax.plot(time_s, truth[:, i], color="0.6", lw=2.2, label="truth")
+        ax.plot(time_s, values[:, i], color="C3", lw=1.0, label="recovered")
+        ax.set_ylim(-1.1, 1.1)
+        ax.axhline(0, color="0.85", lw=0.6)
+        ax.set_ylabel(label, rotation=0, ha="right", va="center", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0].legend(loc="upper right", fontsize=7, ncol=2)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    _save(fig, path)
+
+
+def write_report_json(path: Path, data: dict) -> None:
+    def clean(o: object) -> object:
+        if isinstance(o, np.ndarray):
+            return clean(o.tolist())
+        if isinstance(o, float) and not np.isfinite(o):
+            return None
+        if isinstance(o, dict):
+            return {k: clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, (np.floating, np.integer)):
+            return clean(o.item())
+        return o
+
+    write_text_atomic(path, json.dumps(clean(data), indent=1))

@@ -1,0 +1,49 @@
+"""The tracked read-out: a model tracks its own training video once (§3.2, beyond the paper).
+
+The tracker's errors on its training take, against the annotated landmarks, widen the read-out's
+metric for tracked takes (``model.action_modes.add_tracking_noise``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..errors import FaceMapError
+from ..model.action_modes import add_tracking_noise
+from ..model.appearance import AppearanceModel
+from ..model.build import TrainingData, build_model, neutral_frames
+from .tracking import fit_video
+
+
+def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict,
+                        note: Callable[[str], None] | None = None) -> bool:
+    """Track the training video with ``model``; record the tracker's errors in its action table."""
+    true_c = model.params_from_sample(data.shapes, data.textures)
+    try:
+        track = fit_video(model, data.video, require_face=False, progress=True)
+    except FaceMapError as e:  # the metric for tracked takes then stays the neutral one
+        if note:
+            note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
+        return False
+    index = {int(f): i for i, f in enumerate(track.frames)}
+    fitted = np.full_like(true_c, np.nan)
+    for j, f in enumerate(data.frames):
+        r = index.get(int(f), -1)
+        if r >= 0:
+            fitted[j] = track.params[r]
+    add_tracking_noise(model.actions, fitted, true_c, neutral=neutral_frames(labels, data.frames))
+    return True
+
+
+def build_tracked_model(data: TrainingData, labels: dict | None = None, *, tracking_noise: bool = True,
+                        note: Callable[[str], None] | None = None, **kwargs: object) -> AppearanceModel:
+    """``model.build.build_model``, then, for a labelled model, the tracked read-out."""
+    model = build_model(data, labels=labels, **kwargs)  # type: ignore[arg-type]
+    if labels and tracking_noise and model.actions:
+        add_tracked_readout(model, data, labels, note)
+    return model
+
+
+__all__ = ["add_tracked_readout", "build_tracked_model"]

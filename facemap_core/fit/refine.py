@@ -1,0 +1,151 @@
+"""Final refinement of a fit in the combined model's own parameters c (Cootes et al.'s AAM search).
+
+The project-out fitter (``fitting.py``) finds pose and shape with the texture
+variation projected out. Where an action shows mostly as texture (forehead
+lines) and barely as shape (the forehead points), it can leave those points
+where the mean shape has them, and c read at those landmarks then mixes
+actions up. This stage minimises, over c with the fitted pose kept (refining the pose too was
+worse on the synthetic takes; ``refine_pose`` turns it on),
+
+    |g_image(x(c)) - g_model(c)|^2 + prior * sum_k (c_k / sd_k)^2
+
+where x(c) is the model's shape for c placed by the fitted pose and g are
+normalised shape-free textures: shape and texture now move together, as the
+combined model couples them (§2). The Jacobian of the residual with respect
+to c is estimated once per model by finite differences on the model's mean
+appearance (the "fixed Jacobian" AAM), so an iteration costs one texture
+sample and one small matrix product. Steps that raise the error are halved.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from ..model.appearance import AppearanceModel, normalise_texture
+from ..model.shapes import Similarity, fit_similarity
+
+#: Gauss-Newton iterations, step size for the finite differences (in mode sd), prior weight.
+DEFAULT_ITERATIONS = 6
+DEFAULT_DELTA = 0.3
+DEFAULT_PRIOR = 1.0
+#: Prior covariance off the action directions, relative to the modes' own variances (None: isotropic prior).
+DEFAULT_OFF_ACTION = 1.0
+
+
+class CombinedRefiner:
+    def __init__(self, model: AppearanceModel, delta: float = DEFAULT_DELTA, prior: float = DEFAULT_PRIOR,
+                 refine_pose: bool = False, off_action: float | None = DEFAULT_OFF_ACTION,
+                 noise_prior: bool = True):
+        self.model = model
+        self.noise_prior = noise_prior
+        frame = model.frame
+        ch = model.channels
+        sd = np.sqrt(model.combined_pca.variances)
+        self.sd = sd
+        mean_img = frame.to_image(model.mean_texture.reshape(frame.n_pixels, ch).astype(np.float32), fill=0.0)
+        _, (iy, ix) = distance_transform_edt(~frame.mask, return_indices=True)
+        self.mean_image = np.ascontiguousarray(mean_img[iy, ix])
+        k = model.n_modes
+        n_px = frame.n_pixels * ch
+
+        def residual(p: np.ndarray) -> np.ndarray:
+            shape = _pose_delta(p[:4]).apply(model.shape_from_params(p[4:]))
+            g, _, _ = normalise_texture(self._sample(self.mean_image, model.to_frame_points(shape)))
+            return g - model.texture_from_params(p[4:])
+
+        # parameters: 4 pose increments (in the aligned frame, where the shape has unit norm) then c
+        shape_scale = 1.0 / np.sqrt(model.scheme.n_model_points)  # typical point radius
+        steps = np.concatenate([[0.01, 0.01, 0.01 * shape_scale, 0.01 * shape_scale], delta * sd])
+        jac = np.empty((n_px, 4 + k), dtype=np.float64)
+        for j in range(4 + k):
+            e = np.zeros(4 + k)
+            e[j] = steps[j]
+            jac[:, j] = (residual(e) - residual(-e)) / (2 * steps[j])
+        # Gaussian prior on c: by default isotropic in the modes' sd; with action directions in the model,
+        # cheap along the action directions and ``off_action`` times as costly elsewhere, so texture
+        # evidence of an action (forehead lines) moves c along that action rather than along another.
+        cov = np.diag(sd**2)
+        table = model.actions or {}
+        if table.get("directions") and off_action is not None:
+            d = np.array([np.asarray(table["directions"][a]) * table["direction_max"][a] for a in table["directions"]])
+            if table.get("whitener") and self.noise_prior:
+                w = np.asarray(table["whitener"])
+                off = np.linalg.inv(w.T @ w)  # the neutral frames' scatter of c
+            else:
+                off = np.diag(sd**2)
+            cov = off_action * off + d.T @ d
+        precision = np.linalg.inv(cov)
+        self.precision = prior * precision
+        reg = np.zeros((4 + k, 4 + k))
+        reg[4:, 4:] = self.precision
+        free = np.arange(4 + k) >= (0 if refine_pose else 4)
+        h_inv = np.zeros((4 + k, 4 + k))
+        jf = jac[:, free]
+        h_inv[np.ix_(free, free)] = np.linalg.inv(jf.T @ jf + reg[np.ix_(free, free)] + 1e-9 * np.eye(int(free.sum())))
+        self.update = (h_inv @ jac.T).astype(np.float32)  # (4 + k, D); pose rows are 0 unless refine_pose
+        self.prior_gain = h_inv[:, 4:] @ self.precision  # (4 + k, k)
+        self.prior = prior
+        # texture synthesis and shape synthesis folded into matrices
+        self.tex_mean = model.texture_pca.mean.astype(np.float32)
+        self.tex_basis = (model.texture_pca.components @ model.q_texture).astype(np.float32)  # (D, k)
+        self.shape_mean = model.shape_pca.mean.reshape(-1, 2)
+        self.shape_basis = (model.shape_pca.components @ model.q_shape / model.shape_weight)  # (2n, k)
+
+    def _sample(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
+        mx, my = self.model.frame.sample_coordinates(points)
+        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(-1).astype(np.float32)
+
+    def _texture(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
+        img = image
+        if self.model.channels == 1 and img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        g, _, _ = normalise_texture(self._sample(img, points) * (1.0 / 255.0))
+        return g
+
+    def refine(self, image: np.ndarray, image_points: np.ndarray, c0: np.ndarray,
+               iterations: int = DEFAULT_ITERATIONS) -> tuple[np.ndarray, np.ndarray, float]:
+        """Refine c from ``c0`` for an image whose (extended) landmarks are ``image_points``.
+
+        Returns (c, the model's landmarks for c in the image, the final mean squared residual).
+        """
+        base_pose = fit_similarity(self.model.mean_shape, image_points)  # model frame -> image
+        p = np.concatenate([np.zeros(4), np.asarray(c0, dtype=np.float64)])
+
+        def evaluate(pv: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+            cv = pv[4:]
+            shape = _pose_delta(pv[:4]).apply(self.shape_mean + (self.shape_basis @ cv).reshape(-1, 2))
+            pts = base_pose.apply(shape)
+            r = self._texture(image, pts) - (self.tex_mean + self.tex_basis @ cv.astype(np.float32))
+            err = float(r @ r) / len(r) + float(cv @ self.precision @ cv) / len(r)
+            return err, r, pts
+
+        err, r, pts = evaluate(p)
+        for _ in range(iterations):
+            step = -(self.update @ r) - self.prior_gain @ p[4:]
+            accepted = False
+            for scale in (1.0, 0.5, 0.25):
+                p_try = p + scale * step
+                e_try, r_try, pts_try = evaluate(p_try)
+                if e_try < err:
+                    p, err, r, pts = p_try, e_try, r_try, pts_try
+                    accepted = True
+                    break
+            if not accepted:
+                break
+        return p[4:], pts, err
+
+
+def _pose_delta(q: np.ndarray) -> Similarity:
+    """The similarity x -> (1 + a) x - b y + tx, b x + (1 + a) y + ty for q = (a, b, tx, ty)."""
+    return Similarity.from_vector(np.asarray(q, dtype=np.float64))
+
+
+def get_refiner(model: AppearanceModel) -> CombinedRefiner:
+    """The model's refiner, built on first use and cached on the model object."""
+    cache = model.__dict__.setdefault("_refiner", {})
+    if "r" not in cache:
+        cache["r"] = CombinedRefiner(model)
+    return cache["r"]

@@ -1,0 +1,1 @@
+"""Files in and out: video, landmarks, trajectories, labels (no mathematics)."""

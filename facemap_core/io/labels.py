@@ -1,0 +1,121 @@
+"""Action labels: which frames of a training take show which action (§2).
+
+JSON, ``{"format": "facemap-labels", "version": 1, "actions": {"smile": [[120, 160], ...], ...}}``.
+Ranges are inclusive frame numbers. ``"neutral"`` may list neutral ranges too.
+An action may be absent or have no ranges (partial labels); the builder reports it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..actions import ACTIONS
+from ..errors import FaceMapError
+from .files import read_text, write_text_atomic
+
+FORMAT = "facemap-labels"
+VERSION = 1
+
+
+def _line_at(text: str, pos: int) -> int:
+    return text.count("\n", 0, pos) + 1
+
+
+def _key_span(text: str | None, key: str, start: int = 0) -> tuple[int, int] | None:
+    """(start, end) offsets of the JSON key ``"key":`` in ``text`` (searching from ``start``), or None."""
+    if text is None:
+        return None
+    m = re.compile(r'"' + re.escape(key) + r'"\s*:').search(text, start)
+    return (m.start(), m.end()) if m else None
+
+
+def _key_line(text: str | None, key: str) -> int | None:
+    span = _key_span(text, key)
+    return None if span is None or text is None else _line_at(text, span[0])
+
+
+def _range_line(text: str | None, name: str, r: object) -> int | None:
+    """Line of range ``r`` (e.g. ``[10, 20]``) within action ``name``'s list, else of the action's key."""
+    if text is None:
+        return None
+    acts = _key_span(text, "actions")
+    span = _key_span(text, name, acts[1] if acts else 0)
+    if span is None:
+        return None
+    if isinstance(r, list) and r and all(isinstance(v, int | float | str) for v in r):
+        inner = r"\s*,\s*".join(re.escape(json.dumps(v)) for v in r)
+        m = re.compile(r"\[\s*" + inner + r"\s*\]").search(text, span[1])
+        nxt = re.compile(r'"[^"]*"\s*:').search(text, span[1])
+        if m and (nxt is None or m.start() < nxt.start()):
+            return _line_at(text, m.start())
+    return _line_at(text, span[0])
+
+
+def validate_labels(d: object, source: str | Path = "<labels>", text: str | None = None) -> dict[str, list[tuple[int, int]]]:
+    """Check a parsed labels document; return ``{name: [(start, end), ...]}`` (neutral included).
+
+    ``text``: the JSON text ``d`` was parsed from; when given, errors name the line
+    (of the unknown action's key, or of the offending range).
+    """
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise FaceMapError(f"not a labels file (needs \"format\": \"{FORMAT}\")", source, _key_line(text, "format"))
+    if d.get("version") != VERSION:
+        raise FaceMapError(f"unsupported labels version {d.get('version')!r}", source, _key_line(text, "version"))
+    acts = d.get("actions")
+    if not isinstance(acts, dict) or not acts:
+        raise FaceMapError("labels are empty: no actions are labelled", source, _key_line(text, "actions"))
+    out: dict[str, list[tuple[int, int]]] = {}
+    unknown = [a for a in acts if a not in ACTIONS and a != "neutral"]
+    if unknown:
+        raise FaceMapError(f"unknown action(s) {unknown}; known actions are {list(ACTIONS)} and 'neutral'", source,
+                           _range_line(text, unknown[0], None))
+    for name, ranges in acts.items():
+        if not isinstance(ranges, list):
+            raise FaceMapError(f"{name}: ranges must be a list of [start, end] pairs", source,
+                               _range_line(text, name, None))
+        clean = []
+        for r in ranges:
+            if not (isinstance(r, list) and len(r) == 2 and all(isinstance(v, int) for v in r)):
+                raise FaceMapError(f"{name}: range {r!r} is not a [start, end] pair of frame numbers", source,
+                                   _range_line(text, name, r))
+            if r[1] < r[0] or r[0] < 0:
+                raise FaceMapError(f"{name}: range {r} runs backwards or is negative", source,
+                                   _range_line(text, name, r))
+            clean.append((r[0], r[1]))
+        clean.sort()
+        for a, b in zip(clean, clean[1:]):
+            if b[0] <= a[1]:
+                raise FaceMapError(f"{name}: ranges {list(a)} and {list(b)} overlap", source,
+                                   _range_line(text, name, list(b)))
+        out[name] = clean
+    if not any(out.get(a) for a in ACTIONS):
+        raise FaceMapError("labels are empty: no action has any frames", source, _key_line(text, "actions"))
+    return out
+
+
+def read_labels(path: str | Path) -> dict[str, list[tuple[int, int]]]:
+    p = Path(path)
+    text = read_text(p, "labels", allow_empty=True)
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FaceMapError(f"invalid JSON: {e.msg}", p, e.lineno) from None
+    return validate_labels(d, p, text)
+
+
+def write_labels(path: str | Path, labels: dict[str, list[tuple[int, int]]], **meta: object) -> None:
+    d = {"format": FORMAT, "version": VERSION, **meta,
+         "actions": {k: [[int(a), int(b)] for a, b in v] for k, v in labels.items()}}
+    write_text_atomic(path, json.dumps(d, indent=1))
+
+
+def frames_mask(labels: dict[str, list[tuple[int, int]]], name: str, frames: np.ndarray) -> np.ndarray:
+    """Boolean mask over ``frames`` of those inside ``name``'s ranges."""
+    m = np.zeros(len(frames), dtype=bool)
+    for a, b in labels.get(name, []):
+        m |= (frames >= a) & (frames <= b)
+    return m

@@ -1,0 +1,365 @@
+"""Action modes (§3.2): which mode of c carries each action of Table 1, and read-out.
+
+Identification. For each action, the labelled training frames are turned into
+artificial samples of the action's region (§3.1) and projected to c. Their
+mean offset from the neutral frames' is the action's direction d_a. The mode
+carrying the largest share of d_a's energy is the action's mode, and the sign
+of d_a on it the action's sign. Modes are assigned greedily, best share first,
+each to one action, except that a brow's raise and lowering may share a mode
+when their signs are opposite (the paired-action case).
+
+Read-out. An action's raw value is  v = sign * c[mode].  Normalisation follows
+§3.2: values are divided by the maximum (when positive) or by the magnitude of
+the minimum (when negative) that the mode took over the training set, so they
+lie in [-1, 1] (clipped). A positive value means the action is present.
+
+Read-out by directions (the default; beyond the paper). Reading one mode per
+action assumes PCA put each action on its own mode; with sensor noise and
+lighting drift in the training take it does so only partly (an action's share
+of its best mode can be well under 0.5), so one mode is a weak read-out. By
+default FaceMap therefore solves, per frame, for the non-negative mix of the
+10 action directions d_a that best explains c - c_neutral, weighting it by the
+inverse of c's scatter over the neutral training frames (generalised
+non-negative least squares: the scatter is what noise, lighting and small pose
+changes do to c). The §3.1 construction is what makes this possible: without
+region samples the two actions of an expression always co-occur and their
+directions coincide. Raise and lowering of a brow come out as separate
+non-negative values. ``readout="mode"`` gives the paper's single-mode read-out.
+
+Neutral offset. The directions are offsets from the neutral frames' mean c, so
+the mix explains c minus that mean (``neutral_c``). c = 0 is not neutral: it is
+the mean of all the training samples, a little of every action, so a model
+without the offset read a neutral face as slightly "negative" on every action
+and clipped small intensities of an action to 0 (a dead zone). For tracked
+takes the offset is the tracker's own reading of the neutral training frames
+(``neutral_c_tracking``, from the build's tracking pass), so its bias there
+cancels too. On a webcam take (a model of the first half, tracking the second)
+this lifted the smile trajectory's correlation with mouth-corner spread from
+0.37 to 0.65. Models written before the offset existed are read without it.
+
+Signed read-out (``opposite_sides``; ``facemap build --signed``). The
+non-negative mix reads 0 for an action whenever the face lies on the far side
+of neutral from it (a mouth narrower than neutral). A signed model reports
+instead, for an action the mix leaves at 0, the generalised least-squares
+coefficient of the mix's residual on the action's direction (<= 0 at the
+optimum), as the paper's §3.2 trajectories are signed in [-1, 1]. Both sides
+are normalised by the action's training maximum, so the read-out is linear
+along d_a. A brow's raise and lowering stay >= 0 (each is the other's opposite
+side). Shape keys use the positive part (§3.3, ``mapping``); retargeting
+synthesises the positive part only. It is not the default: on the synthetic
+actor, whose actions have no opposite, the negative side is cross-talk and
+lowers the tracked trajectories' correlation with the truth (lowest r 0.905 to
+0.947 non-negative, 0.905 to 0.942 signed, identities 21-24).
+
+Paired actions. When a raise and a lowering share a mode, each gets its own
+side of the mode: the raise column is the positive part of the mode, the
+lowering column the positive part of its negation, and neither goes negative.
+The paper's §3.3 "setting all these values to positive" (taking the absolute
+value) would, on a shared mode, make every lowering also drive the raise
+target, and every raise the lowering target; ``nonnegative_weights`` therefore
+clips at zero instead, which is the same as the absolute value for unshared
+modes whose negative excursions are noise around neutral, and correct for
+shared ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from ..actions import ACTION_REGION, ACTIONS, OPPOSITE_ACTION, REGIONS
+from ..io.labels import frames_mask
+
+
+def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
+                      labels: dict[str, list[tuple[int, int]]], region_specific: bool = True,
+                      ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Mean c offset of each labelled action from neutral, from region samples (§4's action-specific images).
+
+    Returns ({action: d_a (k,)}, {action: number of frames}). Unlabelled actions are absent.
+    """
+    from .regions import expand_mask, point_masks, region_sample
+
+    p_masks = point_masks(model.scheme)
+    mean_shape = model.shape_pca.mean.reshape(-1, 2)
+    mean_tex = model.texture_pca.mean
+    neutral = frames_mask(labels, "neutral", frames)
+    any_action = np.zeros(len(frames), dtype=bool)
+    for a in ACTIONS:
+        any_action |= frames_mask(labels, a, frames)
+    if not neutral.any():
+        neutral = ~any_action  # unlabelled frames stand in for neutral
+    dirs: dict[str, np.ndarray] = {}
+    counts: dict[str, int] = {}
+    for a in ACTIONS:
+        sel = frames_mask(labels, a, frames)
+        if not sel.any():
+            continue
+        region = ACTION_REGION[a]
+        if region_specific:
+            tm = expand_mask(model.region_masks[region], model.channels)
+
+            def params(idx: np.ndarray) -> np.ndarray:
+                s, t = region_sample(shapes[idx], textures[idx], mean_shape, mean_tex, p_masks[region], tm)  # noqa: B023
+                return model.params_from_sample(s, t)
+        else:
+            def params(idx: np.ndarray) -> np.ndarray:
+                return model.params_from_sample(shapes[idx], textures[idx])
+
+        c_act = params(np.nonzero(sel)[0]).mean(axis=0)
+        c_neu = params(np.nonzero(neutral)[0]).mean(axis=0) if neutral.any() else 0.0
+        dirs[a] = c_act - c_neu
+        counts[a] = int(sel.sum())
+    return dirs, counts
+
+
+def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndarray) -> dict:
+    """Assign a mode and sign to each action; record the modes' training limits.
+
+    ``training_c`` (M, k) are the parameters of the model's training samples.
+    Returns a JSON-ready table ``{"actions": {name: {...}}, "missing": [...]}``.
+    """
+    shares = {a: d**2 / max(float(d @ d), 1e-300) for a, d in directions.items()}
+    pairs = sorted(((float(s[k]), a, k) for a, s in shares.items() for k in range(len(s))), reverse=True)
+    assigned: dict[str, int] = {}
+    owner: dict[int, list[str]] = {}
+    for _share, a, k in pairs:
+        if a in assigned:
+            continue
+        holders = owner.get(k, [])
+        if holders:
+            partner = holders[0]
+            ok = (len(holders) == 1 and OPPOSITE_ACTION.get(a) == partner
+                  and np.sign(directions[a][k]) != np.sign(directions[partner][k]))
+            if not ok:
+                continue
+        assigned[a] = k
+        owner.setdefault(k, []).append(a)
+    table: dict[str, dict] = {}
+    for a, k in assigned.items():
+        sign = 1.0 if directions[a][k] >= 0 else -1.0
+        v = sign * training_c[:, k]
+        hi = float(max(v.max(), 1e-9))
+        lo = float(min(v.min(), -1e-9))
+        table[a] = {"mode": int(k), "sign": sign, "max": hi, "min": lo, "share": float(shares[a][k]),
+                    "shared_with": next((b for b in owner[k] if b != a), None),
+                    "direction_norm": float(np.linalg.norm(directions[a]))}
+    return {"actions": table, "missing": [a for a in ACTIONS if a not in table]}
+
+
+def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0.03) -> np.ndarray:
+    """W with W^T W = inverse of the neutral frames' covariance of c, shrunk towards the mode variances.
+
+    The neutral frames' scatter is what sensor noise, lighting drift and small
+    pose changes do to c, so weighting by its inverse is the generalised least
+    squares estimate of the action mix.
+    """
+    var = np.asarray(mode_sd, dtype=np.float64) ** 2
+    if len(neutral_c) > 2:
+        cov = np.cov(np.asarray(neutral_c, dtype=np.float64).T)
+        cov = cov + shrink * np.diag(var) * (np.trace(cov) / var.sum())
+    else:
+        cov = np.diag(var)
+    return np.linalg.cholesky(np.linalg.inv(cov)).T
+
+
+def _whitener_matrix(whitener: np.ndarray) -> np.ndarray:
+    """W (k, k); a (k,) vector is taken as the modes' sd, W = diag(1 / sd)."""
+    w_mat = np.asarray(whitener, dtype=np.float64)
+    return np.diag(1.0 / np.maximum(w_mat, 1e-12)) if w_mat.ndim == 1 else w_mat
+
+
+def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray) -> np.ndarray:
+    """Generalised non-negative least squares: alpha >= 0 minimising |W (c - D^T alpha)|.
+
+    ``c`` (F, k), ``directions`` D (A, k), ``whitener`` W (k, k) or the mode sd (k,)
+    (then W = diag(1 / sd)); returns (F, A).
+    """
+    from scipy.optimize import nnls
+
+    w_mat = _whitener_matrix(whitener)
+    dw = w_mat @ directions.T  # (k, A)
+    cw = np.atleast_2d(c) @ w_mat.T
+    out = np.empty((len(cw), len(directions)))
+    pinv = np.linalg.pinv(dw)
+    for i, ci in enumerate(cw):
+        if not np.isfinite(ci).all():  # a lost frame: no value is invented
+            out[i] = np.nan
+            continue
+        try:
+            out[i] = nnls(dw, ci, maxiter=50 * dw.shape[1])[0]
+        except RuntimeError:  # did not converge: fall back to clipped least squares
+            out[i] = np.maximum(pinv @ ci, 0.0)
+    return out
+
+
+def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, alpha: np.ndarray,
+                   two_sided: np.ndarray) -> np.ndarray:
+    """Signed values: ``alpha`` where positive; elsewhere how far c lies on the action's opposite side.
+
+    For an action the non-negative mix leaves at 0, the opposite-side value is the
+    generalised least-squares coefficient of the mix's residual on the action's
+    direction, which the optimality of the mix makes <= 0: a mouth narrower than
+    neutral gives a negative smile, as the paper's signed mode parameters do
+    (§3.2). Only actions flagged in ``two_sided`` (A,) get one; the others (a brow's
+    raise and lowering, whose opposite side is the other action) stay >= 0.
+    """
+    w_mat = _whitener_matrix(whitener)
+    dw = directions @ w_mat.T  # (A, k)
+    residual = (np.atleast_2d(c) - alpha @ directions) @ w_mat.T
+    beta = residual @ dw.T / np.maximum(np.sum(dw**2, axis=1), 1e-300)
+    negative = np.minimum(beta, 0.0) * np.asarray(two_sided, dtype=bool)[None, :]
+    return np.where(alpha > 0, alpha, negative)
+
+
+def two_sided_actions(names: list[str]) -> np.ndarray:
+    """Which of ``names`` get a negative side: those whose opposite action is not among them."""
+    return np.array([OPPOSITE_ACTION.get(a) not in names for a in names])
+
+
+def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) -> np.ndarray:
+    """Raw action values (F, 10); NaN for actions the model lacks.
+
+    ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
+    With directions, values are signed (``opposite_sides``) where the table says so
+    (``"signed"``: ``facemap build --signed``), else >= 0.
+    """
+    c = np.atleast_2d(c)
+    out = np.full((len(c), len(ACTIONS)), np.nan)
+    readout = readout or table.get("readout", "mode")
+    if readout == "directions" and table.get("directions"):
+        names = [a for a in ACTIONS if a in table["directions"]]
+        d = np.array([table["directions"][a] for a in names])
+        whitener = np.asarray(table.get("whitener", table["mode_sd"]))
+        if table.get("neutral_c") is not None:  # the directions are offsets from neutral: so is c
+            c = c - np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
+        alpha = unmix_directions(c, d, whitener)
+        if table.get("signed", False):
+            alpha = opposite_sides(c, d, whitener, alpha, two_sided_actions(names))
+        for j, a in enumerate(names):
+            out[:, ACTIONS.index(a)] = alpha[:, j]
+        return out
+    for i, a in enumerate(ACTIONS):
+        e = table["actions"].get(a)
+        if e is not None:
+            out[:, i] = e["sign"] * c[:, e["mode"]]
+    return out
+
+
+def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_sd: np.ndarray,
+                          training_c: np.ndarray, neutral_c: np.ndarray | None = None, signed: bool = False,
+                          ) -> None:
+    """Store the action directions, the noise whitener and the training limits in ``table``; make them the read-out.
+
+    ``signed``: values below 0 say how far a frame lies on an action's opposite side (``opposite_sides``).
+    """
+    table["directions"] = {a: np.asarray(d).tolist() for a, d in directions.items()}
+    table["mode_sd"] = np.asarray(mode_sd).tolist()
+    if neutral_c is not None:
+        table["whitener"] = noise_whitener(neutral_c, mode_sd).tolist()
+        table["neutral_c"] = np.asarray(neutral_c).mean(axis=0).tolist()
+    table["signed"] = bool(signed)
+    table.update(_direction_limits(raw_action_values(training_c, {**table, "readout": "directions"}), directions))
+    table["readout"] = "directions"
+
+
+def _direction_limits(alpha: np.ndarray, names: Iterable[str], suffix: str = "") -> dict:
+    """``direction_max``: each action's largest value over the training frames (the §3.2 normalisation limit,
+    for both sides: a signed value is normalised by it too, so the read-out stays linear along d_a)."""
+    return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in names}}
+
+
+#: Weight of the tracker's own errors (measured on the training take) in the tracked read-out's metric.
+TRACKING_NOISE_WEIGHT = 0.15
+
+
+def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
+                       weight: float = TRACKING_NOISE_WEIGHT, neutral: np.ndarray | None = None) -> None:
+    """Store a read-out metric for tracked frames: the neutral scatter plus the tracker's own errors.
+
+    ``fitted_c`` and ``true_c`` (N, k) are c of the same training frames from the
+    tracker and from the annotated landmarks. Where the tracker confuses two
+    actions (the surprised forehead with both brow raises, say, which differ
+    mostly in weakly seen forehead points), its errors lie along that confusion,
+    and the generalised least squares then trusts that direction less.
+    """
+    ok = np.isfinite(fitted_c).all(axis=1) & np.isfinite(true_c).all(axis=1)
+    if ok.sum() < 10 or "whitener" not in table:
+        return
+    w = np.asarray(table["whitener"])
+    cov = np.linalg.inv(w.T @ w) + weight * np.cov((fitted_c[ok] - true_c[ok]).T)
+    whitener = np.linalg.cholesky(np.linalg.inv(cov)).T
+    alpha = raw_action_values(true_c, {**table, "whitener": whitener.tolist()})
+    table["whitener_tracking"] = whitener.tolist()
+    table.update(_direction_limits(alpha, table["directions"], "_tracking"))
+    table["tracking_frames"] = int(ok.sum())
+    if neutral is not None and "neutral_c" in table:
+        sel = ok & np.asarray(neutral, dtype=bool)
+        if sel.sum() >= 5:  # the tracker's own reading of the neutral face
+            table["neutral_c_tracking"] = fitted_c[sel].mean(axis=0).tolist()
+
+
+def for_tracking(table: dict) -> dict:
+    """The action table with the tracked read-out's metric, where the model has one."""
+    if "whitener_tracking" not in table:
+        return table
+    out = {**table, "whitener": table["whitener_tracking"], "direction_max": table["direction_max_tracking"]}
+    if "neutral_c_tracking" in table:
+        out["neutral_c"] = table["neutral_c_tracking"]
+    return out
+
+
+def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", readout: str | None = None
+                     ) -> np.ndarray:
+    """Normalise raw values to [-1, 1] (§3.2), dividing by the max or |min|.
+
+    ``limits="training"`` uses the mode's limits over the training set, so takes
+    are comparable; ``limits="take"`` uses this take's own max and min, as the
+    paper's Fig. 7 does. Shared (paired) modes keep only their own side.
+    """
+    out = np.full_like(raw, np.nan)
+    by_directions = (readout or table.get("readout", "mode")) == "directions" and table.get("directions")
+    for i, a in enumerate(ACTIONS):
+        e = table["actions"].get(a)
+        if e is None:
+            continue
+        v = raw[:, i]
+        if by_directions:
+            finite = v[np.isfinite(v)]
+            hi = float(max(finite.max(), 1e-9)) if limits == "take" and len(finite) else table["direction_max"][a]
+            out[:, i] = np.clip(v / hi, -1.0 if table.get("signed") else 0.0, 1.0)
+            continue
+        if limits == "take":
+            finite = v[np.isfinite(v)]
+            hi = float(max(finite.max(), 1e-9)) if len(finite) else 1.0
+            lo = float(min(finite.min(), -1e-9)) if len(finite) else -1.0
+        else:
+            hi, lo = e["max"], e["min"]
+        n = np.where(v >= 0, v / hi, v / abs(lo))
+        if e.get("shared_with"):
+            n = np.maximum(n, 0.0)
+        out[:, i] = np.clip(n, -1.0, 1.0)
+    return out
+
+
+def nonnegative_weights(values: np.ndarray) -> np.ndarray:
+    """Morph-target weights in [0, 1] for §3.3 (see the module notes on paired actions)."""
+    return np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
+
+
+def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None,
+                  tracked: bool = False) -> np.ndarray:
+    """The 10 normalised action values for parameters c (F, k) -> (F, 10).
+
+    ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
+    metric that also allows for the tracker's errors (``add_tracking_noise``), if the model has it.
+    """
+    table = for_tracking(model.actions) if tracked else model.actions
+    return normalise_values(raw_action_values(c, table, readout), table, limits, readout)
+
+
+__all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
+           "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
+           "add_direction_readout", "opposite_sides", "two_sided_actions",
+           "add_tracking_noise", "for_tracking"]

@@ -1,0 +1,211 @@
+"""Building a person's model from a training video, its landmarks and labels (§2, §3.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..actions import ACTIONS, REGIONS
+from ..errors import FaceMapError
+from ..io.labels import frames_mask
+from ..io.video import VideoReader, iter_selected
+from ..progress import Progress
+from .action_modes import action_directions, add_direction_readout, identify_action_modes
+from .appearance import (
+    DEFAULT_TEXTURE_WIDTH,
+    AppearanceModel,
+    build_appearance_model,
+    normalise_texture,
+    sample_texture,
+)
+from .pca import DEFAULT_VARIANCE
+from .regions import artificial_training_set, point_masks, texture_masks
+from .schemes import Scheme, load_scheme, scheme_for_points
+from .shapes import generalised_procrustes
+from .warp import ReferenceFrame
+
+
+@dataclass
+class TrainingData:
+    scheme: Scheme
+    frames: np.ndarray  # (N,) frame numbers used
+    image_points: np.ndarray  # (N, n, 2) extended landmarks in pixels
+    shapes: np.ndarray  # (N, n, 2) Procrustes-aligned
+    mean_shape: np.ndarray  # (n, 2) GPA mean (unit norm, upright)
+    frame: ReferenceFrame
+    textures: np.ndarray  # (N, D) normalised shape-free textures, float32
+    photometric: np.ndarray  # (N, 2) per-frame texture offset and gain removed by normalisation
+    channels: int
+    fps: float
+    video: str
+
+
+def read_any_landmarks(path: str | Path, skip_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, points) from any supported landmark file.
+
+    NaN landmarks are an error naming the file and line. With ``skip_missing``,
+    frames marked as having no face (every coordinate empty or NaN, as
+    ``facemap fit`` and ``facemap annotate`` write lost frames) are left out,
+    with a note; a frame with only some coordinates missing is still an error.
+    """
+    import sys
+
+    from ..io.landmark_formats import read_landmarks
+
+    ls = read_landmarks(path)
+    finite = np.isfinite(ls.points)
+    empty = ~finite.any(axis=(1, 2))
+    partial = ~finite.all(axis=(1, 2)) & ~empty
+    bad = np.nonzero(partial | (empty & (not skip_missing)))[0]
+    if len(bad):
+        i = int(bad[0])
+        file, line = ls.location(i)
+        hint = "" if partial[i] else " (pass --skip-missing to leave out frames without a face)"
+        raise FaceMapError(f"NaN or missing landmarks in frame {int(ls.frames[i])} "
+                           f"({len(bad)} frame(s) affected){hint}", file or path, line)
+    if empty.any():
+        print(f"note: {path}: left out {int(empty.sum())} frame(s) without landmarks", file=sys.stderr)
+    return ls.frames[~empty], ls.points[~empty]
+
+
+def resolve_scheme(scheme: str | Scheme | None, n_points: int, landmarks_path: str | Path) -> Scheme:
+    if isinstance(scheme, Scheme):
+        s = scheme
+    elif scheme is None:
+        try:
+            s = scheme_for_points(n_points)
+        except FaceMapError:
+            raise FaceMapError(f"{n_points} landmarks per frame match no built-in scheme (facemap77 has 77, "
+                               f"ibug68 has 68); pass --scheme", landmarks_path) from None
+    else:
+        s = load_scheme(scheme)
+    if s.n_points != n_points:
+        raise FaceMapError(f"landmark count {n_points} does not match scheme {s.name} ({s.n_points} points)",
+                           landmarks_path)
+    return s
+
+
+def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | Scheme | None = None,
+                       every: int = 1, texture_width: int = DEFAULT_TEXTURE_WIDTH, channels: int = 3,
+                       max_frames: int | None = None, skip_missing: bool = False) -> TrainingData:
+    """Align the shapes and sample the shape-free textures of a training take (§2)."""
+    if every < 1:
+        raise FaceMapError(f"--every must be at least 1, got {every}")
+    frames, pts = read_any_landmarks(landmarks, skip_missing)
+    sch = resolve_scheme(scheme, pts.shape[1], landmarks)
+    keep = np.arange(0, len(frames), every)
+    if max_frames:
+        keep = keep[:max_frames]
+    frames, pts = frames[keep], sch.extend(pts[keep])
+    aligned, mean = generalised_procrustes(pts, sch.inter_ocular)
+    frame = ReferenceFrame.from_shape(mean, texture_width)
+    photometric = np.zeros((len(frames), 2))
+    textures, fps = sample_textures(video, frames, pts, frame, channels, landmarks, photometric)
+    return TrainingData(sch, frames, pts, aligned, mean, frame, textures, photometric, channels, fps, str(video))
+
+
+def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndarray, frame: ReferenceFrame,
+                    channels: int, landmarks_name: str | Path = "landmarks",
+                    photometric: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Normalised shape-free textures (N, D) of the given frames, streaming the video once.
+
+    ``photometric``, if given (N, 2), receives each frame's removed offset and gain.
+    """
+    reader = VideoReader(video)
+    textures = np.empty((len(frames), frame.n_pixels * channels), dtype=np.float32)
+    got = np.zeros(len(frames), dtype=bool)
+    bar = Progress(len(frames), "sampling textures")
+    last = int(np.max(frames))
+    for i, image in iter_selected(reader, frames):
+        textures[i], offset, gain = normalise_texture(sample_texture(frame, image, image_points[i], channels))
+        if photometric is not None:
+            photometric[i] = (offset, gain)
+        got[i] = True
+        bar.update()
+    bar.close()
+    reader.close()
+    if not got.all():
+        raise FaceMapError(f"video has {reader.frames_read} decodable frames but {Path(landmarks_name).name} "
+                           f"has landmarks up to frame {last}", video)
+    return textures, reader.fps
+
+
+def samples_for_model(model: AppearanceModel, video: str | Path, frames: np.ndarray, points: np.ndarray,
+                      landmarks_name: str | Path = "landmarks") -> tuple[np.ndarray, np.ndarray]:
+    """Aligned shapes and textures of annotated frames, in an existing model's frames of reference."""
+    from .shapes import align_to_mean
+
+    ext = model.scheme.extend(points)
+    shapes = np.stack([align_to_mean(p, model.mean_shape)[0] for p in ext])
+    textures, _ = sample_textures(video, frames, ext, model.frame, model.channels, landmarks_name)
+    return shapes, textures
+
+
+def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
+                variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None,
+                signed: bool = False) -> AppearanceModel:
+    """The standard model (§2) or the action-specific model (§3.1), with its action table (§3.2).
+
+    ``signed``: trajectories may go below 0 on an action's opposite side. The tracked read-out
+    (a tracking pass over the training video) is added by ``fit.calibrate.build_tracked_model``.
+    """
+    mean_aligned = data.shapes.mean(axis=0)
+    mean_tex = data.textures.mean(axis=0)
+    t_masks = texture_masks(data.frame, data.scheme)
+    if standard:
+        model = build_appearance_model("standard", data.scheme, data.frame, data.channels, data.mean_shape,
+                                       data.shapes, data.textures, variance, max_texture_modes=max_texture_modes)
+        train_c = model.params_from_sample(data.shapes, data.textures)
+    else:
+        p_masks = point_masks(data.scheme)
+        art_s, art_t, _ = artificial_training_set(data.shapes, data.textures, mean_aligned, mean_tex, p_masks,
+                                                  t_masks, data.channels)
+        model = build_appearance_model("action_specific", data.scheme, data.frame, data.channels, data.mean_shape,
+                                       art_s, art_t, variance, max_texture_modes=max_texture_modes)
+        train_c = model.params_from_sample(art_s, art_t)
+        del art_s, art_t
+    model.region_masks = t_masks
+    model.info = {"training_frames": len(data.frames), "video": Path(data.video).name, "fps": data.fps,
+                  "variance": variance, "texture_width": data.frame.size[0], "samples": len(train_c),
+                  "texture_offset": float(np.median(data.photometric[:, 0])),
+                  "texture_gain": float(np.median(data.photometric[:, 1]))}
+    if labels:
+        dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels)
+        table = identify_action_modes(dirs, train_c)
+        table["frames"] = counts
+        full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
+        neutral = neutral_frames(labels, data.frames)
+        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral],
+                              signed=signed)
+        model.actions = table
+    return model
+
+
+def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
+    """Mask of the neutral frames; where no range is labelled neutral, the frames with no action label."""
+    neutral = frames_mask(labels, "neutral", frames)
+    if not neutral.any():
+        neutral = ~np.any([frames_mask(labels, a, frames) for a in ACTIONS], axis=0)
+    return neutral
+
+
+def label_report(model: AppearanceModel) -> list[str]:
+    """Human-readable lines on the action table (which mode, sign, share)."""
+    lines = []
+    acts = model.actions.get("actions", {})
+    for a in ACTIONS:
+        e = acts.get(a)
+        if e is None:
+            lines.append(f"  {a:<20} not labelled: left out")
+        else:
+            shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
+            lines.append(f"  {a:<20} mode {e['mode']:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
+                         f"share {e['share']:.2f}{shared}")
+    if model.actions.get("signed"):
+        lines.append("trajectories: signed, in [-1, 1] (--signed): below 0 on an action's opposite side")
+    return lines
+
+
+__all__ = ["TrainingData", "load_training_data", "build_model", "neutral_frames", "label_report", "REGIONS"]

@@ -1,0 +1,114 @@
+"""Model files: one ``.npz`` of plain arrays with a JSON metadata block.
+
+Loaded with ``allow_pickle=False`` only. The metadata carries
+``"format": "facemap-model"`` and ``"version"``; the loader refuses other
+formats and versions, and checks every array's shape against the metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceMapError
+from ..io.files import atomic_path
+from .appearance import AppearanceModel
+from .pca import PCA
+from .schemes import scheme_from_json
+from .warp import ReferenceFrame
+
+FORMAT = "facemap-model"
+VERSION = 1
+
+
+def save_model(path: str | Path, model: AppearanceModel) -> None:
+    from ..actions import REGIONS
+
+    meta = {
+        "format": FORMAT, "version": VERSION, "kind": model.kind, "channels": model.channels,
+        "scheme": model.scheme.to_json(), "frame_size": list(model.frame.size),
+        "shape_to_frame": [model.frame.shape_to_frame[0], list(map(float, model.frame.shape_to_frame[1])),
+                           model.frame.shape_to_frame[2]],
+        "shape_weight": model.shape_weight, "actions": model.actions, "info": model.info,
+        "totals": {"shape": model.shape_pca.total_variance, "texture": model.texture_pca.total_variance,
+                   "combined": model.combined_pca.total_variance},
+        "regions": list(REGIONS),
+    }
+    arrays = {
+        "meta": np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8),
+        "mean_shape": model.mean_shape, "frame_points": model.frame.points, "triangles": model.frame.triangles,
+        "shape_mean": model.shape_pca.mean, "shape_components": model.shape_pca.components,
+        "shape_variances": model.shape_pca.variances,
+        "texture_mean": model.texture_pca.mean.astype(np.float32),
+        "texture_components": model.texture_pca.components.astype(np.float32),
+        "texture_variances": model.texture_pca.variances,
+        "combined_components": model.combined_pca.components, "combined_variances": model.combined_pca.variances,
+        "region_masks": np.stack([model.region_masks[r] for r in REGIONS]) if model.region_masks else np.zeros((0, 0)),
+    }
+    with atomic_path(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def load_model(path: str | Path) -> AppearanceModel:
+    p = Path(path)
+    if not p.exists():
+        raise FaceMapError("no such model file", p)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as e:
+        raise FaceMapError(f"not a readable FaceMap model (truncated or corrupt .npz: {e})", p) from None
+    if "meta" not in data:
+        raise FaceMapError("not a FaceMap model: no metadata block", p)
+    try:
+        meta = json.loads(data["meta"].tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise FaceMapError("not a FaceMap model: metadata is not JSON", p) from None
+    if meta.get("format") != FORMAT:
+        raise FaceMapError(f"not a FaceMap model (format {meta.get('format')!r})", p)
+    if meta.get("version") != VERSION:
+        raise FaceMapError(f"model format version {meta.get('version')!r} is not supported; this FaceMap reads "
+                           f"version {VERSION} (rebuild the model with `facemap build`)", p)
+    need = ["mean_shape", "frame_points", "triangles", "shape_mean", "shape_components", "shape_variances",
+            "texture_mean", "texture_components", "texture_variances", "combined_components", "combined_variances"]
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise FaceMapError(f"model file lacks arrays {missing}", p)
+    try:
+        scheme = scheme_from_json(meta["scheme"])
+        frame = ReferenceFrame(data["frame_points"], data["triangles"], tuple(meta["frame_size"]))
+        s2f = meta["shape_to_frame"]
+        frame.shape_to_frame = (float(s2f[0]), np.asarray(s2f[1]), float(s2f[2]))
+        channels = int(meta["channels"])
+        n = scheme.n_model_points
+        ks = data["shape_components"].shape[1]
+        kg = data["texture_components"].shape[1]
+        checks = [
+            (data["mean_shape"].shape == (n, 2), "mean_shape"),
+            (data["shape_components"].shape[0] == 2 * n, "shape_components"),
+            (data["texture_components"].shape[0] == frame.n_pixels * channels, "texture_components"),
+            (data["combined_components"].shape[0] == ks + kg, "combined_components"),
+            (len(data["shape_variances"]) == ks and len(data["texture_variances"]) == kg, "variances"),
+        ]
+        bad = [name for ok, name in checks if not ok]
+        if bad:
+            raise FaceMapError(f"model arrays are inconsistent: {bad}", p)
+    except (KeyError, TypeError, ValueError) as e:
+        raise FaceMapError(f"model metadata is incomplete or inconsistent ({e})", p) from None
+    tot = meta.get("totals", {})
+    model = AppearanceModel(
+        kind=meta["kind"], scheme=scheme, frame=frame, channels=channels, mean_shape=data["mean_shape"],
+        shape_pca=PCA(data["shape_mean"], data["shape_components"], data["shape_variances"], tot.get("shape", 1.0)),
+        texture_pca=PCA(data["texture_mean"], data["texture_components"], data["texture_variances"],
+                        tot.get("texture", 1.0)),
+        shape_weight=float(meta["shape_weight"]),
+        combined_pca=PCA(np.zeros(ks + kg), data["combined_components"], data["combined_variances"],
+                         tot.get("combined", 1.0)),
+        actions=meta.get("actions", {}), info=meta.get("info", {}))
+    if "region_masks" in data and data["region_masks"].size:
+        model.region_masks = {r: data["region_masks"][i] for i, r in enumerate(meta["regions"])}
+    return model

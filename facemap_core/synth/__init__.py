@@ -1,0 +1,1 @@
+"""A deterministic synthetic actor with ground truth, for tests and the demo."""

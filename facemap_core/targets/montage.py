@@ -1,0 +1,406 @@
+"""Side-by-side montage of a performance and the faces it drives (Fig. 9).
+
+Each montage frame puts, left to right, the source video (the performer), the
+target appearance model's retargeted video (§3.2) and, when given, the 3D head
+rendered by the Blender add-on (§3.3), each panel under a title bar, with the
+frame number and time in a footer. Panels are scaled to a common height.
+
+The Fig. 9 sheet (``fig9_montage.png`` in the PNG folder) is the paper's own
+layout: one row per face (performer, target model, 3D head) and one column per
+chosen frame.
+
+Head frames. A video is matched to the source by time (its own frame rate).
+A folder of PNGs (``facemap keyframe --render DIR`` writes ``frame_0001.png``..)
+is matched by the number at the end of each file name: source frame ``i``
+shows head frame ``head_start + i`` (``head_start`` defaults to 1, Blender's
+first frame, or 0 if there is a frame numbered 0). If the head frames were
+retimed to another frame rate (the add-on resamples to the scene's rate,
+24 fps by default, unless told not to), pass ``head_fps``: source frame ``i``
+then shows head frame ``head_start + round(i / source_fps * head_fps)``.
+A source frame with no head frame shows a "no render" panel. Without a head
+the montage has two columns.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import FaceMapError
+from ..io.video import VideoReader, VideoWriter
+from ..progress import Progress
+from .retarget import VIDEO_SUFFIXES, PngStage, check_png_dir, check_video_output
+
+DEFAULT_TITLES = ("performer (source video)", "target appearance model", "3D head (Blender)")
+SHEET_NAME = "fig9_montage.png"
+SHEET_COLUMNS = 6
+MAX_SHEET_COLUMNS = 8
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+_BG = (24, 24, 24)
+_FG = (235, 235, 235)
+_GAP = 4
+
+
+@dataclass
+class MontageSummary:
+    output: Path | None
+    n_frames: int
+    fps: float
+    size: tuple[int, int]
+    columns: int
+    head_frames_missing: int = 0
+    png_files: list[Path] = field(default_factory=list)
+    sheet: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        w, h = self.size
+        what = f"montage of {self.n_frames} frames, {self.columns} columns ({w}x{h}, {self.fps:g} fps)"
+        out = [f"{what} -> {self.output}" if self.output else what]
+        if self.png_files:
+            out.append(f"  PNG frames: {len([p for p in self.png_files if p != self.sheet])} in "
+                       f"{self.png_files[0].parent}/")
+        if self.sheet is not None:
+            out.append(f"  Fig. 9 sheet: {self.sheet}")
+        if self.head_frames_missing:
+            out.append(f"  note: {self.head_frames_missing} frame(s) had no head render ('no render' panel)")
+        out += [f"  note: {n}" for n in self.notes]
+        return out
+
+
+# ----------------------------------------------------------------------------- frame lists
+def parse_frames(text: str) -> list[int]:
+    """``"0,50,100"``, ranges ``"10-20"`` / ``"10:20"`` (inclusive) and steps ``"0:299:30"``, comma-separated."""
+    out: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        m = re.fullmatch(r"(\d+)(?:[-:](\d+)(?::(\d+))?)?", part)
+        if not m:
+            raise FaceMapError(f"bad frame list item {part!r}: use N, A-B, A:B or A:B:STEP, comma-separated")
+        a = int(m.group(1))
+        if m.group(2) is None:
+            out.append(a)
+            continue
+        b, step = int(m.group(2)), int(m.group(3) or 1)
+        if b < a or step < 1:
+            raise FaceMapError(f"bad frame range {part!r}")
+        out.extend(range(a, b + 1, step))
+    if not out:
+        raise FaceMapError(f"empty frame list {text!r}")
+    return sorted(set(out))
+
+
+# ----------------------------------------------------------------------------- head frames
+class HeadSource:
+    """Head render frames looked up by source frame index (see the module notes)."""
+
+    def __init__(self, path: str | Path, source_fps: float, head_start: int | None = None,
+                 head_fps: float | None = None):
+        self.path = Path(path)
+        self.source_fps = source_fps
+        self.head_fps = head_fps
+        self._reader: Iterator[np.ndarray] | None = None
+        self._pos = -1
+        self._last: np.ndarray | None = None
+        if self.path.is_dir():
+            files: dict[int, Path] = {}
+            for p in sorted(self.path.iterdir()):
+                m = re.search(r"(\d+)$", p.stem)
+                if p.suffix.lower() in IMAGE_SUFFIXES and m:
+                    files.setdefault(int(m.group(1)), p)
+            if not files:
+                raise FaceMapError("no numbered PNG frames (such as frame_0001.png) in this folder", self.path)
+            self.files = files
+            self.start = head_start if head_start is not None else (0 if 0 in files else 1)
+            self.kind = "folder"
+        elif self.path.is_file() and self.path.suffix.lower() in VIDEO_SUFFIXES:
+            reader = VideoReader(self.path)
+            self.head_fps = head_fps or reader.fps
+            self._video = reader
+            self.start = head_start or 0
+            self.kind = "video"
+        elif not self.path.exists():
+            raise FaceMapError("no such head frames folder or video", self.path)
+        else:
+            raise FaceMapError(f"head frames must be a folder of PNGs or a video ({', '.join(VIDEO_SUFFIXES)})",
+                               self.path)
+
+    def _index(self, i: int) -> int:
+        if self.head_fps:
+            return self.start + int(round(i / self.source_fps * self.head_fps))
+        return self.start + i
+
+    def get(self, i: int) -> np.ndarray | None:
+        n = self._index(i)
+        if self.kind == "folder":
+            p = self.files.get(n)
+            if p is None:
+                return None
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            if img is None:
+                raise FaceMapError("cannot read this head frame", p)
+            return img
+        if self._reader is None:
+            self._reader = iter(self._video)
+        while self._pos < n:
+            try:
+                self._last = next(self._reader)
+            except StopIteration:
+                return None
+            self._pos += 1
+        return self._last if self._pos == n else None
+
+    def close(self) -> None:
+        if self.kind == "video":
+            self._video.close()
+
+
+# ----------------------------------------------------------------------------- drawing
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour=_FG, thick: int = 1) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick, cv2.LINE_AA)
+
+
+def _fit_text(text: str, width: int, scale: float) -> tuple[str, float]:
+    """Shrink the font (down to 60 %) then truncate so ``text`` fits ``width`` pixels."""
+    s = scale
+    while s > 0.6 * scale and cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, 1)[0][0] > width:
+        s *= 0.93
+    while len(text) > 3 and cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, 1)[0][0] > width:
+        text = text[:-4] + "..."
+    return text, s
+
+
+def _to_height(img: np.ndarray, h: int) -> np.ndarray:
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    if img.shape[0] == h:
+        return img
+    w = max(1, int(round(img.shape[1] * h / img.shape[0])))
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if img.shape[0] > h else cv2.INTER_LINEAR)
+
+
+def placeholder(h: int, w: int, text: str = "no render") -> np.ndarray:
+    img = np.full((h, w, 3), 60, np.uint8)
+    t, s = _fit_text(text, w - 8, 0.5 * h / 256)
+    tw = cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, s, 1)[0][0]
+    _text(img, t, ((w - tw) // 2, h // 2), s, (200, 200, 200))
+    return img
+
+
+def compose(panels: Sequence[np.ndarray], titles: Sequence[str], footer: str = "",
+            height: int | None = None) -> np.ndarray:
+    """One montage frame: ``panels`` side by side at a common height, each under its title."""
+    h = int(height or panels[0].shape[0])
+    ims = [_to_height(p, h) for p in panels]
+    bar = max(16, int(round(22 * h / 256)))
+    fs = 0.45 * bar / 22
+    width = sum(im.shape[1] for im in ims) + _GAP * (len(ims) + 1)
+    total_h = bar + h + (bar if footer else 0) + _GAP
+    width += width % 2
+    total_h += total_h % 2
+    out = np.full((total_h, width, 3), _BG, np.uint8)
+    x = _GAP
+    for im, title in zip(ims, titles):
+        w = im.shape[1]
+        out[bar:bar + h, x:x + w] = im
+        t, s = _fit_text(title, w - 6, fs)
+        _text(out, t, (x + 3, int(bar * 0.72)), s)
+        x += w + _GAP
+    if footer:
+        _text(out, footer, (_GAP + 3, bar + h + int(bar * 0.72)), fs, (190, 190, 190))
+    return out
+
+
+def sheet(columns: Sequence[Sequence[np.ndarray]], row_titles: Sequence[str], col_titles: Sequence[str],
+          height: int = 160) -> np.ndarray:
+    """Fig. 9's layout: one row per face, one column per frame; ``columns[j][r]`` is frame j's face r."""
+    n_rows = len(row_titles)
+    label_w = int(round(height * 0.75))
+    bar = max(16, int(round(22 * height / 256)))
+    fs = 0.45 * max(bar, 18) / 22
+    cells = [[_to_height(col[r], height) for r in range(n_rows)] for col in columns]
+    col_w = [max(c.shape[1] for c in col) for col in cells]
+    width = label_w + sum(col_w) + _GAP * (len(cells) + 1)
+    total_h = bar + n_rows * (height + _GAP) + _GAP
+    out = np.full((total_h + total_h % 2, width + width % 2, 3), 255, np.uint8)
+    x = label_w + _GAP
+    for j, col in enumerate(cells):
+        t, s = _fit_text(col_titles[j], col_w[j], fs)
+        _text(out, t, (x + 2, int(bar * 0.75)), s, (20, 20, 20))
+        for r, im in enumerate(col):
+            y = bar + r * (height + _GAP)
+            out[y:y + height, x:x + im.shape[1]] = im
+        x += col_w[j] + _GAP
+    for r, title in enumerate(row_titles):
+        words, lines, cur = title.split(), [], ""
+        for wd in words:
+            trial = f"{cur} {wd}".strip()
+            if cur and cv2.getTextSize(trial, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)[0][0] > label_w - 8:
+                lines.append(cur)
+                cur = wd
+            else:
+                cur = trial
+        lines.append(cur)
+        y0 = bar + r * (height + _GAP) + height // 2 - (len(lines) - 1) * int(bar * 0.5)
+        for k, ln in enumerate(lines):
+            _text(out, ln, (4, y0 + k * int(bar * 1.0)), fs, (20, 20, 20))
+    return out
+
+
+# ----------------------------------------------------------------------------- the montage
+def expressive_frames(values: np.ndarray, n: int = SHEET_COLUMNS, min_gap: int = 5) -> list[int]:
+    """Frame indices for a Fig. 9 sheet: the most neutral frame, then the peaks of the strongest actions.
+
+    ``values`` (F, A) are action trajectories (NaN allowed). Each pick is at least ``min_gap`` frames from
+    the others; returned in time order.
+    """
+    v = np.nan_to_num(np.asarray(values, dtype=np.float64), nan=0.0)
+    if v.ndim != 2 or not len(v):
+        raise FaceMapError("no trajectory values to pick frames from")
+    picks = [int(np.argmin(np.abs(v).sum(axis=1)))]
+    order = np.argsort(-v.max(axis=0), kind="stable")
+    for a in order:
+        if len(picks) >= n:
+            break
+        for f in np.argsort(-v[:, a], kind="stable"):
+            if v[f, a] <= 0.2:
+                break
+            if all(abs(int(f) - p) >= min_gap for p in picks):
+                picks.append(int(f))
+                break
+    return sorted(picks)
+
+
+def _pick(frames: Sequence[int], n: int) -> list[int]:
+    if len(frames) <= n:
+        return list(frames)
+    idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
+    return [frames[i] for i in idx]
+
+
+def montage(source_video: str | Path, target_video: str | Path, head: str | Path | None = None,
+            out_video: str | Path | None = None, out_png_dir: str | Path | None = None, *,
+            frames: Sequence[int] | None = None, titles: Sequence[str] | None = None,
+            head_start: int | None = None, head_fps: float | None = None, height: int | None = None,
+            progress: bool = True) -> MontageSummary:
+    """Write the montage video and/or PNGs (see the module notes).
+
+    ``head``: a folder of head render PNGs or a head video (None: two columns). ``frames``: the frames to
+    write as PNG (``montage_0000.png``..) and to show in the Fig. 9 sheet (at most 8 of them, evenly
+    picked); default: 6 frames evenly spaced over the take. The video has every frame. ``titles``: panel
+    titles (source, target, head). ``height``: panel height (default: the source video's).
+    Inputs and outputs are checked first; a failure leaves no partial output.
+    """
+    if out_video is None and out_png_dir is None:
+        raise FaceMapError("nothing to write: give an output video and/or a PNG folder")
+    out = check_video_output(out_video, "montage video") if out_video is not None else None
+    png = check_png_dir(out_png_dir) if out_png_dir is not None else None
+    for p in (source_video, target_video, head):
+        if p is not None and out is not None and Path(p).resolve() == out.resolve():
+            raise FaceMapError("the montage would overwrite one of its input videos", out)
+    src = VideoReader(source_video)
+    tgt = VideoReader(target_video)
+    hd = HeadSource(head, src.fps, head_start, head_fps) if head is not None else None
+    notes: list[str] = []
+    names = list(titles) if titles else list(DEFAULT_TITLES)
+    if len(names) < 2 + (hd is not None):
+        names += list(DEFAULT_TITLES[len(names):])
+    names = names[: 2 + (hd is not None)]
+    n_known = min(c for c in (src.frame_count, tgt.frame_count) if c > 0) if src.frame_count > 0 and \
+        tgt.frame_count > 0 else 0
+    if src.frame_count > 0 and tgt.frame_count > 0 and src.frame_count != tgt.frame_count:
+        notes.append(f"the source has {src.frame_count} frames and the target {tgt.frame_count}: "
+                     f"the montage stops at the shorter")
+    if abs(src.fps - tgt.fps) > 1e-3:
+        notes.append(f"the source is {src.fps:g} fps and the target {tgt.fps:g} fps: frames are paired by number")
+    if frames is not None:
+        frames = sorted({int(f) for f in frames})
+        if frames and frames[0] < 0:
+            raise FaceMapError(f"frame {frames[0]} is negative")
+        if n_known and frames and frames[-1] >= n_known:
+            raise FaceMapError(f"frame {frames[-1]} is past the end of the videos ({n_known} frames, 0..{n_known - 1})")
+        png_frames = frames
+    else:
+        n_guess = max(n_known, 1)
+        png_frames = sorted({int(v) for v in np.linspace(0, n_guess - 1, SHEET_COLUMNS).round()})
+    sheet_frames = set(_pick(png_frames, MAX_SHEET_COLUMNS))
+    wanted_png = set(png_frames) if png is not None else set()
+
+    writer: VideoWriter | None = None
+    stage = PngStage(png, prefix="montage_") if png is not None else None
+    sheet_cols: dict[int, list[np.ndarray]] = {}
+    missing = 0
+    n = 0
+    size = (0, 0)
+    bar = Progress(n_known or None, "montage") if progress else None
+    h = int(height) if height else src.height
+    try:
+        for i, (a, b) in enumerate(zip(src, tgt)):
+            panels = [a, b]
+            if hd is not None:
+                img = hd.get(i)
+                if img is None:
+                    missing += 1
+                    img = placeholder(h, h, f"no render for frame {i}")
+                panels.append(img)
+            frame = compose(panels, names, f"frame {i}   t = {i / src.fps:.2f} s", h)
+            if writer is None and out is not None:
+                writer = VideoWriter(out, src.fps, (frame.shape[1], frame.shape[0]))
+            size = (frame.shape[1], frame.shape[0])
+            if writer is not None:
+                writer.write(frame)
+            if i in wanted_png and stage is not None:
+                stage.write(i, frame)
+            if i in sheet_frames:
+                sheet_cols[i] = [p.copy() for p in panels]
+            n += 1
+            if bar is not None:
+                bar.update()
+        if n == 0:
+            raise FaceMapError("no frames could be read", source_video)
+        late = [f for f in png_frames if f >= n] if frames is not None else []
+        if late:
+            raise FaceMapError(f"frame {late[0]} is past the end of the videos ({n} frames, 0..{n - 1})")
+        sheet_path = None
+        if stage is not None and sheet_cols:
+            keys = sorted(sheet_cols)
+            img = sheet([sheet_cols[k] for k in keys], names, [f"frame {k} ({k / src.fps:.2f} s)" for k in keys],
+                        height=min(h, 200))
+            stage.write_named(SHEET_NAME, img)
+            sheet_path = Path(png) / SHEET_NAME
+        if writer is not None:
+            writer.close()
+            writer = None
+        files = stage.commit() if stage is not None else []
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        if stage is not None:
+            stage.abort()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        src.close()
+        tgt.close()
+        if hd is not None:
+            hd.close()
+    if hd is not None and missing == n:
+        notes.append(f"no head frame matched any source frame (head frames start at {hd.start}; "
+                     f"check head_start / head_fps)")
+    return MontageSummary(output=out, n_frames=n, fps=src.fps, size=size, columns=len(names),
+                          head_frames_missing=missing, png_files=files, sheet=sheet_path, notes=notes)
+
+
+__all__ = ["montage", "MontageSummary", "parse_frames", "expressive_frames", "compose", "sheet", "HeadSource",
+           "DEFAULT_TITLES"]
