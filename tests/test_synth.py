@@ -11,13 +11,14 @@ import cv2
 import numpy as np
 import pytest
 
+from facemap_core import synth
 from facemap_core.actions import ACTION_REGION, ACTIONS, EXPRESSIONS
 from facemap_core.io.labels import read_labels
 from facemap_core.io.landmarks import landmarks_header, read_landmarks_csv
 from facemap_core.io.trajectories import read_trajectories
 from facemap_core.model.schemes import load_scheme
 from facemap_core.model.warp import warp_triangles
-from facemap_core.synth import actor as synth
+from facemap_core.synth.drawing import fast_warp
 
 SCHEME = load_scheme("facemap77")
 FOREHEAD_ACTIONS = ("surprised_forehead", "sad_forehead", "annoyed_forehead")
@@ -210,7 +211,7 @@ def test_fast_warp_matches_warp_triangles():
     pose = (2.0, -1.5, 0.02, 0.03)
     tex = actor.texture(v)
     dst = actor.mesh_points(v, pose)
-    ours = synth._warp(tex, actor.all_points, dst, actor.triangles, actor.size, actor._grid)
+    ours = fast_warp(tex, actor.all_points, dst, actor.triangles, actor.size, actor._grid)
     ref, mask = warp_triangles(tex, actor.all_points, dst, actor.triangles, actor.size)
     assert mask.all()
     assert np.abs(ours - ref).max() < 2.0 and np.abs(ours - ref).mean() < 0.05

@@ -1,0 +1,152 @@
+"""The synthetic actor: one identity at one image size, posed and rendered frame by frame.
+
+Each frame adds the action texture overlays, weighted by their intensities, to
+the neutral canonical texture, then piecewise-affine warps it (§2) from the
+canonical points to the posed points: expression displacements, then a small
+rigid head motion. Lighting drift and Gaussian sensor noise are applied in the
+image. The landmarks returned are exactly the posed points.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from functools import lru_cache
+
+import numpy as np
+
+from ..actions import ACTIONS
+from ..model.warp import triangulate
+from .drawing import fast_warp
+from .geometry import BASE, action_displacements, border_points, midline_points, neutral_points, ring_points
+from .identity import synth_identity
+from .texture import action_overlay, crop_overlay, neutral_texture
+
+__all__ = ["NOISE_SIGMA", "SynthActor", "get_actor", "render_expression"]
+
+NOISE_SIGMA = 2.0
+
+
+class SynthActor:
+    """One identity rendered at one image size.
+
+    ``points`` are the neutral landmarks (77, 2) in output pixels; ``displacements``
+    (10, 77, 2) the landmark motion of each action at intensity 1; ``base`` the
+    neutral canonical texture and ``overlays`` each action's texture change at
+    intensity 1, both in the canonical frame.
+    """
+
+    def __init__(self, identity: int, size: tuple[int, int] = (256, 256)):
+        self.identity = synth_identity(identity)
+        self.size = (int(size[0]), int(size[1]))
+        w, h = self.size
+        if w < 64 or h < 64:
+            raise ValueError(f"synthetic frames need at least 64 x 64 pixels, got {w} x {h}")
+        self.scale = min(w, h) / BASE
+        idn = self.identity
+        neutral = neutral_points(idn)
+        ring, n_hair = ring_points(idn, neutral)
+        self.points = self._to_image(neutral)
+        self.ring = self._to_image(ring)
+        self.border = border_points(self.size, self.scale)
+        self.displacements = action_displacements(neutral) * self.scale
+        hidden, hidden_disp = midline_points(neutral, self.displacements / self.scale)
+        self.hidden = self._to_image(hidden)
+        self.hidden_displacements = hidden_disp * self.scale
+        self.all_points = np.concatenate([self.points, self.hidden, self.ring, self.border])
+        self.triangles = triangulate(self.all_points)
+        self.centre = 0.5 * (self.points[[36, 45]].mean(axis=0) + self.points[[48, 54]].mean(axis=0))
+        self.base, face_mask = neutral_texture(idn, self.points, self.ring[:n_hair], self.size, self.scale)
+        self.overlays = [crop_overlay(action_overlay(a, idn, self.points, self.size, self.scale, face_mask))
+                         for a in ACTIONS]
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        self._grid = (xx, yy)
+        self._gx = (xx - w / 2) / (w / 2)
+        self._gy = (yy - h / 2) / (h / 2)
+
+    # -- geometry ---------------------------------------------------------------------------
+    def _to_image(self, p: np.ndarray) -> np.ndarray:
+        w, h = self.size
+        return (np.asarray(p, np.float64) - BASE / 2) * self.scale + np.array([w / 2, h / 2])
+
+    def shape(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Landmarks (77, 2) with these action intensities (ACTIONS order), no head motion."""
+        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        return self.points + np.tensordot(wv, self.displacements, axes=1)
+
+    def rigid(self, pts: np.ndarray, pose: Sequence[float] | np.ndarray | None) -> np.ndarray:
+        """Apply a head pose (tx, ty, log-scale, rotation in radians) about the face centre."""
+        if pose is None:
+            return pts
+        tx, ty, ls, rot = (float(v) for v in pose)
+        s = math.exp(ls)
+        c, sn = math.cos(rot), math.sin(rot)
+        r = np.array([[c, -sn], [sn, c]]) * s
+        return (pts - self.centre) @ r.T + self.centre + np.array([tx, ty])
+
+    def posed(self, intensities: np.ndarray | Sequence[float], pose: Sequence[float] | np.ndarray | None = None
+              ) -> np.ndarray:
+        """The true image landmarks (77, 2) for these intensities and head pose."""
+        return self.rigid(self.shape(intensities), pose)
+
+    def mesh_points(self, intensities: np.ndarray | Sequence[float], pose: Sequence[float] | np.ndarray | None = None
+                    ) -> np.ndarray:
+        """Every warp vertex (landmarks, hidden midline points, head ring, border) for this pose."""
+        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        hidden = self.hidden + np.tensordot(wv, self.hidden_displacements, axes=1)
+        return np.concatenate([self.rigid(self.shape(wv), pose), self.rigid(hidden, pose), self.rigid(self.ring, pose),
+                               self.border])
+
+    # -- rendering --------------------------------------------------------------------------
+    def texture(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
+        """The canonical texture (h, w, 3) float32 with the action overlays added."""
+        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        tex = self.base.copy()
+        for wgt, ov in zip(wv, self.overlays):
+            if abs(wgt) > 1e-4:
+                tex[ov.y0:ov.y1, ov.x0:ov.x1] += np.float32(wgt) * ov.delta
+        return tex
+
+    def render(self, intensities: np.ndarray | Sequence[float], pose: Sequence[float] | np.ndarray | None = None,
+               lighting: Sequence[float] | np.ndarray | None = None, noise_seed: Sequence[int] | None = None,
+               noise_sigma: float = NOISE_SIGMA) -> tuple[np.ndarray, np.ndarray]:
+        """Render one BGR uint8 frame; returns (frame, landmarks (77, 2)).
+
+        ``lighting`` is (gain, offset, x-gradient, y-gradient); ``noise_seed`` seeds the
+        sensor noise (no noise when None).
+        """
+        lm = self.posed(intensities, pose)
+        dst = self.mesh_points(intensities, pose)
+        out = fast_warp(self.texture(intensities), self.all_points, dst, self.triangles, self.size, self._grid)
+        if lighting is not None:
+            gain, offset, gx, gy = (np.float32(v) for v in lighting)
+            out *= (gain * (1.0 + gx * self._gx + gy * self._gy))[..., None]
+            out += offset
+        if noise_seed is not None and noise_sigma > 0:
+            rng = np.random.default_rng(list(noise_seed))
+            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(noise_sigma)
+        np.clip(out, 0, 255, out=out)
+        return (out + 0.5).astype(np.uint8), lm
+
+
+@lru_cache(maxsize=16)
+def get_actor(identity: int, size: tuple[int, int] = (256, 256)) -> SynthActor:
+    """The (cached) actor of ``identity`` at ``size`` (w, h)."""
+    return SynthActor(int(identity), (int(size[0]), int(size[1])))
+
+
+def render_expression(identity: int, intensities: dict[str, float] | Sequence[float] | np.ndarray,
+                      size: tuple[int, int] = (256, 256), pose: Sequence[float] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """One clean frame (no lighting drift, no noise) and its landmarks, for docs and tests.
+
+    ``intensities`` is a dict ``{action: w}`` or 10 values in ACTIONS order.
+    """
+    if isinstance(intensities, dict):
+        unknown = [a for a in intensities if a not in ACTIONS]
+        if unknown:
+            raise ValueError(f"unknown action(s) {unknown}")
+        wv = np.array([float(intensities.get(a, 0.0)) for a in ACTIONS])
+    else:
+        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+    return get_actor(identity, tuple(size)).render(wv, pose)

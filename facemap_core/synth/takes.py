@@ -1,0 +1,324 @@
+"""Synthetic takes: action schedules, head motion, lighting, labels and ground truth.
+
+A *training* take follows §2: the three expressions of Table 1 (each a forehead
+action with a lower-face action), then the four eyebrow actions one at a time,
+each ramping up, holding and ramping down between neutral frames. A
+*performance* take has smooth, random, overlapping trajectories of all 10
+actions. ``write_take`` writes the video, landmarks, truth and labels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..actions import ACTIONS, EXPRESSIONS
+from ..errors import FaceMapError
+from ..io.files import check_writable, write_text_atomic
+from ..io.landmarks import format_landmarks_csv
+from ..io.trajectories import Trajectories, format_csv
+from ..io.video import VideoWriter
+from ..progress import progress
+from .identity import seed_words
+from .render import NOISE_SIGMA, SynthActor, get_actor
+
+__all__ = ["LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "SynthTake",
+           "contact_sheet", "make_take", "write_take"]
+
+#: The training schedule of §2: each entry is performed together (ramp up, hold, ramp down).
+TRAINING_SEGMENTS: tuple[tuple[str, ...], ...] = (
+    *(EXPRESSIONS[e] for e in ("happiness", "sadness", "disgust")),
+    ("left_brow_raise",),
+    ("left_brow_lower",),
+    ("right_brow_raise",),
+    ("right_brow_lower",),
+)
+# Base training timing in frames (scaled to fit ``n_frames``).
+_T_LEAD, _T_UP, _T_HOLD, _T_DOWN, _T_GAP = 16.0, 10.0, 30.0, 10.0, 14.0
+_T_SEGMENT = _T_UP + _T_HOLD + _T_DOWN + _T_GAP
+TRAINING_FRAMES = int(_T_LEAD + len(TRAINING_SEGMENTS) * _T_SEGMENT)  # 464
+PERFORMANCE_FRAMES = 300
+LABEL_THRESHOLD = 0.5
+
+
+@dataclass
+class SynthTake:
+    """A synthetic take: true landmarks, true action intensities, labels; frames rendered lazily."""
+
+    identity: int
+    take: str
+    fps: float
+    size: tuple[int, int]
+    landmarks: np.ndarray  # (F, 77, 2) true image positions
+    truth: np.ndarray  # (F, 10) intensities in [0, 1], ACTIONS order
+    labels: dict[str, list[tuple[int, int]]] | None = None  # training only
+    seed: int = 0
+    pose: np.ndarray | None = field(default=None, repr=False)  # (F, 4) tx, ty, log-scale, rotation
+    lighting: np.ndarray | None = field(default=None, repr=False)  # (F, 4) gain, offset, x/y gradient
+    noise_sigma: float = NOISE_SIGMA
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.truth.shape[0])
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    @property
+    def actor(self) -> SynthActor:
+        return get_actor(self.identity, tuple(self.size))
+
+    def render_frame(self, i: int) -> np.ndarray:
+        """Frame ``i`` as BGR uint8 (deterministic)."""
+        i = int(i)
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame {i} outside 0..{self.n_frames - 1}")
+        pose = None if self.pose is None else self.pose[i]
+        light = None if self.lighting is None else self.lighting[i]
+        frame, _ = self.actor.render(self.truth[i], pose, light, (self.seed, i, 7), self.noise_sigma)
+        return frame
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """Render the frames one by one (the same every call)."""
+        for i in range(self.n_frames):
+            yield self.render_frame(i)
+
+    def trajectories(self) -> Trajectories:
+        frames = np.arange(self.n_frames)
+        return Trajectories(frames, frames / self.fps, self.truth.copy(), ACTIONS, self.fps)
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def _bump(t: np.ndarray, start: float, length: float, peak: float, ramp: float) -> np.ndarray:
+    """Ramp up, hold, ramp down over [start, start + length]; ``ramp`` is each ramp's share of it."""
+    x = (t - start) / length
+    env = np.minimum(_smoothstep(x / ramp), _smoothstep((1 - x) / ramp))
+    return peak * np.where((x >= 0) & (x <= 1), env, 0.0)
+
+
+def _training_truth(n: int, rng: np.random.Generator) -> np.ndarray:
+    base_len = _T_LEAD + len(TRAINING_SEGMENTS) * _T_SEGMENT
+    cycles = max(1, int(round(n / base_len)))
+    scale = n / (_T_LEAD + cycles * len(TRAINING_SEGMENTS) * _T_SEGMENT)
+    tau = np.arange(n) / scale  # frames on the base timeline
+    truth = np.zeros((n, len(ACTIONS)))
+    seg_len = _T_UP + _T_HOLD + _T_DOWN
+    for c in range(cycles):
+        for s, acts in enumerate(TRAINING_SEGMENTS):
+            start = _T_LEAD + (c * len(TRAINING_SEGMENTS) + s) * _T_SEGMENT
+            peak = 1.0 if c == 0 else float(rng.uniform(0.6, 1.0))  # an expression's two actions share it
+            for a in acts:
+                truth[:, ACTIONS.index(a)] += _bump(tau, start, seg_len, peak, _T_UP / seg_len)
+    return truth
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive (start, end) ranges of True runs."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.diff(m.astype(np.int8))
+    starts, ends = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0] - 1
+    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def _labels_from_truth(truth: np.ndarray) -> dict[str, list[tuple[int, int]]]:
+    labels = {a: _runs(truth[:, j] >= LABEL_THRESHOLD) for j, a in enumerate(ACTIONS)}
+    labels["neutral"] = _runs(np.all(truth <= 1e-6, axis=1))
+    return labels
+
+
+def _order_without_repeats(items: list, rng: np.random.Generator, key=lambda x: x) -> list:
+    best, best_rep = items, len(items) + 1
+    for _ in range(40):
+        perm = [items[i] for i in rng.permutation(len(items))]
+        rep = sum(key(a) == key(b) for a, b in zip(perm, perm[1:]))
+        if rep < best_rep:
+            best, best_rep = perm, rep
+        if rep == 0:
+            break
+    return best
+
+
+def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Random, smooth, overlapping trajectories obeying the physical constraints.
+
+    The upper face is one sequence of slots: a slot holds one forehead action, or a
+    left-brow and a right-brow action at random offsets; so at most one forehead action is ever
+    active, never together with a single-brow action, and a brow's raise and lower
+    never overlap. The lower face is a second, independent sequence whose events
+    may overlap their neighbours a little.
+    """
+    count = max(1, int(round(n / 150)))
+    t = np.arange(n, dtype=np.float64)
+    truth = np.zeros((n, len(ACTIONS)))
+    col = ACTIONS.index
+    lead = 0.03 * n
+    span = n - 2 * lead
+
+    def add(action: str, start: float, length: float) -> None:
+        peak = float(rng.uniform(0.65, 1.0))
+        length = max(length, 8.0)
+        ramp = float(np.clip(rng.uniform(0.28, 0.4) * length, 5.0, 0.45 * length)) / length
+        wobble = 1.0 + 0.08 * np.sin(2 * np.pi * ((t - start) / length * rng.uniform(0.6, 1.4) + rng.uniform(0, 1)))
+        truth[:, col(action)] += _bump(t, start, length, peak, ramp) * wobble
+
+    # upper face: forehead slots, and brow slots each holding a left-brow and a right-brow action
+    fore = [a for a in ("surprised_forehead", "sad_forehead", "annoyed_forehead") for _ in range(count)]
+    left = [str(a) for a in rng.permutation(["left_brow_raise", "left_brow_lower"] * count)]
+    right = [str(a) for a in rng.permutation(["right_brow_raise", "right_brow_lower"] * count)]
+    slots: list[tuple[str, ...]] = [(a,) for a in fore] + list(zip(left, right))
+    slots = _order_without_repeats(slots, rng)
+    wts = np.array([rng.uniform(0.8, 1.1) if len(s) == 1 else rng.uniform(1.1, 1.4) for s in slots])
+    edges = lead + np.concatenate([[0.0], np.cumsum(wts / wts.sum() * span)])
+    for (s0, s1), acts in zip(zip(edges[:-1], edges[1:]), slots):
+        ls = s1 - s0
+        if len(acts) == 1:
+            length = ls * rng.uniform(0.8, 0.92)
+            add(acts[0], s0 + rng.uniform(0, ls - length), length)
+        else:
+            for a in acts:
+                length = ls * rng.uniform(0.5, 0.75)
+                add(a, s0 + rng.uniform(0, ls - length), length)
+    # lower face
+    lower = _order_without_repeats([a for a in ("smile", "frown", "nose_wrinkle") for _ in range(count)], rng)
+    wts = rng.uniform(0.8, 1.25, len(lower))
+    edges = lead + np.concatenate([[0.0], np.cumsum(wts / wts.sum() * span)])
+    for (s0, s1), a in zip(zip(edges[:-1], edges[1:]), lower):
+        ls = s1 - s0
+        length = ls * rng.uniform(0.8, 1.12)
+        mid = 0.5 * (s0 + s1) + rng.uniform(-0.06, 0.06) * ls
+        add(a, mid - length / 2, length)
+    return np.clip(truth, 0.0, 1.0)
+
+
+def _smooth_signal(rng: np.random.Generator, n: int, fps: float, max_abs: float, f_lo: float = 0.04,
+                   f_hi: float = 0.35, comps: int = 3) -> np.ndarray:
+    t = np.arange(n) / fps
+    sig = np.zeros(n)
+    for _ in range(comps):
+        sig += rng.uniform(0.4, 1.0) * np.sin(2 * np.pi * rng.uniform(f_lo, f_hi) * t + rng.uniform(0, 2 * np.pi))
+    peak = max(float(np.abs(sig).max()), 1e-9)
+    return sig / peak * max_abs * rng.uniform(0.7, 1.0)
+
+
+def _nuisances(rng: np.random.Generator, n: int, fps: float, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    pose = np.stack([_smooth_signal(rng, n, fps, 3.0 * scale), _smooth_signal(rng, n, fps, 2.5 * scale),
+                     _smooth_signal(rng, n, fps, math.log(1.03)), _smooth_signal(rng, n, fps, math.radians(3.0))],
+                    axis=1)
+    light = np.stack([1.0 + _smooth_signal(rng, n, fps, 0.05, 0.01, 0.08, 2), _smooth_signal(rng, n, fps, 5.0, 0.01, 0.08, 2),
+                      _smooth_signal(rng, n, fps, 0.06, 0.01, 0.06, 2), _smooth_signal(rng, n, fps, 0.04, 0.01, 0.06, 2)],
+                     axis=1)
+    return pose, light
+
+
+def _default_seed(identity: int, take: str) -> int:
+    return int(np.random.SeedSequence(seed_words(int(identity), take, 2024)).generate_state(1)[0])
+
+
+def make_take(identity: int, take: str = "training", seed: int | None = None, n_frames: int | None = None,
+              size: tuple[int, int] = (256, 256), fps: float = 25.0) -> SynthTake:
+    """A synthetic take of ``identity``: ``take`` is "training" (§2 schedule) or "performance".
+
+    ``seed`` picks the random trajectories, head motion, lighting and noise (default:
+    derived from identity and take). ``n_frames`` overrides the default length
+    (training 464: a longer take repeats the schedule, the first pass at full
+    intensity and later passes with peaks in [0.6, 1]; the schedule is stretched
+    or squeezed to fit exactly. Performance: 300, each action at least
+    round(n/150) times, at least once). Very short takes are allowed, but a
+    training take needs about 60 frames for every action to reach its labels.
+    """
+    if take not in ("training", "performance"):
+        raise ValueError(f"take must be 'training' or 'performance', got {take!r}")
+    if int(identity) < 0:
+        raise ValueError(f"identity must be a non-negative integer, got {identity}")
+    if fps <= 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    seed = _default_seed(identity, take) if seed is None else int(seed)
+    n = (TRAINING_FRAMES if take == "training" else PERFORMANCE_FRAMES) if n_frames is None else int(n_frames)
+    if n < 1:
+        raise ValueError(f"n_frames must be at least 1, got {n}")
+    size = (int(size[0]), int(size[1]))
+    rng = np.random.default_rng(seed_words(seed, take))
+    truth = _training_truth(n, rng) if take == "training" else _performance_truth(n, rng)
+    actor = get_actor(int(identity), size)
+    pose, light = _nuisances(rng, n, fps, actor.scale)
+    shapes = actor.points[None] + np.einsum("fa,apd->fpd", truth, actor.displacements)
+    landmarks = np.stack([actor.rigid(shapes[i], pose[i]) for i in range(n)])
+    labels = _labels_from_truth(truth) if take == "training" else None
+    return SynthTake(identity=int(identity), take=take, fps=float(fps), size=size, landmarks=landmarks,
+                     truth=truth, labels=labels, seed=seed, pose=pose, lighting=light)
+
+
+def write_take(take: SynthTake, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``video.mp4``, ``landmarks.csv``, ``truth.csv`` and (training) ``labels.json`` into ``out_dir``.
+
+    Every file is written atomically; if anything fails, none of this call's files is left behind.
+    """
+    from ..io.labels import FORMAT as LABELS_FORMAT
+    from ..io.labels import VERSION as LABELS_VERSION
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FaceMapError("cannot write a take here: it is a file, not a folder", out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"video": out / "video.mp4", "landmarks": out / "landmarks.csv", "truth": out / "truth.csv"}
+    if take.labels is not None:
+        paths["labels"] = out / "labels.json"
+    for p in paths.values():
+        check_writable(p)
+    frames = np.arange(take.n_frames)
+    texts = {"landmarks": format_landmarks_csv(frames, take.landmarks, decimals=3),
+             "truth": format_csv(take.trajectories())}
+    if take.labels is not None:
+        doc = {"format": LABELS_FORMAT, "version": LABELS_VERSION, "source": "facemap synthetic actor",
+               "identity": take.identity, "take": take.take, "seed": take.seed, "threshold": LABEL_THRESHOLD,
+               "actions": {k: [[int(a), int(b)] for a, b in v] for k, v in take.labels.items()}}
+        texts["labels"] = json.dumps(doc, indent=1)
+    done: list[Path] = []
+    try:
+        with VideoWriter(paths["video"], take.fps, take.size) as vw:
+            for frame in progress(take.frames(), total=take.n_frames, label=f"synth {take.take} {take.identity}"):
+                vw.write(frame)
+        done.append(paths["video"])
+        for key, text in texts.items():
+            write_text_atomic(paths[key], text)
+            done.append(paths[key])
+    except BaseException:
+        for p in done:
+            p.unlink(missing_ok=True)
+        raise
+    return paths
+
+
+
+def contact_sheet(take: SynthTake, frame_indices: Sequence[int], cols: int | None = None,
+                  captions: bool = True) -> np.ndarray:
+    """A BGR grid of the given frames, each captioned with its number and its active actions."""
+    idx = [int(i) for i in frame_indices]
+    if not idx:
+        raise ValueError("no frames to show")
+    cols = cols or min(len(idx), 6)
+    rows = math.ceil(len(idx) / cols)
+    w, h = take.size
+    sheet = np.full((rows * h, cols * w, 3), 255, np.uint8)
+    short = dict(zip(ACTIONS, ("surp", "smile", "sad", "frown", "annoy", "nose", "LB+", "LB-", "RB+", "RB-")))
+    for n, i in enumerate(idx):
+        tile = take.render_frame(i).copy()
+        if captions:
+            active = [f"{short[a]} {take.truth[i, j]:.1f}" for j, a in enumerate(ACTIONS) if take.truth[i, j] >= 0.2]
+            fs = 0.35 * w / 256
+            for text, y in ((f"#{i}", int(12 * h / 256)), (" ".join(active) or "neutral", h - int(6 * h / 256))):
+                cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
+                cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
+        r, c = divmod(n, cols)
+        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+    return sheet
