@@ -1,57 +1,9 @@
 """AAM search: fitting a person's appearance model to an image with no landmarks (§3.2).
 
-Algorithm: project-out inverse compositional (POIC) fitting (Matthews & Baker,
-"Active Appearance Models Revisited", IJCV 2004) on a luminance version of the
-model, coarse to fine over two resolutions, with a Gaussian prior on the shape
-parameters.
-
-Why this one. The model is person-specific, so the texture varies little
-around its mean and POIC's approximation (texture variation is projected out
-of the error instead of being solved for) costs little accuracy; in return
-every per-model quantity (template gradients, steepest-descent images, the
-Hessian and its inverse) is precomputed, and one iteration is a warp of ~4k
-pixels plus one (n_params x P) matrix-vector product. Simultaneous or
-alternating (Wiberg) fitters recompute the Hessian each iteration and are
-5-20x slower per iteration for the same model.
-
-Parameters of the search
-    pose   q: a similarity (scale, rotation, translation), composed exactly;
-    shape  p: coefficients of the model's shape modes, made orthogonal to the
-              similarity directions of the mean shape (so pose and shape
-              do not trade off); a Gaussian prior with the modes' training
-              variances keeps p plausible;
-    appearance: the luminance texture modes are projected out of the error
-              during the search (POIC); after it, the full colour
-              appearance parameters c of the model are found by projecting
-              the image with the fitted landmarks (``AppearanceModel.project``,
-              computed here by the equivalent ``Fitter.project``).
-
-Fitting representation (derived from the model, cached on it by
-``get_fitter``): the colour texture model is turned into luminance
-(BGR -> Y as OpenCV's cvtColor) and photometrically normalised; a PCA of the
-luminance modes keeps the leading ``appearance_variance`` (95 %) of their
-variance, and those modes, the template and a constant are projected out.
-(``colour=True`` fits the colour texture instead: ~2x the cost, no gain seen.)
-Level 0 is the model's own reference frame and samples the full-resolution
-frame, exactly as the model's training textures were sampled; level 1 is the
-same mesh at half the size, its template and modes resampled from level 0
-after a Gaussian blur, and samples the image pyramid's level 1.
-
-Search per frame: level 1 then level 0, each until no vertex moves more than
-``tolerance`` reference pixels or ``iterations`` steps; a step that raises the
-error is undone and retried at half the length (so a fit never ends worse than
-it started). Then ``refine`` (1) alternating inverse-compositional step
-(Papandreou & Maragos 2008; Tzimiropoulos & Pantic 2013): the template is the
-current appearance A0 + A lambda instead of the mean, which POIC cannot see.
-
-Composition of the warp update uses the per-vertex local affine map of the
-current piecewise-affine warp (Matthews & Baker §4.1.2), then re-projects the
-target vertices onto pose and shape in closed form (the shape basis is
-orthogonal to the mean shape's similarity directions).
-
-Score: ``FitResult.residual`` is the mean squared part of the normalised
-luminance sample that the texture subspace does not explain at level 0 (0 is
-perfect, ~1 is no face); a texture-less patch scores 1.
+Project-out inverse compositional fitting (Matthews & Baker, "Active Appearance Models
+Revisited", IJCV 2004) on a luminance version of the model, coarse to fine over two
+levels, with a Gaussian shape prior and one alternating refinement step; per-model
+matrices come from ``precompute.py``. Design notes: docs/notes/fitting.md.
 """
 
 from __future__ import annotations
@@ -60,14 +12,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from ..model.appearance import AppearanceModel
 from ..model.shapes import Similarity, fit_similarity
-from ..model.warp import ReferenceFrame
-
-#: BGR -> luminance weights (OpenCV's COLOR_BGR2GRAY).
-LUMA_BGR = np.array([0.114, 0.587, 0.299])
+from .precompute import ColourProjector, Level, build_levels, luminance_subspace, orthonormal
 
 #: Fraction of the luminance texture variance whose modes are projected out.
 DEFAULT_APPEARANCE_VARIANCE = 0.95
@@ -104,85 +52,6 @@ class FitResult:
         return float(np.clip(1.0 - self.residual, 0.0, 1.0))
 
 
-@dataclass
-class _Level:
-    frame: ReferenceFrame
-    sample_map: object  # sparse (P_used, n): positions of the reference pixels the search uses
-    scale: float  # aligned units -> this level's reference pixels
-    offset: np.ndarray  # (2,) aligned -> level pixels: u = (x - lo) * scale + margin, offset = margin - lo*scale
-    template: np.ndarray  # (P,) float32, normalised luminance mean
-    basis: np.ndarray  # (P, m) float32 orthonormal: constant, template, luminance modes
-    update: np.ndarray  # (4 + k, P) float32: (H + prior)^-1 SD_po^T
-    prior_gain: np.ndarray  # (4 + k, k): (H + prior)^-1 [0; sigma^2 Lambda]
-    disp_flat: np.ndarray  # (4 + k, 2n) vertex displacement per unit parameter (level pixels)
-    local_affine: np.ndarray  # (2n, n): image points -> per-vertex local affine columns (see _compose)
-    index: int  # level number (0 = the model's reference frame)
-    jac_x: np.ndarray  # (P, 4 + k) float32: d(pixel x)/d(parameter), level pixels
-    jac_y: np.ndarray
-    basis_gx: np.ndarray  # (P, m) float32 gradients of the basis images (alternating refinement)
-    basis_gy: np.ndarray
-    prior: np.ndarray  # (4 + k, 4 + k) prior block of the normal equations
-
-
-def _fill_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Copy each outside-mask pixel from its nearest inside pixel (for gradients at the border)."""
-    _, (iy, ix) = distance_transform_edt(~mask, return_indices=True)
-    return image[iy, ix]
-
-
-def _luminance(vectors: np.ndarray, channels: int) -> np.ndarray:
-    """(P*channels, ...) interleaved texture vectors -> (P, ...) luminance."""
-    if channels == 1:
-        return np.asarray(vectors, dtype=np.float64)
-    v = np.asarray(vectors, dtype=np.float64)
-    rest = v.shape[1:]
-    v = v.reshape(-1, channels, *rest)
-    return np.tensordot(LUMA_BGR, v, axes=([0], [1])) if channels == 3 else v.mean(axis=1)
-
-
-def _normalise(v: np.ndarray) -> np.ndarray:
-    v = v - v.mean()
-    return v / max(float(v.std()), 1e-9)
-
-
-def _orthonormal(columns: np.ndarray, tol: float = 1e-6) -> np.ndarray:
-    q, r = np.linalg.qr(columns)
-    keep = np.abs(np.diag(r)) > tol * max(np.abs(np.diag(r)).max(), 1e-30)
-    return q[:, keep]
-
-
-def _resample(frame0: ReferenceFrame, frame1: ReferenceFrame, ratio: float, vectors: np.ndarray) -> np.ndarray:
-    """Level-0 pixel vectors (P0, m) -> level-1 (P1, m), Gaussian-blurred then sampled at u0 = ratio * u1."""
-    w0, h0 = frame0.size
-    mask = frame0.mask.astype(np.float32)
-    sigma = 0.5 * np.sqrt(max(ratio**2 - 1.0, 0.0)) + 1e-3
-    xs = (frame1.pixel_cols * ratio).astype(np.float32).reshape(1, -1)
-    ys = (frame1.pixel_rows * ratio).astype(np.float32).reshape(1, -1)
-    out = np.empty((frame1.n_pixels, vectors.shape[1]), dtype=np.float64)
-    blur_mask = cv2.GaussianBlur(mask, (0, 0), sigma)
-    for j in range(vectors.shape[1]):
-        img = np.zeros((h0, w0), dtype=np.float32)
-        img[frame0.pixel_rows, frame0.pixel_cols] = vectors[:, j]
-        img = _fill_outside(img, frame0.mask)
-        img = cv2.GaussianBlur(img * mask, (0, 0), sigma) / np.maximum(blur_mask, 1e-3)
-        img = _fill_outside(img, blur_mask > 0.3)
-        out[:, j] = cv2.remap(img, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
-    return out
-
-
-def _gradients(frame: ReferenceFrame, vector: np.ndarray, channels: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Gradients of a (P * channels,) interleaved texture, same layout."""
-    if channels > 1:
-        per = [_gradients(frame, vector.reshape(-1, channels)[:, c]) for c in range(channels)]
-        return (np.stack([g[0] for g in per], axis=1).reshape(-1), np.stack([g[1] for g in per], axis=1).reshape(-1))
-    w, h = frame.size
-    img = np.zeros((h, w), dtype=np.float64)
-    img[frame.pixel_rows, frame.pixel_cols] = vector
-    img = _fill_outside(img, frame.mask)
-    gy, gx = np.gradient(img)
-    return gx[frame.pixel_rows, frame.pixel_cols], gy[frame.pixel_rows, frame.pixel_cols]
-
-
 class Fitter:
     """Precomputed POIC fitter for one model. Build once per model (``get_fitter``)."""
 
@@ -205,10 +74,10 @@ class Fitter:
         # --- shape basis orthogonal to the mean's similarity directions -----------------
         sim_dirs = np.stack([s0.reshape(-1), np.stack([-s0[:, 1], s0[:, 0]], 1).reshape(-1),
                              np.tile([1.0, 0.0], n), np.tile([0.0, 1.0], n)], axis=1)
-        sim_q = _orthonormal(sim_dirs)
+        sim_q = orthonormal(sim_dirs)
         comps = model.shape_pca.components
         comps = comps - sim_q @ (sim_q.T @ comps)
-        basis = _orthonormal(comps, tol=1e-4)
+        basis = orthonormal(comps, tol=1e-4)
         self.shape_basis = basis  # (2n, k)
         cov = (basis.T @ model.shape_pca.components) * model.shape_pca.variances @ (model.shape_pca.components.T @ basis)
         cov = 0.5 * (cov + cov.T) + 1e-12 * np.eye(basis.shape[1])
@@ -229,125 +98,12 @@ class Fitter:
         self._basis_s0 = basis.T @ s0.reshape(-1)
         k = basis.shape[1]
         self.n_shape = k
-        # --- luminance texture model at level 0 ---------------------------------------
-        ch = model.channels
+        # --- luminance texture model at level 0, and the search levels -------------------
         self.fit_channels = fc = model.channels if colour else 1
-        if fc == 1:
-            mean_l = _luminance(model.texture_pca.mean, ch)
-            comps_l = _luminance(model.texture_pca.components, ch) * np.sqrt(model.texture_pca.variances)
-        else:
-            mean_l = np.asarray(model.texture_pca.mean, dtype=np.float64)
-            comps_l = np.asarray(model.texture_pca.components, dtype=np.float64) * np.sqrt(model.texture_pca.variances)
-        comps_l = comps_l - comps_l.mean(axis=0)
-        u, sv, _ = np.linalg.svd(comps_l, full_matrices=False)
-        var = sv**2
-        frac = np.cumsum(var) / max(var.sum(), 1e-30)
-        m = int(np.searchsorted(frac, appearance_variance) + 1) if appearance_variance < 1 else len(var)
-        m = max(0, min(m, len(var)))
-        self.n_appearance = m
-        modes0 = u[:, :m]
-        frame0 = model.frame
-        scale0, lo0, margin0 = frame0.shape_to_frame
-        frames = [frame0]
-        scales = [float(scale0)]
-        offsets = [margin0 - np.asarray(lo0) * scale0]
-        for lev in range(1, n_levels):
-            r = 2.0**lev
-            w, h = frame0.size
-            f = ReferenceFrame(frame0.points / r, frame0.triangles, (int(np.ceil(w / r)), int(np.ceil(h / r))))
-            frames.append(f)
-            scales.append(scale0 / r)
-            offsets.append(offsets[0] / r)
-        self.levels: list[_Level] = []
-        stack0 = np.concatenate([mean_l[:, None], modes0], axis=1)
-        for lev, f in enumerate(frames):
-            if lev == 0:
-                stack = stack0
-            else:
-                cols = stack0.shape[1]
-                stack = _resample(frame0, f, 2.0**lev, stack0.reshape(frame0.n_pixels, fc * cols))
-                stack = stack.reshape(f.n_pixels * fc, cols)
-            template = _normalise(stack[:, 0])
-            app = np.concatenate([np.ones((f.n_pixels * fc, 1)), template[:, None], stack[:, 1:]], axis=1)
-            q_app = _orthonormal(app)
-            self.levels.append(self._make_level(lev, f, scales[lev], np.asarray(offsets[lev]), template, q_app,
-                                                prior_weight, border / 2.0**lev))
-        self.colour = _ColourProjector(model)
-
-    # ------------------------------------------------------------------ setup
-    def _make_level(self, index: int, frame: ReferenceFrame, scale: float, offset: np.ndarray, template: np.ndarray,
-                    q_app: np.ndarray, prior_weight: float, border: float = 0.0) -> _Level:
-        n, k = self.n_points, self.n_shape
-        pts = frame.points
-        centre = pts.mean(axis=0)
-        c0 = pts - centre
-        norm = np.linalg.norm(c0)
-        disp = np.zeros((4 + k, n, 2))
-        disp[0] = c0 / norm * np.sqrt(n)  # scale (about the centroid), ~1 px per unit at the rim
-        disp[1] = np.stack([-c0[:, 1], c0[:, 0]], 1) / norm * np.sqrt(n)  # rotation
-        disp[2, :, 0] = 1.0
-        disp[3, :, 1] = 1.0
-        disp[4:] = (self.shape_basis.T * scale).reshape(k, n, 2)
-        fc = self.fit_channels
-        # pixels used: all, or those further than `border` reference pixels from the mesh outline
-        inside = distance_transform_edt(frame.mask)[frame.pixel_rows, frame.pixel_cols]
-        pix = np.nonzero(inside > border)[0] if border > 0 else np.arange(frame.n_pixels)
-        rows = (pix[:, None] * fc + np.arange(fc)).reshape(-1)
-        sample_map = frame.pixel_map[pix]
-        gx, gy = _gradients(frame, template, fc)
-        bgx = np.empty_like(q_app)
-        bgy = np.empty_like(q_app)
-        for j in range(q_app.shape[1]):
-            bgx[:, j], bgy[:, j] = _gradients(frame, q_app[:, j], fc)
-        # restrict to the rows, renormalise the template and re-orthonormalise the basis there
-        t_sel = template[rows]
-        mu, sig = t_sel.mean(), max(float(t_sel.std()), 1e-9)
-        template = (t_sel - mu) / sig
-        gx, gy = gx[rows] / sig, gy[rows] / sig
-        a_cols = np.concatenate([np.ones((len(rows), 1)), template[:, None], q_app[rows, 2:]], axis=1)
-        ga_x = np.concatenate([np.zeros((len(rows), 1)), gx[:, None], bgx[rows, 2:]], axis=1)
-        ga_y = np.concatenate([np.zeros((len(rows), 1)), gy[:, None], bgy[rows, 2:]], axis=1)
-        q_app, r_app = np.linalg.qr(a_cols)
-        r_inv = np.linalg.pinv(r_app)
-        bgx, bgy = ga_x @ r_inv, ga_y @ r_inv  # gradients of the orthonormal columns (linear in the originals)
-        m = sample_map
-        jx = np.asarray(m @ disp[:, :, 0].T)  # (P, 4+k)
-        jy = np.asarray(m @ disp[:, :, 1].T)
-        if fc > 1:
-            jx, jy = np.repeat(jx, fc, axis=0), np.repeat(jy, fc, axis=0)
-        sd = gx[:, None] * jx + gy[:, None] * jy
-        sd_po = sd - q_app @ (q_app.T @ sd)
-        hess = sd_po.T @ sd_po
-        prior = np.zeros((4 + k, 4 + k))
-        prior[4:, 4:] = prior_weight * self.shape_precision
-        h_tot = hess + prior
-        update = np.linalg.solve(h_tot, sd_po.T).astype(np.float32)
-        prior_gain = np.linalg.solve(h_tot, prior[:, 4:])
-        tris = frame.triangles
-        a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
-        edges = np.stack([b - a, c - a], axis=2)  # (T, 2, 2): columns are edges
-        tri_inv = np.linalg.inv(edges)
-        inc = np.zeros((n, len(tris)))
-        for t, tri in enumerate(tris):
-            inc[tri, t] = 1.0
-        inc /= np.maximum(inc.sum(axis=1, keepdims=True), 1.0)
-        # affine of triangle t: image edges E_t = [x_b - x_a, x_c - x_a] times tri_inv_t; its columns are
-        # the images of the reference unit vectors u and v, linear in the image points
-        n_t = len(tris)
-        diff_b = np.zeros((n_t, n))
-        diff_c = np.zeros((n_t, n))
-        diff_b[np.arange(n_t), tris[:, 1]] += 1.0
-        diff_b[np.arange(n_t), tris[:, 0]] -= 1.0
-        diff_c[np.arange(n_t), tris[:, 2]] += 1.0
-        diff_c[np.arange(n_t), tris[:, 0]] -= 1.0
-        col_u = tri_inv[:, 0, 0, None] * diff_b + tri_inv[:, 1, 0, None] * diff_c  # (T, n)
-        col_v = tri_inv[:, 0, 1, None] * diff_b + tri_inv[:, 1, 1, None] * diff_c
-        local = np.concatenate([inc @ col_u, inc @ col_v], axis=0)
-        return _Level(frame=frame, sample_map=sample_map, scale=scale, offset=offset, template=template.astype(np.float32),
-                      basis=q_app.astype(np.float32), update=update, prior_gain=prior_gain,
-                      disp_flat=disp.reshape(4 + k, -1), local_affine=local,
-                      index=index, jac_x=jx.astype(np.float32), jac_y=jy.astype(np.float32),
-                      basis_gx=bgx.astype(np.float32), basis_gy=bgy.astype(np.float32), prior=prior)
+        stack0, self.n_appearance = luminance_subspace(model, fc, appearance_variance)
+        self.levels: list[Level] = build_levels(model.frame, stack0, fc, basis, self.shape_precision, n_levels,
+                                                prior_weight, border)
+        self.colour = ColourProjector(model)
 
     # ------------------------------------------------------------------ helpers
     # Pose is kept internally as q = (a, b, tx, ty): image = [[a, -b], [b, a]] @ x + t.
@@ -419,7 +175,7 @@ class Fitter:
             pyr.append(cv2.pyrDown(pyr[-1]))
         return pyr
 
-    def _pyramid_level(self, scale: float, level: _Level, n_available: int) -> int:
+    def _pyramid_level(self, scale: float, level: Level, n_available: int) -> int:
         """Image pyramid level sampled at fitting level ``level``.
 
         The model's textures were sampled from full-resolution frames, so level 0 samples the
@@ -474,7 +230,7 @@ class Fitter:
         return FitResult(points, self._similarity(q), p, err, total)
 
     def _refine(self, pyramid: list[np.ndarray], err: float, q: np.ndarray, p: np.ndarray, points: np.ndarray,
-                level: _Level) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, int]:
+                level: Level) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, int]:
         """Alternating inverse-compositional steps: the template is the current appearance, not the mean.
 
         The appearance is solved for (lambda = Q^T t), the steepest-descent images use the gradient of
@@ -524,7 +280,7 @@ class Fitter:
         return (*best, n)
 
     def _evaluate(self, pyramid: list[np.ndarray], q: np.ndarray, points: np.ndarray,
-                  level: _Level) -> tuple[np.ndarray, float]:
+                  level: Level) -> tuple[np.ndarray, float]:
         """Residual against the template and its mean squared out-of-subspace part."""
         pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
         r, contrast = self._residual(pyramid[pl], points * (0.5**pl), level)
@@ -534,7 +290,7 @@ class Fitter:
         return r, float(np.dot(r_po, r_po)) / len(r_po)
 
     @staticmethod
-    def _residual(image: np.ndarray, points: np.ndarray, level: _Level) -> tuple[np.ndarray, float]:
+    def _residual(image: np.ndarray, points: np.ndarray, level: Level) -> tuple[np.ndarray, float]:
         """Normalised sample minus the template, and the sample's standard deviation (grey levels)."""
         coords = level.sample_map @ points
         mx = coords[:, 0].astype(np.float32).reshape(1, -1)
@@ -549,7 +305,7 @@ class Fitter:
         return t, sd
 
     @staticmethod
-    def _compose(points: np.ndarray, disp: np.ndarray, level: _Level) -> np.ndarray:
+    def _compose(points: np.ndarray, disp: np.ndarray, level: Level) -> np.ndarray:
         """Move each image vertex by the current warp's local affine map applied to ``disp``.
 
         The local map at a vertex (the mean of its triangles' affine maps) is linear in the
@@ -564,39 +320,6 @@ class Fitter:
     def project(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
         """The model's appearance parameters c for an image with landmarks (= ``model.project``, faster)."""
         return self.colour.project(image, points)
-
-
-class _ColourProjector:
-    """``AppearanceModel.project`` with the texture PCA and combined PCA folded into one float32 matrix."""
-
-    def __init__(self, model: AppearanceModel):
-        self.model = model
-        tex = model.texture_pca
-        q_x, q_g = model.q_shape, model.q_texture  # (ks, k), (kg, k)
-        self.tex_to_c = (tex.components @ q_g).astype(np.float32)  # (D, k)
-        self.ones_c = self.tex_to_c.astype(np.float64).sum(axis=0)
-        self.mean_c = tex.mean.astype(np.float64) @ self.tex_to_c.astype(np.float64)
-        self.shape_to_c = model.shape_weight * (model.shape_pca.components @ q_x)  # (2n, k)
-        self.shape_mean = model.shape_pca.mean
-
-    def project(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
-        m = self.model
-        img = image
-        if m.channels == 1 and img.ndim == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        elif m.channels == 3 and img.ndim == 2:
-            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        mx, my = m.frame.sample_coordinates(points)
-        t = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
-        t = t.astype(np.float32) * (1.0 / 255.0)
-        offset = float(t.mean())
-        gain = float(t.std())
-        gain = gain if gain > 1e-6 else 1.0
-        c_tex = (t @ self.tex_to_c - offset * self.ones_c) / gain - self.mean_c
-        sim = fit_similarity(points, m.mean_shape)
-        aligned = sim.apply(points).reshape(-1)
-        c_shape = (aligned - self.shape_mean) @ self.shape_to_c
-        return c_tex + c_shape
 
 
 def get_fitter(model: AppearanceModel, **options) -> Fitter:

@@ -1,82 +1,30 @@
 """Tracking a face through a video with its person's model (§3.2): ``fit_video(model, frames) -> Track``.
 
-Per frame:
-
-1. Start from the previous frame's fit (pose extrapolated by half the last
-   frame-to-frame motion) and run the AAM search (``fitting.Fitter``).
-2. Score the fit by its texture residual: the mean squared part of the
-   photometrically normalised luminance texture that the model's texture
-   subspace does not explain (0 is a perfect fit, 1 is no better than a
-   flat texture). ``quality`` = 1 - residual, clipped to [0, 1].
-3. A fit whose residual is above the lost threshold, or whose shape left the
-   image, is a lost face. Then the face is detected again (Haar cascade,
-   ``detect.py``) in the same frame; each candidate box is fitted from five
-   placements of the mean shape at the coarse level, the best two are refined,
-   and the best fit is kept if it is below the threshold. Otherwise the frame
-   is **lost**. While lost, every frame is detected again. A tracked fit whose
-   residual is merely high (above ``refit_factor`` = 2.5 times the take's usual
-   residual, and above 0.02) is also compared with a fresh detection's fit, at
-   most once every 5 frames: this pulls the tracker out of a wrong local minimum
-   after fast motion.
-4. For a tracked frame, c is the projection of the image with the fitted
-   landmarks into the model (``AppearanceModel.project``), refined in the
-   combined model's own parameters (``refine.py``: a few fixed-Jacobian
-   Gauss-Newton steps on c, so shape follows texture where an action shows
-   mostly as texture), and the 10 action values are read off c
-   (``action_modes.action_values``); a model built with no labels has no
-   action table and its action columns are NaN.
-
-Lost threshold. ``max(lost_residual, lost_factor * baseline)`` capped at
-``max_residual`` (0.15, 5, 0.35), where the baseline is the 30th percentile of
-the residuals of the last 250 tracked frames (before 5 frames are tracked the
-cap applies): it adapts to the take's lighting, noise and compression, and a
-residual many times the take's usual one means the model is not on the face.
-Typical residuals: 0.005-0.02 on real webcam takes, 0.02-0.1 on the noisy
-synthetic takes, 0.5-0.9 off the face.
-
-Lost frames. Their values are never invented. ``lost="nan"`` (default) writes
-NaN landmarks, c and action values; ``lost="hold"`` repeats the last tracked
-frame's values (NaN before the first tracked frame). Either way the frame's
-``lost`` flag is 1 and its quality is 0.
-
-Smoothing. ``smooth=True`` runs a One Euro filter (Casiez et al. 2012) over c
-and the landmarks of tracked frames, reset after every lost stretch. It is off
-by default: the paper found the raw trajectories better.
-
-Streaming. Frames are read, fitted and handed on one at a time: ``track_frames``
-is a generator of ``FrameFit`` and keeps O(1) state; ``fit_video`` collects
-small per-frame arrays (no images) unless ``keep=False``, and passes each
-frame to ``sink`` (e.g. ``TrackWriter``, which writes CSV rows as it goes).
+Each frame starts from the previous fit and runs the project-out inverse compositional AAM
+search (Matthews & Baker 2004, ``search.py``); a fit whose texture residual is above an adaptive
+threshold is a lost face, detected again. c is refined and the action values read off it.
+Lost-frame policy, thresholds, smoothing and streaming: docs/notes/fitting.md.
 """
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import ctypes
-import glob
 import math
-import os
-import queue
-import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..actions import ACTIONS
 from ..errors import FaceMapError
-from ..io.files import check_writable
-from ..io.trajectories import Trajectories
 from ..io.video import VideoReader
 from ..model.action_modes import action_values
 from ..model.appearance import AppearanceModel
 from .detect import BoxCalibration, FaceDetector, model_calibration
 from .refine import get_refiner
 from .search import FitResult, Fitter, get_fitter
+from .threads import blas_threads, prefetch
+from .track import FrameFit, Track
 
 #: Lost-threshold floor on the residual, its multiple of the take's median residual, and its cap.
 DEFAULT_LOST_RESIDUAL = 0.15
@@ -90,55 +38,6 @@ REFIT_COOLDOWN = 5
 LOST_CHOICES = ("nan", "hold")
 #: Placements of the mean shape tried in a detected box: (vertical shift as a fraction of the box width, zoom).
 PLACEMENTS = ((0.0, 1.0), (-0.05, 1.0), (0.05, 1.0), (0.0, 0.9), (0.0, 1.1))
-
-
-@dataclass
-class FrameFit:
-    """One frame's result."""
-
-    index: int
-    time_s: float
-    points: np.ndarray  # (n_points, 2) stored-scheme landmarks (NaN when lost and lost="nan")
-    c: np.ndarray  # (k,)
-    values: np.ndarray  # (10,)
-    quality: float
-    residual: float
-    lost: bool
-    detected: bool  # a detection (re)started the fit on this frame
-    iterations: int
-
-
-@dataclass
-class Track:
-    """A tracked video: per-frame small arrays, no images."""
-
-    frames: np.ndarray  # (F,) int
-    time_s: np.ndarray  # (F,)
-    landmarks: np.ndarray  # (F, n_points, 2)
-    params: np.ndarray  # (F, k)
-    values: np.ndarray  # (F, 10)
-    quality: np.ndarray  # (F,)
-    lost: np.ndarray  # (F,) bool
-    fps: float = 25.0
-    frames_read: int = 0
-    truncated: bool = False
-    detections: int = 0
-    lost_mode: str = "nan"
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    @property
-    def n_lost(self) -> int:
-        return int(self.lost.sum())
-
-    @property
-    def lost_fraction(self) -> float:
-        return self.n_lost / max(len(self.frames), 1)
-
-    def to_trajectories(self) -> Trajectories:
-        return Trajectories(self.frames.copy(), self.time_s.copy(), self.values.copy(), ACTIONS, self.fps,
-                            {"quality": self.quality.copy(), "lost": self.lost.astype(np.int64)})
 
 
 class OneEuroFilter:
@@ -172,89 +71,6 @@ class OneEuroFilter:
         self._x = a * x + (1 - a) * self._x
         self._t = t
         return self._x.copy()
-
-
-# ---------------------------------------------------------------------- threads
-def _openblas_setters() -> tuple[Callable[[], int], Callable[[int], None]] | None:
-    """numpy's bundled OpenBLAS thread getter and setter, if there is one."""
-    libs = glob.glob(os.path.join(os.path.dirname(np.__file__), "..", "numpy.libs", "*openblas*"))
-    for path in libs:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for suffix in ("64_", ""):
-            get, put = f"openblas_get_num_threads{suffix}", f"openblas_set_num_threads{suffix}"
-            if hasattr(lib, get) and hasattr(lib, put):
-                return getattr(lib, get), getattr(lib, put)
-    return None
-
-
-_BLAS = _openblas_setters()
-
-
-@contextlib.contextmanager
-def blas_threads(n: int) -> Iterator[None]:
-    """Run a block with numpy's BLAS limited to ``n`` threads (no-op when it cannot be controlled).
-
-    The search's matrix products are small (a few thousand by a few dozen): BLAS threads only add
-    synchronisation, and on a busy machine spinning threads cost several times the work itself.
-    """
-    if _BLAS is None:
-        yield
-        return
-    get, put = _BLAS
-    before = int(get())
-    put(int(n))
-    try:
-        yield
-    finally:
-        put(before)
-
-
-def set_threads(n: int) -> None:
-    """OpenCV's thread count and numpy's BLAS thread count (as far as they can be set at run time)."""
-    cv2.setNumThreads(int(n))
-    if _BLAS is not None:
-        _BLAS[1](int(n))
-
-
-_END = object()
-
-
-def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarray]:
-    """Decode ``frames`` in a background thread, at most ``depth`` frames ahead (constant memory)."""
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-
-    def work() -> None:
-        try:
-            for f in frames:
-                while not stop.is_set():
-                    try:
-                        q.put(f, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    return
-            q.put(_END)
-        except BaseException as e:  # handed to the consumer
-            q.put(e)
-
-    t = threading.Thread(target=work, name="facemap-decode", daemon=True)
-    t.start()
-    try:
-        while True:
-            item = q.get()
-            if item is _END:
-                break
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        stop.set()
-        t.join(timeout=5)
 
 
 def face_inside_image(points: np.ndarray, width: int, height: int, min_fraction: float = 0.7) -> bool:
@@ -393,7 +209,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
                  max_residual: float = DEFAULT_MAX_RESIDUAL, detector: FaceDetector | None = None,
                  calibration: BoxCalibration | None = None, fitter_options: dict | None = None,
                  stats: dict | None = None, refine: bool = True) -> Iterator[FrameFit]:
-    """Generator: fit each frame in turn (see the module notes). ``stats`` (a dict) receives counters.
+    """Generator: fit each frame in turn (see docs/notes/fitting.md). ``stats`` (a dict) receives counters.
 
     ``refine`` (default on) refines c in the combined model after the fit (``refine.py``), so that
     actions that show mostly as texture move the shape with them before the actions are read off.
@@ -515,99 +331,5 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
     return track
 
 
-# ---------------------------------------------------------------------- streaming writers
-class _RowFile:
-    """A CSV written row by row to a hidden temporary file, renamed into place on ``commit``."""
 
-    def __init__(self, path: str | Path, header: list[str]):
-        self.path = check_writable(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.partial")
-        self._fh = open(self.tmp, "w", newline="")
-        self._w = csv.writer(self._fh, lineterminator="\n")
-        self._w.writerow(header)
-
-    def row(self, values: list) -> None:
-        self._w.writerow(values)
-
-    def commit(self) -> None:
-        self._fh.close()
-        os.replace(self.tmp, self.path)
-
-    def abort(self) -> None:
-        self._fh.close()
-        if self.tmp.exists():
-            self.tmp.unlink()
-
-
-def _num(v: float, decimals: int) -> str:
-    return "nan" if not math.isfinite(v) else f"{v:.{decimals}f}"
-
-
-class TrackWriter:
-    """Sink for ``fit_video``: writes trajectories, landmarks and c as CSV rows as frames arrive.
-
-    Memory stays constant. Files appear only on ``close()`` (atomically); ``abort()`` leaves none.
-    ``params`` may be ``.csv`` (written as it goes) or ``.npz`` (c is spooled to a temporary
-    float32 file on disk and packed on close).
-    """
-
-    def __init__(self, trajectories: str | Path, n_points: int, k: int, landmarks: str | Path | None = None,
-                 params: str | Path | None = None):
-        from ..io.landmarks import landmarks_header
-
-        self.k = k
-        self._files: list[_RowFile] = []
-        self._traj = _RowFile(trajectories, ["frame", "time_s", *ACTIONS, "quality", "lost"])
-        self._files.append(self._traj)
-        self._lm = None
-        if landmarks is not None:
-            self._lm = _RowFile(landmarks, landmarks_header(n_points))
-            self._files.append(self._lm)
-        self._pc = None
-        self._npz = None
-        if params is not None:
-            p = Path(params)
-            if p.suffix.lower() == ".npz":
-                self._npz = check_writable(p)
-                self._spool_path = p.with_name(f".{p.name}.spool")
-                self._spool = open(self._spool_path, "wb")
-            else:
-                self._pc = _RowFile(p, ["frame", "time_s", *[f"c_{i}" for i in range(k)], "lost"])
-                self._files.append(self._pc)
-        self.n = 0
-
-    def __call__(self, ff: FrameFit) -> None:
-        self._traj.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}",
-                        int(ff.lost)])
-        if self._lm is not None:
-            pts = ff.points
-            self._lm.row([ff.index, *["" if not math.isfinite(v) else f"{v:.2f}" for v in np.r_[pts[:, 0], pts[:, 1]]]])
-        if self._pc is not None:
-            self._pc.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 6) for v in ff.c], int(ff.lost)])
-        if self._npz is not None:
-            self._spool.write(np.r_[float(ff.index), np.asarray(ff.c, dtype=np.float64)].tobytes())
-        self.n += 1
-
-    def close(self) -> None:
-        for f in self._files:
-            f.commit()
-        if self._npz is not None:
-            from ..io.files import atomic_path
-
-            self._spool.close()
-            rec = np.fromfile(self._spool_path, dtype=np.float64).reshape(-1, self.k + 1)
-            with atomic_path(self._npz, suffix=".npz") as tmp, open(tmp, "wb") as fh:
-                np.savez_compressed(fh, frames=rec[:, 0].astype(np.int64), c=rec[:, 1:].astype(np.float32))
-            self._spool_path.unlink()
-
-    def abort(self) -> None:
-        for f in self._files:
-            f.abort()
-        if self._npz is not None:
-            self._spool.close()
-            if self._spool_path.exists():
-                self._spool_path.unlink()
-
-
-__all__ = ["FrameFit", "Track", "OneEuroFilter", "TrackWriter", "track_frames", "fit_video", "check_frame_size",
-           "LOST_CHOICES"]
+__all__ = ["OneEuroFilter", "track_frames", "fit_video", "check_frame_size", "face_inside_image", "LOST_CHOICES"]

@@ -1,0 +1,163 @@
+"""The result of tracking a video (§3.2): ``FrameFit`` per frame, ``Track`` for a take, and ``TrackWriter``.
+
+``TrackWriter`` streams a track to the trajectories, landmarks and parameters files row by row.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..actions import ACTIONS
+from ..io.files import check_writable
+from ..io.trajectories import Trajectories
+
+
+@dataclass
+class FrameFit:
+    """One frame's result."""
+
+    index: int
+    time_s: float
+    points: np.ndarray  # (n_points, 2) stored-scheme landmarks (NaN when lost and lost="nan")
+    c: np.ndarray  # (k,)
+    values: np.ndarray  # (10,)
+    quality: float
+    residual: float
+    lost: bool
+    detected: bool  # a detection (re)started the fit on this frame
+    iterations: int
+
+
+@dataclass
+class Track:
+    """A tracked video: per-frame small arrays, no images."""
+
+    frames: np.ndarray  # (F,) int
+    time_s: np.ndarray  # (F,)
+    landmarks: np.ndarray  # (F, n_points, 2)
+    params: np.ndarray  # (F, k)
+    values: np.ndarray  # (F, 10)
+    quality: np.ndarray  # (F,)
+    lost: np.ndarray  # (F,) bool
+    fps: float = 25.0
+    frames_read: int = 0
+    truncated: bool = False
+    detections: int = 0
+    lost_mode: str = "nan"
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def n_lost(self) -> int:
+        return int(self.lost.sum())
+
+    @property
+    def lost_fraction(self) -> float:
+        return self.n_lost / max(len(self.frames), 1)
+
+    def to_trajectories(self) -> Trajectories:
+        return Trajectories(self.frames.copy(), self.time_s.copy(), self.values.copy(), ACTIONS, self.fps,
+                            {"quality": self.quality.copy(), "lost": self.lost.astype(np.int64)})
+
+
+class _RowFile:
+    """A CSV written row by row to a hidden temporary file, renamed into place on ``commit``."""
+
+    def __init__(self, path: str | Path, header: list[str]):
+        self.path = check_writable(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._fh = open(self.tmp, "w", newline="")
+        self._w = csv.writer(self._fh, lineterminator="\n")
+        self._w.writerow(header)
+
+    def row(self, values: list) -> None:
+        self._w.writerow(values)
+
+    def commit(self) -> None:
+        self._fh.close()
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        self._fh.close()
+        if self.tmp.exists():
+            self.tmp.unlink()
+
+
+def _num(v: float, decimals: int) -> str:
+    return "nan" if not math.isfinite(v) else f"{v:.{decimals}f}"
+
+
+class TrackWriter:
+    """Sink for ``fit_video``: writes trajectories, landmarks and c as CSV rows as frames arrive.
+
+    Memory stays constant. Files appear only on ``close()`` (atomically); ``abort()`` leaves none.
+    ``params`` may be ``.csv`` (written as it goes) or ``.npz`` (c is spooled to a temporary
+    float32 file on disk and packed on close).
+    """
+
+    def __init__(self, trajectories: str | Path, n_points: int, k: int, landmarks: str | Path | None = None,
+                 params: str | Path | None = None):
+        from ..io.landmarks import landmarks_header
+
+        self.k = k
+        self._files: list[_RowFile] = []
+        self._traj = _RowFile(trajectories, ["frame", "time_s", *ACTIONS, "quality", "lost"])
+        self._files.append(self._traj)
+        self._lm = None
+        if landmarks is not None:
+            self._lm = _RowFile(landmarks, landmarks_header(n_points))
+            self._files.append(self._lm)
+        self._pc = None
+        self._npz = None
+        if params is not None:
+            p = Path(params)
+            if p.suffix.lower() == ".npz":
+                self._npz = check_writable(p)
+                self._spool_path = p.with_name(f".{p.name}.spool")
+                self._spool = open(self._spool_path, "wb")
+            else:
+                self._pc = _RowFile(p, ["frame", "time_s", *[f"c_{i}" for i in range(k)], "lost"])
+                self._files.append(self._pc)
+        self.n = 0
+
+    def __call__(self, ff: FrameFit) -> None:
+        self._traj.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}",
+                        int(ff.lost)])
+        if self._lm is not None:
+            pts = ff.points
+            self._lm.row([ff.index, *["" if not math.isfinite(v) else f"{v:.2f}" for v in np.r_[pts[:, 0], pts[:, 1]]]])
+        if self._pc is not None:
+            self._pc.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 6) for v in ff.c], int(ff.lost)])
+        if self._npz is not None:
+            self._spool.write(np.r_[float(ff.index), np.asarray(ff.c, dtype=np.float64)].tobytes())
+        self.n += 1
+
+    def close(self) -> None:
+        for f in self._files:
+            f.commit()
+        if self._npz is not None:
+            from ..io.files import atomic_path
+
+            self._spool.close()
+            rec = np.fromfile(self._spool_path, dtype=np.float64).reshape(-1, self.k + 1)
+            with atomic_path(self._npz, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+                np.savez_compressed(fh, frames=rec[:, 0].astype(np.int64), c=rec[:, 1:].astype(np.float32))
+            self._spool_path.unlink()
+
+    def abort(self) -> None:
+        for f in self._files:
+            f.abort()
+        if self._npz is not None:
+            self._spool.close()
+            if self._spool_path.exists():
+                self._spool_path.unlink()
+
+
+__all__ = ["FrameFit", "Track", "TrackWriter"]
