@@ -30,12 +30,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from facemap_core.actions import ACTIONS  # noqa: E402
-from facemap_core.annotate.labelling import geometric_measures, propose_labels  # noqa: E402
+from facemap_core.annotate.labelling import propose_labels  # noqa: E402
+from facemap_core.annotate.measures import geometric_measures  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
 from facemap_core.io.labels import read_labels, write_labels  # noqa: E402
-from facemap_core.io.landmark_formats import LandmarkSet, write_landmarks  # noqa: E402
+from facemap_core.io.landmark_formats import write_landmarks  # noqa: E402
+from facemap_core.io.landmark_set import LandmarkSet  # noqa: E402
 from facemap_core.io.video import VideoReader  # noqa: E402
 from facemap_core.model.build import load_training_data, read_any_landmarks  # noqa: E402
 

@@ -9,13 +9,23 @@ import cv2
 import numpy as np
 import pytest
 
-from facemap_core.annotate import propagate as an
+from facemap_core.annotate.annotation import Annotation, annotate_video
+from facemap_core.annotate.keyframes import (
+    AUGMENT_PER_KEYFRAME,
+    FrameStore,
+    augment_shapes,
+    field_doubled,
+    read_keyframes,
+)
+from facemap_core.annotate.propagate import KEYFRAME, LOST, TRACKED
+from facemap_core.annotate.review import REVIEW_HEADER, THUMB, format_annotation_csv, landmark_error, write_annotation
 from facemap_core.cli.main import main
 from facemap_core.errors import FaceMapError
-from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
+from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.io.video import VideoReader, VideoWriter
 from facemap_core.model.schemes import load_scheme
-from facemap_core.synth.actor import make_take, write_take
+from facemap_core.synth import make_take, write_take
 
 IDENTITY = 12
 N_FRAMES = 90
@@ -41,16 +51,16 @@ def keyframes_csv(take_dir: tuple[Path, np.ndarray]) -> Path:
 
 
 @pytest.fixture(scope="module")
-def annotation(take_dir: tuple[Path, np.ndarray], keyframes_csv: Path) -> an.Annotation:
+def annotation(take_dir: tuple[Path, np.ndarray], keyframes_csv: Path) -> Annotation:
     d, _ = take_dir
-    return an.annotate_video(d / "video.mp4", keyframes_csv, rounds=2)
+    return annotate_video(d / "video.mp4", keyframes_csv, rounds=2)
 
 
 def _errors(points: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    return an.landmark_error(points, truth, load_scheme("facemap77"))
+    return landmark_error(points, truth, load_scheme("facemap77"))
 
 
-def test_propagated_landmarks_are_accurate(annotation: an.Annotation, take_dir: tuple[Path, np.ndarray]):
+def test_propagated_landmarks_are_accurate(annotation: Annotation, take_dir: tuple[Path, np.ndarray]):
     _, truth = take_dir
     assert annotation.points.shape == (N_FRAMES, 77, 2)
     assert annotation.scheme.name == "facemap77"
@@ -59,24 +69,24 @@ def test_propagated_landmarks_are_accurate(annotation: an.Annotation, take_dir: 
     assert np.median(err) <= 0.01, np.median(err)
     assert np.max(err) <= 0.03, np.max(err)
     assert [s.round for s in annotation.rounds] == [1, 2]
-    assert annotation.rounds[0].augmented == an.AUGMENT_PER_KEYFRAME * len(KEYFRAMES)
+    assert annotation.rounds[0].augmented == AUGMENT_PER_KEYFRAME * len(KEYFRAMES)
     assert annotation.rounds[1].model_frames > len(KEYFRAMES)  # round 2 learnt from the propagated frames
 
 
-def test_keyframes_are_kept_exactly(annotation: an.Annotation, keyframes_csv: Path):
+def test_keyframes_are_kept_exactly(annotation: Annotation, keyframes_csv: Path):
     given = read_landmarks(keyframes_csv)
     np.testing.assert_array_equal(annotation.points[given.frames], given.points)
-    assert (annotation.status[given.frames] == an.KEYFRAME).all()
+    assert (annotation.status[given.frames] == KEYFRAME).all()
     assert (annotation.quality[given.frames] == 1.0).all()
     # the CSV keeps them to the last digit too
-    text = an.format_annotation_csv(annotation)
+    text = format_annotation_csv(annotation)
     rows = {int(r.split(",", 1)[0]): r for r in text.splitlines()[1:]}
     for f, p in zip(given.frames, given.points):
         vals = np.array([float(v) for v in rows[int(f)].split(",")[1:]])
         np.testing.assert_array_equal(vals, np.concatenate([p[:, 0], p[:, 1]]))
 
 
-def test_review_order_worst_first(annotation: an.Annotation):
+def test_review_order_worst_first(annotation: Annotation):
     order = annotation.review_order()
     assert len(order) == N_FRAMES - len(KEYFRAMES)
     assert not set(order.tolist()) & set(KEYFRAMES.tolist())
@@ -86,11 +96,11 @@ def test_review_order_worst_first(annotation: an.Annotation):
 
 def test_review_order_puts_lost_first():
     n = 6
-    status = np.array([an.TRACKED, an.LOST, an.KEYFRAME, an.TRACKED, an.LOST, an.TRACKED], dtype=np.int8)
+    status = np.array([TRACKED, LOST, KEYFRAME, TRACKED, LOST, TRACKED], dtype=np.int8)
     residual = np.array([0.02, 0.3, 0.0, 0.05, np.inf, 0.01])
     pts = np.zeros((n, 68, 2))
-    ann = an.Annotation(np.arange(n), pts, pts, residual, status, np.zeros(n, np.int64), np.array([2]),
-                        load_scheme("ibug68"), np.arange(n) / 25.0, 25.0, (64, 64))
+    ann = Annotation(np.arange(n), pts, pts, residual, status, np.zeros(n, np.int64), np.array([2]),
+                     load_scheme("ibug68"), np.arange(n) / 25.0, 25.0, (64, 64))
     order = ann.review_order().tolist()
     assert order[:2] == [4, 1]  # lost frames first (no fit at all, then the worst residual)
     assert order[2:] == [3, 0, 5]
@@ -99,17 +109,17 @@ def test_review_order_puts_lost_first():
 
 def test_one_keyframe_is_enough_to_start(take_dir: tuple[Path, np.ndarray]):
     d, truth = take_dir
-    ann = an.annotate_video(d / "video.mp4", LandmarkSet(np.array([45]), truth[[45]]), rounds=1, augment=0)
-    assert ann.rounds[0].augmented == an.AUGMENT_PER_KEYFRAME  # a lone keyframe is always augmented
+    ann = annotate_video(d / "video.mp4", LandmarkSet(np.array([45]), truth[[45]]), rounds=1, augment=0)
+    assert ann.rounds[0].augmented == AUGMENT_PER_KEYFRAME  # a lone keyframe is always augmented
     near = np.arange(42, 49)
-    assert (ann.status[near] != an.LOST).all()
+    assert (ann.status[near] != LOST).all()
     assert np.median(_errors(ann.points[near], truth[near])) <= 0.02
 
 
 def test_augment_shapes(take_dir: tuple[Path, np.ndarray]):
     _, truth = take_dir
     sch = load_scheme("facemap77")
-    shapes = an.augment_shapes(truth[0], sch, 400, np.random.default_rng(0))
+    shapes = augment_shapes(truth[0], sch, 400, np.random.default_rng(0))
     assert shapes.shape == (400, 77, 2)
     # zero-mean random amounts of each move: the average shape is the keyframe's
     iod = float(np.linalg.norm(truth[0, 45] - truth[0, 36]))
@@ -117,19 +127,19 @@ def test_augment_shapes(take_dir: tuple[Path, np.ndarray]):
     moved = np.abs(shapes - truth[0]).max(axis=0).max(axis=1)
     assert moved[8] > moved[39]  # the chin moves more than an inner eye corner
     assert np.all(moved[68:] == 0)  # facemap77's forehead points are stored, not derived: left alone
-    again = an.augment_shapes(truth[0], sch, 400, np.random.default_rng(0))
+    again = augment_shapes(truth[0], sch, 400, np.random.default_rng(0))
     np.testing.assert_array_equal(shapes, again)
     # ibug68: derived forehead points follow the deformed brows and eyes
     ib = load_scheme("ibug68")
-    ext = an.augment_shapes(truth[0, :68], ib, 3, np.random.default_rng(1))
+    ext = augment_shapes(truth[0, :68], ib, 3, np.random.default_rng(1))
     assert ext.shape == (3, 77, 2)
     np.testing.assert_allclose(ext, ib.extend(ext[:, :68]))
 
 
 def test_frame_store_spills_to_disk(take_dir: tuple[Path, np.ndarray]):
     d, _ = take_dir
-    mem = an.FrameStore(d / "video.mp4")
-    disk = an.FrameStore(d / "video.mp4", memory_budget=256 * 256 * 10)
+    mem = FrameStore(d / "video.mp4")
+    disk = FrameStore(d / "video.mp4", memory_budget=256 * 256 * 10)
     try:
         assert len(mem) == len(disk) == N_FRAMES
         assert isinstance(disk._frames, np.memmap)
@@ -150,17 +160,17 @@ def test_frames_without_a_face_are_written_missing(take_dir: tuple[Path, np.ndar
         for i, frame in enumerate(VideoReader(d / "video.mp4")):
             vw.write(np.full_like(frame, 128) if i in blank else frame)
     kf = np.array([7, 22, 37, 67, 82])
-    ann = an.annotate_video(video, LandmarkSet(kf, truth[kf]), rounds=1)
-    lost = set(np.nonzero(ann.status == an.LOST)[0].tolist())
+    ann = annotate_video(video, LandmarkSet(kf, truth[kf]), rounds=1)
+    lost = set(np.nonzero(ann.status == LOST)[0].tolist())
     assert blank <= lost, sorted(lost)
     assert len(lost - blank) <= 2, sorted(lost)
     assert np.isnan(ann.points[sorted(blank)]).all()
-    ok = ann.status == an.TRACKED
+    ok = ann.status == TRACKED
     assert np.median(_errors(ann.points[ok], truth[ok])) <= 0.01
-    text = an.format_annotation_csv(ann).splitlines()
+    text = format_annotation_csv(ann).splitlines()
     assert text[41] == "40" + "," * (2 * 77)  # header is line 0: frame 40 is an empty row
     assert blank <= set(ann.flagged().tolist())
-    an.write_annotation(tmp_path / "omit.csv", ann, omit_lost=True)
+    write_annotation(tmp_path / "omit.csv", ann, omit_lost=True)
     kept = read_landmarks(tmp_path / "omit.csv", allow_missing=False)
     assert not set(kept.frames.tolist()) & lost and len(kept) == N_FRAMES - len(lost)
     assert ann.review_order()[:len(blank)].tolist() == sorted(lost)[:len(blank)] or blank <= set(
@@ -182,11 +192,11 @@ def test_face_partly_out_of_frame(take_dir: tuple[Path, np.ndarray], tmp_path: P
             vw.write(cv2.warpAffine(frame, np.float32([[1, 0, dx], [0, 1, 0]]), (256, 256),
                                     borderMode=cv2.BORDER_REPLICATE))
             shifted[i, :, 0] += dx
-    ann = an.annotate_video(video, LandmarkSet(KEYFRAMES, shifted[KEYFRAMES]), rounds=2)
+    ann = annotate_video(video, LandmarkSet(KEYFRAMES, shifted[KEYFRAMES]), rounds=2)
     err = _errors(ann.guess, shifted)
-    tracked = ann.status == an.TRACKED
+    tracked = ann.status == TRACKED
     assert np.max(err[tracked]) <= 0.05, np.max(err[tracked])
-    assert (ann.status[[44, 45]] == an.LOST).all()  # half the face out: lost
+    assert (ann.status[[44, 45]] == LOST).all()  # half the face out: lost
     assert tracked[list(range(60, 90))].sum() >= 28  # back in the frame: tracked again
     assert np.median(err[tracked]) <= 0.01
 
@@ -194,7 +204,7 @@ def test_face_partly_out_of_frame(take_dir: tuple[Path, np.ndarray], tmp_path: P
 def test_field_doubled():
     frame = np.zeros((8, 4), np.uint8)
     frame[0::2] = 200  # first field bright, second dark: combing
-    out = an.field_doubled(frame)
+    out = field_doubled(frame)
     assert out.shape == frame.shape
     assert (out == 200).all()
 
@@ -214,23 +224,23 @@ def test_cli_annotate(take_dir: tuple[Path, np.ndarray], keyframes_csv: Path, tm
     np.testing.assert_array_equal(ls.points[given.frames], given.points)
     assert np.median(_errors(ls.points, truth)) <= 0.01
     review = (rep / "review.csv").read_text().splitlines()
-    assert review[0].split(",") == an.REVIEW_HEADER
+    assert review[0].split(",") == REVIEW_HEADER
     assert len(review) == 1 + N_FRAMES - len(KEYFRAMES)
     quality = [float(r.split(",")[4]) for r in review[1:]]
     assert quality == sorted(quality)
     sheet = cv2.imread(str(rep / "review.png"))
-    assert sheet is not None and sheet.shape[1] == 6 * (an.THUMB + 4) and sheet.shape[0] > 2 * an.THUMB
+    assert sheet is not None and sheet.shape[1] == 6 * (THUMB + 4) and sheet.shape[0] > 2 * THUMB
     assert cv2.imread(str(rep / "quality.png")) is not None
     summary = json.loads((rep / "annotate.json").read_text())
     assert summary["keyframes"] == KEYFRAMES.tolist() and summary["frames"] == N_FRAMES
     assert summary["rounds"][0]["round"] == 1
 
 
-def test_output_formats_keep_keyframes(annotation: an.Annotation, tmp_path: Path):
-    an.write_annotation(tmp_path / "L.json", annotation)
+def test_output_formats_keep_keyframes(annotation: Annotation, tmp_path: Path):
+    write_annotation(tmp_path / "L.json", annotation)
     js = read_landmarks(tmp_path / "L.json")
     np.testing.assert_allclose(js.points[KEYFRAMES], annotation.points[KEYFRAMES], atol=1e-6)
-    an.write_annotation(tmp_path / "pts", annotation)
+    write_annotation(tmp_path / "pts", annotation)
     assert len(list((tmp_path / "pts").glob("*.pts"))) == N_FRAMES
 
 
@@ -276,4 +286,4 @@ def test_read_keyframes_rejects_empty(tmp_path: Path):
     k = tmp_path / "K.csv"
     k.write_text("frame,x_0,y_0\n")
     with pytest.raises(FaceMapError):
-        an.read_keyframes(k, None, (256, 256), 10)
+        read_keyframes(k, None, (256, 256), 10)

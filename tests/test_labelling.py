@@ -11,20 +11,14 @@ import numpy as np
 import pytest
 
 from facemap_core.actions import ACTIONS
-from facemap_core.annotate.labelling import (
-    MEASURES,
-    contact_sheet_png,
-    geometric_measures,
-    hysteresis_segments,
-    pick_neutral_frame,
-    propose_labels,
-    similarity_align,
-    write_contact_sheets,
-)
+from facemap_core.annotate.labelling import hysteresis_segments, propose_labels
+from facemap_core.annotate.measures import MEASURES, geometric_measures, pick_neutral_frame, similarity_align
+from facemap_core.annotate.sheets import contact_sheet_png, write_contact_sheets
 from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
 from facemap_core.io.labels import read_labels, validate_labels, write_labels
-from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
+from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.model.schemes import load_scheme
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -13,18 +13,10 @@ import pytest
 from facemap_core.annotate import autolandmarks
 from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
-from facemap_core.io.landmark_formats import (
-    LandmarkSet,
-    check_in_image,
-    format_openface_csv,
-    format_pts,
-    parse_pts,
-    read_landmarks,
-    read_openface_csv,
-    read_pts,
-    write_landmarks,
-    write_pts,
-)
+from facemap_core.io.landmark_csv import format_openface_csv, read_openface_csv
+from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
+from facemap_core.io.landmark_pts import format_pts, parse_pts, read_pts, write_pts
+from facemap_core.io.landmark_set import LandmarkSet, check_in_image
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 needs_data = pytest.mark.skipif(not (DATA / "person_c_take1.landmarks68.csv").exists(),

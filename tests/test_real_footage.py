@@ -25,12 +25,16 @@ import numpy as np
 import pytest
 
 from facemap_core.actions import ACTIONS
-from facemap_core.annotate.labelling import geometric_measures, propose_labels
-from facemap_core.annotate.propagate import KEYFRAME, LOST, annotate_video, landmark_error
+from facemap_core.annotate.annotation import annotate_video
+from facemap_core.annotate.labelling import propose_labels
+from facemap_core.annotate.measures import geometric_measures
+from facemap_core.annotate.propagate import KEYFRAME, LOST
+from facemap_core.annotate.review import landmark_error
 from facemap_core.fit.calibrate import build_tracked_model
 from facemap_core.fit.tracking import fit_video
 from facemap_core.io.labels import read_labels, write_labels
-from facemap_core.io.landmark_formats import LandmarkSet, read_landmarks, write_landmarks
+from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
+from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.io.video import VideoReader
 from facemap_core.model.build import load_training_data
 from facemap_core.model.schemes import load_scheme
@@ -140,14 +144,12 @@ def _trajectory(other_take: dict, action: str) -> np.ndarray:
 def test_brow_raise_trajectory_follows_brow_height(other_take: dict):
     labels = other_take["labels"]
     labelled = [a for a in ("surprised_forehead", "left_brow_raise", "right_brow_raise") if labels.get(a)]
-    if not labelled:
-        pytest.skip("no brow raise in the first half's proposed labels")
+    assert labelled, "the label proposals found no brow raise in the first half (he raises his brows there)"
     action = labelled[0]  # both brows (surprised forehead) where labelled, else one brow
     measure = {"surprised_forehead": "brow_height", "left_brow_raise": "left_brow_height",
                "right_brow_raise": "right_brow_height"}[action]
     present = other_take["present"].get(action) or other_take["present"].get("surprised_forehead")
-    if not present:
-        pytest.skip(f"{action} is not present in the second half")
+    assert present, f"the label proposals found no {action} in the second half"
     r = _r(_trajectory(other_take, action), other_take["measures"][measure])
     tr = other_take["track"]
     print(f"\n[actions] labels found in the first half: "
@@ -158,10 +160,8 @@ def test_brow_raise_trajectory_follows_brow_height(other_take: dict):
 
 
 def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
-    if not other_take["labels"].get("smile"):
-        pytest.skip("no smile in the first half's proposed labels")
-    if not other_take["present"].get("smile"):
-        pytest.skip("no smile in the second half")
+    assert other_take["labels"].get("smile"), "the label proposals found no smile in the first half"
+    assert other_take["present"].get("smile"), "the label proposals found no smile in the second half"
     v = _trajectory(other_take, "smile")
     r = _r(v, other_take["measures"]["mouth_corner_spread"])
     print(f"\n[actions] smile: r = {r:.3f} against mouth_corner_spread (trajectory zero in "

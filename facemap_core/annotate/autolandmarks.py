@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from ..errors import FaceMapError
-from ..io.landmark_formats import LandmarkSet
+from ..io.landmark_set import LandmarkSet
 from ..io.video import VideoReader
 from ..progress import Progress
 

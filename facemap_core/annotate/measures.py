@@ -1,0 +1,179 @@
+"""Geometric measures of expression (§2, Table 1) from iBUG-68 landmarks: each frame similarity-aligned to a
+neutral frame on rigid points, distances in the neutral face's axes and inter-ocular units, 0 at the neutral frame.
+
+Only the first 68 points are used (68- and 77-point landmarks both work); "left" and "right" are the subject's own;
+frames without landmarks get NaN (docs/notes/annotation.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import FaceMapError
+from ..model.schemes import Scheme, load_scheme
+
+#: Points that facial actions hardly move: eye corners (36, 39, 42, 45) and the nose bridge (27-30).
+RIGID_POINTS: tuple[int, ...] = (27, 28, 29, 30, 36, 39, 42, 45)
+
+RIGHT_BROW = (17, 18, 19, 20, 21)
+LEFT_BROW = (22, 23, 24, 25, 26)
+RIGHT_EYE_CORNERS = (36, 39)
+LEFT_EYE_CORNERS = (42, 45)
+INNER_BROW = (20, 21, 22, 23)
+OUTER_BROW = (17, 18, 25, 26)
+
+#: Documentation of every measure: (what, sign). All are in neutral-IOD units, 0 at the neutral frame.
+MEASURES: dict[str, str] = {
+    "left_brow_height": "height of the subject's left brow (22-26) over the left eye corners (42, 45); "
+                        "positive = raised",
+    "right_brow_height": "height of the subject's right brow (17-21) over the right eye corners (36, 39); "
+                         "positive = raised",
+    "brow_height": "mean of left_brow_height and right_brow_height; positive = raised",
+    "inner_brow_height": "height of the inner brow ends (20-23) over the eye line; positive = raised",
+    "outer_brow_height": "height of the outer brow ends (17, 18, 25, 26) over the eye line; positive = raised",
+    "brow_obliqueness": "inner_brow_height - outer_brow_height; positive = inner ends raised (sad forehead)",
+    "brow_distance": "distance between the inner brow ends (21, 22) across the face; positive = further apart, "
+                     "negative = drawn together (annoyed)",
+    "mouth_corner_spread": "distance between the mouth corners (48, 54); positive = wider (smile)",
+    "mouth_corner_height": "height of the mouth corners (48, 54) over the mouth's vertical centre (51, 57, 62, 66); "
+                           "positive = raised (smile), negative = lowered (frown)",
+    "mouth_open": "gap between the inner lips (62, 66); positive = more open",
+    "nose_lip_distance": "height of the nose bottom (33) over the top of the upper lip (51); positive = longer, "
+                         "negative = shorter (nose wrinkle / upper lip raise)",
+    "nostril_height": "height of the nostril wings (31, 35) over the eye line; positive = raised (nose wrinkle)",
+}
+
+
+def _as_scheme(scheme: Scheme | str | None, n_points: int) -> Scheme:
+    if isinstance(scheme, Scheme):
+        return scheme
+    if scheme is None:
+        scheme = "ibug68" if n_points == 68 else "facemap77"
+    return load_scheme(scheme)
+
+
+def check_points(points: np.ndarray) -> np.ndarray:
+    """The first 68 points of (F, 68 or more, 2) landmarks, as float64 (a ValueError otherwise)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] != 2 or p.shape[1] < 68:
+        raise ValueError(f"points must be (F, 68 or more, 2) in iBUG 68 order, got {p.shape}")
+    return p[:, :68]
+
+
+def similarity_align(points: np.ndarray, target: np.ndarray, use: Sequence[int] = RIGID_POINTS) -> np.ndarray:
+    """Each frame of ``points`` (F, n, 2) moved by the similarity transform that best maps its
+    ``use`` points onto ``target``'s (n, 2) (least squares). NaN frames stay NaN."""
+    p = np.asarray(points, dtype=np.float64)
+    t = np.asarray(target, dtype=np.float64)
+    idx = list(use)
+    z = p[:, idx, 0] + 1j * p[:, idx, 1]
+    w = t[idx, 0] + 1j * t[idx, 1]
+    zc = z - z.mean(axis=1, keepdims=True)
+    wc = w - w.mean()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.sum(np.conj(zc) * wc[None], axis=1) / np.sum(np.abs(zc) ** 2, axis=1)
+    b = w.mean() - a * z.mean(axis=1)
+    full = p[..., 0] + 1j * p[..., 1]
+    out = a[:, None] * full + b[:, None]
+    return np.stack([out.real, out.imag], axis=-1)
+
+
+def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None) -> int:
+    """The most typical frame: nearest (after alignment) to the per-point median shape.
+
+    Index into ``points``; frames with NaN are never picked.
+    """
+    p = check_points(points)
+    ok = np.isfinite(p).all(axis=(1, 2))
+    if not ok.any():
+        raise FaceMapError("no frame has landmarks, so there is no neutral frame")
+    ref = p[int(np.argmax(ok))]
+    for _ in range(2):
+        al = similarity_align(p, ref)
+        med = np.nanmedian(al[ok], axis=0)
+        d = np.sqrt(np.sum((al - med[None]) ** 2, axis=2)).mean(axis=1)
+        d[~ok] = np.inf
+        best = int(np.argmin(d))
+        ref = p[best]
+    return best
+
+
+def _neutral_shape(p: np.ndarray, neutral: int | np.ndarray) -> np.ndarray:
+    if isinstance(neutral, int | np.integer):
+        i = int(neutral)
+        if not 0 <= i < len(p):
+            raise FaceMapError(f"neutral frame {i} is outside the landmarks' frames 0..{len(p) - 1}")
+        n = p[i]
+    else:
+        n = np.asarray(neutral, dtype=np.float64)[:68]
+        if n.shape != (68, 2):
+            raise ValueError(f"neutral shape must be (68 or more, 2), got {np.shape(neutral)}")
+    if not np.isfinite(n).all():
+        raise FaceMapError("the neutral frame has no landmarks: choose another (--neutral FRAME)")
+    return n
+
+
+def geometric_measures(points: np.ndarray, scheme: Scheme | str | None,
+                       neutral: int | np.ndarray) -> dict[str, np.ndarray]:
+    """Per-frame geometric measures of expression (see ``MEASURES`` for each one's sign).
+
+    ``points``: (F, 68 or 77, 2), iBUG 68 order first. ``neutral``: an index into
+    ``points`` or a neutral shape (68+, 2). Each measure is an (F,) array in units
+    of the neutral frame's inter-ocular distance, after similarity-aligning each
+    frame to the neutral frame on ``RIGID_POINTS``, minus its value at the
+    neutral frame. NaN for frames without landmarks.
+
+    ``brow_height`` (positive = brows raised) and ``mouth_corner_spread``
+    (positive = mouth wider) are meant as independent checks of the brow-raise
+    and smile trajectories.
+    """
+    p = check_points(points)
+    sch = _as_scheme(scheme, np.shape(points)[1])
+    n = _neutral_shape(p, neutral)
+    al = similarity_align(p, n)
+    a, b = sch.inter_ocular
+    iod = float(np.linalg.norm(n[b] - n[a]))
+    if not iod > 0:
+        raise FaceMapError("the neutral frame's inter-ocular distance is zero")
+    right_c = n[list(RIGHT_EYE_CORNERS)].mean(axis=0)
+    left_c = n[list(LEFT_EYE_CORNERS)].mean(axis=0)
+    ex = (left_c - right_c) / max(float(np.linalg.norm(left_c - right_c)), 1e-9)
+    up = np.array([ex[1], -ex[0]])  # image y grows downwards
+    origin = 0.5 * (right_c + left_c)
+    raw = _raw_measures(al, origin, ex, up, iod)
+    at_neutral = _raw_measures(n[None], origin, ex, up, iod)
+    out = {k: raw[k] - at_neutral[k][0] for k in raw}
+    out["brow_height"] = 0.5 * (out["left_brow_height"] + out["right_brow_height"])
+    out["brow_obliqueness"] = out["inner_brow_height"] - out["outer_brow_height"]
+    return {k: out[k] for k in MEASURES}
+
+
+def _raw_measures(al: np.ndarray, origin: np.ndarray, ex: np.ndarray, up: np.ndarray,
+                  iod: float) -> dict[str, np.ndarray]:
+    """Measures of aligned shapes (F, 68, 2) in the neutral face's axes, before subtracting the neutral's."""
+    q = al - origin
+    u = (q @ ex) / iod  # across the face, towards the subject's left
+    v = (q @ up) / iod  # up the face
+
+    def mv(idx: Sequence[int]) -> np.ndarray:
+        return v[:, list(idx)].mean(axis=1)
+
+    eye_line = mv(RIGHT_EYE_CORNERS + LEFT_EYE_CORNERS)
+    return {
+        "left_brow_height": mv(LEFT_BROW) - mv(LEFT_EYE_CORNERS),
+        "right_brow_height": mv(RIGHT_BROW) - mv(RIGHT_EYE_CORNERS),
+        "inner_brow_height": mv(INNER_BROW) - eye_line,
+        "outer_brow_height": mv(OUTER_BROW) - eye_line,
+        "brow_distance": u[:, 22] - u[:, 21],
+        "mouth_corner_spread": np.hypot(u[:, 54] - u[:, 48], v[:, 54] - v[:, 48]),
+        "mouth_corner_height": mv((48, 54)) - mv((51, 57, 62, 66)),
+        "mouth_open": v[:, 62] - v[:, 66],
+        "nose_lip_distance": v[:, 33] - v[:, 51],
+        "nostril_height": mv((31, 35)) - eye_line,
+    }
+
+
+__all__ = ["MEASURES", "RIGID_POINTS", "check_points", "geometric_measures", "pick_neutral_frame",
+           "similarity_align"]
