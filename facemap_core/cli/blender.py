@@ -1,17 +1,19 @@
 """The ``facemap keyframe`` and ``facemap export`` commands (Blender, through the ``bpy`` module).
 
 ``register(subparsers)`` adds the subcommands; the handlers import
-``blender_addon.headless`` (and so ``bpy``) only when they run, so importing
+``blender_addon.commands`` (and so ``bpy``) only when they run, so importing
 ``facemap_core`` never imports bpy.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from types import ModuleType
 
 from ..errors import FaceMapError
 from ..targets.mapping import SIGN_MODES
+from . import common
 
 _HEADS = ("default", "dense", "arkit", "dense-arkit")
 
@@ -39,7 +41,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="neutral calibration: subtract each action's mean over trajectory frames A..B")
     p.add_argument("--no-retime", action="store_true",
                    help="keep one key per trajectory frame instead of resampling to the scene's frame rate")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    common.add_force(p)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,20 +75,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.set_defaults(func=cmd_export)
 
 
-def _headless() -> ModuleType:
+def _commands() -> ModuleType:
     try:
-        import bpy  # noqa: F401
-    except ModuleNotFoundError:
+        from blender_addon import commands  # lazy: imports bpy
+    except ModuleNotFoundError as e:
+        if e.name != "bpy":
+            raise
         raise FaceMapError("these commands need Blender's Python module: pip install bpy==5.0.1 "
                            "(Python 3.11)") from None
-    from blender_addon import headless  # lazy: imports bpy
+    return commands
 
-    return headless
+
+def export_files(outdir: str | Path, trajs: list[str]) -> list[Path]:
+    """The files ``facemap export`` writes: OUTDIR/<take>.blend, .glb, .fbx and <take>_weights.csv per take
+    (a repeated take name gets _2, _3.., as in ``blender_addon.commands.cmd_export``)."""
+    seen: dict[str, int] = {}
+    out = []
+    for t in trajs:
+        stem = Path(t).stem
+        seen[stem] = seen.get(stem, 0) + 1
+        if seen[stem] > 1:
+            stem = f"{stem}_{seen[stem]}"
+        out += [Path(outdir) / f"{stem}{ext}" for ext in (".blend", ".glb", ".fbx", "_weights.csv")]
+    return out
 
 
 def cmd_keyframe(args: argparse.Namespace) -> int:
-    return _headless().cmd_keyframe(args)
+    common.check_outputs(args.force, args.output, folders={args.render: ["frame_*.png"]} if args.render else None)
+    return _commands().cmd_keyframe(args)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    return _headless().cmd_export(args)
+    outdir = Path(args.output)
+    if outdir.exists() and not outdir.is_dir():
+        raise FaceMapError("the output must be a folder", outdir)
+    names = [p.name for p in export_files(outdir, args.trajs)]
+    common.check_outputs(args.force, folders={outdir: names})
+    return _commands().cmd_export(args)

@@ -1,0 +1,157 @@
+"""The ``facemap keyframe`` and ``facemap export`` handlers (``facemap_core.cli.blender`` parses their arguments)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+from ._core import FaceMapError
+from ._core import mapping as core_mapping
+from .export import check_output, export_fbx, export_gltf, export_weights_csv, save_blend
+from .render import render_frames
+from .scene import DEFAULT_HEAD_NAME, find_object, open_scene
+from .takes import bake_trajectories, load_trajectories, resolve_mapping
+
+
+def parse_frames(text: str) -> range:
+    """``A:B`` (inclusive) or ``A:B:STEP`` or a single frame ``A``."""
+    try:
+        parts = [int(x) for x in text.split(":")]
+    except ValueError:
+        raise FaceMapError(f"--frames must look like A:B or A:B:STEP, not {text!r}") from None
+    if len(parts) == 1:
+        parts = [parts[0], parts[0]]
+    if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0) or parts[1] < parts[0]:
+        raise FaceMapError(f"--frames must look like A:B or A:B:STEP with A <= B, not {text!r}")
+    return range(parts[0], parts[1] + 1, parts[2] if len(parts) == 3 else 1)
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise FaceMapError(f"--resolution must look like WxH, e.g. 256x256, not {text!r}") from None
+    if w < 8 or h < 8:
+        raise FaceMapError(f"--resolution {text!r} is too small")
+    return w, h
+
+
+def _timing_from_args(args: argparse.Namespace, base: core_mapping.Timing) -> core_mapping.Timing:
+    t = core_mapping.Timing(base.neutral, base.neutral_frame, base.neutral_range, base.start_frame, base.retime)
+    if getattr(args, "start_frame", None) is not None:
+        t.start_frame = args.start_frame
+    if getattr(args, "neutral_frame", None) is not None:
+        t.neutral, t.neutral_frame = "frame", args.neutral_frame
+    if getattr(args, "neutral_range", None):
+        fr = parse_frames(args.neutral_range)
+        t.neutral, t.neutral_range = "range", (fr.start, fr.stop - 1)
+    if getattr(args, "no_retime", False):
+        t.retime = False
+    return t
+
+
+def describe_mapping(m: core_mapping.Mapping, title: str = "mapping") -> str:
+    """One line: ``title: smile -> mouthSmile_L + mouthSmile_R, ...; unmatched actions: ...``."""
+    pos: dict[str, list[str]] = {}
+    neg: dict[str, list[str]] = {}
+    for e in m.entries:
+        pos.setdefault(e.action, [])
+        (pos if e.side == "positive" else neg).setdefault(e.action, []).append(e.shape_key)
+    parts = []
+    for a, keys in pos.items():
+        s = f"{a} -> {' + '.join(keys) or '(nothing)'}"
+        if a in neg:
+            s += f" / negative part -> {' + '.join(neg[a])}"
+        parts.append(s)
+    un = core_mapping.unmatched_actions(m)
+    return f"{title} ({m.sign_mode}): " + ", ".join(parts) + (f"; unmatched actions: {', '.join(un)}" if un else "")
+
+
+def cmd_keyframe(args: argparse.Namespace) -> int:
+    """``facemap keyframe``: bake one take into a copy of a .blend, optionally render frames."""
+    out = check_output(args.output, args.force)
+    if not out.suffix.lower() == ".blend":
+        raise FaceMapError("the output must be a .blend file", out)
+    if args.blend and Path(args.blend).resolve() == out.resolve() and not args.force:
+        raise FaceMapError("the output would replace the input .blend; choose another -o", out)
+    render_frames_arg = parse_frames(args.frames) if args.frames else None
+    resolution = parse_resolution(args.resolution)
+    traj = load_trajectories(args.traj)  # fail fast, before Blender loads anything
+    if args.map:
+        core_mapping.load_mapping(args.map)
+    open_scene(args.blend, args.head)
+    obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
+    m = resolve_mapping(obj, args.map, args.sign_mode)
+    timing = _timing_from_args(args, m.timing)
+    take = args.take or Path(args.traj).stem
+    t0 = time.perf_counter()
+    result = bake_trajectories(obj, traj, m, timing=timing, take_name=take)
+    dt = time.perf_counter() - t0
+    print(result.message)
+    if not args.map:
+        print(describe_mapping(m, "auto-matched by name"))
+    save_blend(out, force=args.force)
+    print(f"saved {out} (bake {dt:.3f} s{'' if args.blend else ', default head'})")
+    if args.render:
+        frames = render_frames_arg or range(int(result.frame_range[0]), int(math.ceil(result.frame_range[1])) + 1)
+        paths = render_frames(args.render, frames, obj=obj, engine=args.engine, resolution=resolution,
+                              samples=args.samples)
+        print(f"rendered {len(paths)} frame(s) with {args.engine.upper()} to {args.render}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``facemap export``: for each take, a .blend, a .glb, an .fbx and a weights CSV; then a summary."""
+    outdir = Path(args.output)
+    if outdir.exists() and not outdir.is_dir():
+        raise FaceMapError("the output must be a folder", outdir)
+    if args.map:
+        core_mapping.load_mapping(args.map)
+    if args.blend and not Path(args.blend).is_file():
+        raise FaceMapError("no such .blend file", args.blend)
+    outdir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    stems: dict[str, int] = {}
+    for traj_path in args.trajs:
+        stem = Path(traj_path).stem
+        stems[stem] = stems.get(stem, 0) + 1
+        if stems[stem] > 1:
+            stem = f"{stem}_{stems[stem]}"
+        t0 = time.perf_counter()
+        row = {"take": stem, "status": "ok", "frames": "", "keys": "", "seconds": "", "detail": ""}
+        try:
+            traj = load_trajectories(traj_path)
+            open_scene(args.blend, args.head)
+            obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
+            m = resolve_mapping(obj, args.map, args.sign_mode)
+            result = bake_trajectories(obj, traj, m, timing=_timing_from_args(args, m.timing), take_name=stem)
+            files = [save_blend(outdir / f"{stem}.blend", args.force),
+                     export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),
+                     export_fbx(outdir / f"{stem}.fbx", force=args.force),
+                     export_weights_csv(outdir / f"{stem}_weights.csv", obj, force=args.force)]
+            row.update(frames=str(result.n_frames), keys=str(len(result.shape_keys)),
+                       detail=" ".join(f.name for f in files))
+        except FaceMapError as e:
+            row.update(status="FAILED", detail=str(e))
+        except RuntimeError as e:  # a Blender exporter failed
+            row.update(status="FAILED", detail=f"Blender: {str(e).strip().splitlines()[-1] if str(e).strip() else e}")
+        row["seconds"] = f"{time.perf_counter() - t0:.1f}"
+        rows.append(row)
+        print(f"{row['take']}: {row['status']}" + (f" - {row['detail']}" if row["status"] != "ok" else ""),
+              flush=True)
+    print()
+    print(format_table(rows, ["take", "status", "frames", "keys", "seconds", "detail"]))
+    failed = sum(r["status"] != "ok" for r in rows)
+    print(f"\n{len(rows) - failed} of {len(rows)} take(s) exported to {outdir}"
+          + (f"; {failed} failed" if failed else ""))
+    return 1 if failed else 0
+
+
+def format_table(rows: list[dict[str, str]], cols: list[str]) -> str:
+    widths = {c: max(len(c), *(len(str(r[c])) for r in rows)) if rows else len(c) for c in cols}
+    line = "  ".join(c.ljust(widths[c]) for c in cols).rstrip()
+    sep = "  ".join("-" * widths[c] for c in cols)
+    body = ["  ".join(str(r[c]).ljust(widths[c]) for c in cols).rstrip() for r in rows]
+    return "\n".join([line, sep, *body])

@@ -1,0 +1,101 @@
+"""A take onto a mesh: trajectories read and checked, the mapping resolved, the weights planned and baked (Eq. 1).
+
+The arithmetic is ``facemap_core.targets.mapping``'s; :mod:`.bake` writes the keyframes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from . import bake as _bake
+from ._core import FaceMapError
+from ._core import mapping as core_mapping
+from ._core import trajectories as core_traj
+
+
+def load_trajectories(path: str | Path) -> core_traj.Trajectories:
+    """Read a trajectories CSV/JSON; NaN, wrong columns and empty files are FaceMapErrors naming the file."""
+    return core_traj.read_trajectories(path, allow_nan=False)
+
+
+def _as_trajectories(traj: str | Path | core_traj.Trajectories) -> tuple[core_traj.Trajectories, str]:
+    if isinstance(traj, core_traj.Trajectories):
+        core_mapping.check_finite(traj)
+        return traj, ""
+    return load_trajectories(traj), str(traj)
+
+
+def resolve_mapping(obj: bpy.types.Object, mapping: core_mapping.Mapping | str | Path | None = None,
+                    sign_mode: str | None = None) -> core_mapping.Mapping:
+    """``mapping`` as a Mapping: a preset path is loaded, None auto-matches ``obj``'s shape keys by name.
+
+    ``sign_mode`` (if given) overrides the mapping's. Checks that every mapped
+    shape key exists on ``obj``.
+    """
+    names = _bake.shape_key_names(obj)
+    if mapping is None:
+        m = core_mapping.auto_match(names, sign_mode or "signed")
+        if not m.entries:
+            raise FaceMapError(f"no shape key of '{obj.name}' matches a FaceMap action or an ARKit name "
+                               f"(it has {names}); give a mapping preset")
+    elif isinstance(mapping, core_mapping.Mapping):
+        m = mapping
+    else:
+        m = core_mapping.load_mapping(mapping)
+    if sign_mode is not None:
+        m = core_mapping.Mapping(list(m.entries), sign_mode, m.timing)
+    m.validate()
+    core_mapping.check_shape_keys(m, names, f"mesh object '{obj.name}'")
+    return m
+
+
+def scene_fps(scene: bpy.types.Scene | None = None) -> float:
+    scene = scene or bpy.context.scene
+    return float(scene.render.fps) / float(scene.render.fps_base)
+
+
+def plan_bake(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
+              mapping: core_mapping.Mapping | str | Path | None = None, *, timing: core_mapping.Timing | None = None,
+              sign_mode: str | None = None, scene: bpy.types.Scene | None = None,
+              ) -> tuple[np.ndarray, dict[str, np.ndarray], core_mapping.Mapping, core_traj.Trajectories, str]:
+    """Validate everything and compute the weights, changing nothing.
+
+    Returns (frames, weights, mapping, trajectories, source path).
+    """
+    _bake.shape_key_datablock(obj)
+    t, source = _as_trajectories(traj)
+    m = resolve_mapping(obj, mapping, sign_mode)
+    frames, weights = core_mapping.compute_weights(t, m, timing, scene_fps(scene))
+    _bake.check_weights(obj, frames, weights)
+    return frames, weights, m, t, source
+
+
+def bake_trajectories(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
+                      mapping: core_mapping.Mapping | str | Path | None = None, *,
+                      timing: core_mapping.Timing | None = None, sign_mode: str | None = None,
+                      take_name: str | None = None, scene: bpy.types.Scene | None = None,
+                      set_frame_range: bool = True, progress: _bake.ProgressFn | None = None) -> _bake.BakeResult:
+    """Bake a take onto ``obj``'s shape keys as a new Action ``FaceMap_<take>`` on its Key datablock.
+
+    ``traj``: a trajectories file or a ``Trajectories``. ``mapping``: a
+    ``Mapping``, a preset JSON path, or None to auto-match by name (FaceMap or
+    ARKit names). ``timing`` overrides the mapping's neutral calibration,
+    start frame and retiming. The previous animation is kept (see
+    ``BakeResult.message``). Raises ``FaceMapError`` on bad input, with the
+    scene unchanged.
+    """
+    scene = scene or bpy.context.scene
+    frames, weights, m, t, source = plan_bake(obj, traj, mapping, timing=timing, sign_mode=sign_mode, scene=scene)
+    name = take_name or (Path(source).stem if source else "take")
+    result = _bake.bake_weights(obj, frames, weights, name, source=source, scene=scene,
+                                set_frame_range=set_frame_range, progress=progress)
+    miss = core_mapping.missing_actions(t, m)
+    if miss:
+        result.notes.append(f"Actions {miss} are not in the trajectories; their rows were skipped.")
+    settings = getattr(obj, "facemap", None)  # the add-on's panel state, when it is registered
+    if settings is not None and hasattr(settings, "status"):
+        settings.status = result.message
+    return result

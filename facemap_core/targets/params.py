@@ -1,0 +1,219 @@
+"""A performance's action trajectories to a target model's appearance parameters c (§3.2): the inverse read-out.
+
+Inverse read-out. ``trajectories_to_params`` inverts the read-out of
+``action_modes`` for the target model:
+
+* ``readout="directions"`` (the default for models that have them):
+  ``c = c_neutral + sum_a value_a * direction_max_a * d_a``, where ``c_neutral``
+  is the mean c of the target's neutral training frames and ``d_a`` is the target's
+  action direction (the mean c offset of its region samples of the action
+  from neutral, §3.1) and ``direction_max_a`` the largest unmixed value of the
+  action over the target's training take. A value of 1 therefore reproduces
+  the target's strongest trained instance of the action, and the target
+  model's own read-out of the synthesised c gives the values back. Negative
+  values (an action's opposite side, ``action_modes.opposite_sides``: a mouth
+  narrower than neutral, say) are taken as 0: only actions are synthesised, so
+  the target's read-out of its frames gives the positive parts back exactly.
+* ``readout="mode"`` (the paper's): ``c[mode_a] = sign_a * value_a * max_a``
+  for positive values and ``sign_a * value_a * |min_a|`` for negative ones,
+  ``max_a`` / ``min_a`` being the largest and smallest value the mode took over
+  the target's training set (§3.2: "limits on the values of these modes relate
+  to the maximum and minimum mode-weight values recorded from the training
+  set"). A brow's raise and lowering that share one mode each drive only their
+  own side of it.
+
+Limits. Values are clipped to [-1, 1] (counted in the summary). Each
+synthesised c is then clipped per mode to the target's limits, the widest of:
+
+* +-3 standard deviations of the mode over the target's training samples;
+* for each action mode, the range it took over the training set (the action
+  table's max / min, the paper's limits);
+* with directions, the range reachable by the trained combinations of actions
+  at their trained maxima: a lower-face action, plus either a forehead action
+  or a left-brow and a right-brow action (the forehead region R1 contains
+  both brows, so a forehead action and a brow action both move the brows).
+
+(+-3 sd alone would be wrong: an action held in a few per cent of the
+training samples sits far out on its mode, often 5-7 sd.) The clip binds only
+for combinations the target never made, typically a forehead action read
+together with single-brow actions, which would raise the brows past anything
+in the target's training. The model file does not store every mode's
+training range, so this is the nearest it allows.
+
+Neutral. All values 0 give the target's neutral face (the mean c of its
+neutral training frames), which its read-out reads as no action. (The model's
+mean face, c = 0, is not neutral: it carries a trace of every trained action.
+Models written before ``neutral_c`` existed start from it, as before.)
+
+Missing values. NaN values (lost frames of a tracked take) hold the last
+tracked value, and are 0 before the first; the summary says how many.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..actions import ACTION_REGION, ACTIONS
+from ..errors import FaceMapError
+from ..io.trajectories import Trajectories
+from ..model.appearance import AppearanceModel
+
+#: Per-mode limit on synthesised parameters, in training standard deviations.
+PARAM_LIMIT_SD = 3.0
+
+READOUTS = ("directions", "mode")
+
+
+# ----------------------------------------------------------------------------- checks
+def check_target_model(model: AppearanceModel, path: str | Path = "target model") -> None:
+    """The target must have an action table (it was built with labels)."""
+    if not model.actions.get("actions"):
+        raise FaceMapError("the target model has no action modes (it was built without labels): rebuild it "
+                           "with `facemap build --labels`", path)
+
+
+def check_schemes(source: AppearanceModel, target: AppearanceModel, source_path: str | Path = "source model",
+                  target_path: str | Path = "target model") -> None:
+    """Source and target must share a landmark scheme (the same points and regions, so the same actions)."""
+    s, t = source.scheme, target.scheme
+    if s.name != t.name or s.n_points != t.n_points or s.regions != t.regions:
+        raise FaceMapError(f"the target model uses landmark scheme {t.name} ({t.n_points} points) but the source "
+                           f"model {source_path} uses {s.name} ({s.n_points} points): build both models with "
+                           f"the same scheme", target_path)
+
+
+def check_actions(traj: Trajectories, model: AppearanceModel, readout: str, traj_path: str | Path = "trajectories",
+                  model_path: str | Path = "target model") -> None:
+    """Every action in the trajectories must have a mode (and, for directions, a direction) in the target."""
+    table = model.actions
+    have = set(table.get("actions", {}))
+    if readout == "directions":
+        have &= set(table.get("directions", {})) & set(table.get("direction_max", {}))
+    lacking = [a for a in traj.actions if a not in have]
+    if lacking:
+        raise FaceMapError(f"the target model {model_path} has no action mode for {', '.join(lacking)} (no labelled "
+                           f"frames of {'it' if len(lacking) == 1 else 'them'} when it was built): drop "
+                           f"{'that column' if len(lacking) == 1 else 'those columns'} or rebuild the target with "
+                           f"labels for {'it' if len(lacking) == 1 else 'them'}", traj_path)
+
+
+def resolve_readout(model: AppearanceModel, readout: str | None) -> str:
+    table = model.actions
+    r = readout or table.get("readout", "mode")
+    if r not in READOUTS:
+        raise FaceMapError(f"unknown read-out {r!r}; use one of {', '.join(READOUTS)}")
+    if r == "directions" and not table.get("directions"):
+        raise FaceMapError("the target model has no action directions (it has only the paper's one-mode read-out): "
+                           "use --readout mode")
+    return r
+
+
+# ----------------------------------------------------------------------------- values -> c
+def action_matrix(traj: Trajectories) -> tuple[np.ndarray, int]:
+    """(F, 10) values in ACTIONS order (NaN for absent columns), NaNs of present columns held; and their count."""
+    out = np.full((len(traj), len(ACTIONS)), np.nan)
+    n_nan = 0
+    for j, a in enumerate(traj.actions):
+        v = np.array(traj.values[:, j], dtype=np.float64)
+        bad = ~np.isfinite(v)
+        n_nan += int(bad.sum())
+        if bad.any():
+            idx = np.where(~bad, np.arange(len(v)), -1)
+            np.maximum.accumulate(idx, out=idx)
+            v = np.where(idx >= 0, v[np.maximum(idx, 0)], 0.0)
+        out[:, ACTIONS.index(a)] = v
+    return out, n_nan
+
+
+def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str) -> tuple[np.ndarray, int]:
+    table = model.actions
+    k = model.n_modes
+    c = np.zeros((len(values), k))
+    clipped = 0
+    if readout == "directions":
+        if table.get("neutral_c") is not None:  # no action = the target's neutral face, not its mean sample
+            c += np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
+        for j, a in enumerate(ACTIONS):
+            v = values[:, j]
+            if a not in table["directions"] or np.isnan(v).all():
+                continue
+            lo_hi = np.clip(v, 0.0, 1.0)
+            clipped += int(np.sum(v > 1.0 + 1e-9))  # negative values are "absent", not an error
+            d = np.asarray(table["directions"][a], dtype=np.float64)
+            c += np.outer(lo_hi * float(table["direction_max"][a]), d)
+        return c, clipped
+    for j, a in enumerate(ACTIONS):
+        e = table["actions"].get(a)
+        v = values[:, j]
+        if e is None or np.isnan(v).all():
+            continue
+        clipped += int(np.sum(np.abs(v) > 1.0 + 1e-9))
+        n = np.clip(v, -1.0, 1.0)
+        if e.get("shared_with"):
+            n = np.maximum(n, 0.0)  # each of a shared pair drives its own side of the mode
+        raw = np.where(n >= 0, n * float(e["max"]), n * abs(float(e["min"])))
+        c[:, int(e["mode"])] += float(e["sign"]) * raw
+    return c, clipped
+
+
+def param_limits(model: AppearanceModel) -> np.ndarray:
+    """Per-mode limits (k, 2) on synthesised parameters (see the module notes).
+
+    The union of: +-PARAM_LIMIT_SD training standard deviations; for each action mode, the range the mode
+    took over the training set (the action table's max / min); and, where the model has directions, the
+    range reachable from the neutral face (``neutral_c``) by a lower-face action plus either a forehead action
+    or a left- and a right-brow action, each at its trained maximum ``direction_max_a * d_a``.
+    """
+    sd = np.sqrt(np.asarray(model.combined_pca.variances, dtype=np.float64))
+    lo, hi = -PARAM_LIMIT_SD * sd, PARAM_LIMIT_SD * sd
+    table = model.actions or {}
+    for e in table.get("actions", {}).values():
+        m, sign = int(e["mode"]), float(e["sign"])
+        a, b = sorted((sign * float(e["max"]), sign * float(e["min"])))
+        lo[m], hi[m] = min(lo[m], a), max(hi[m], b)
+    dirs = table.get("directions") or {}
+    if dirs:
+        dmax = table.get("direction_max") or {}
+
+        def reach(region: str) -> tuple[np.ndarray, np.ndarray]:
+            peaks = [float(dmax.get(a, 0.0)) * np.asarray(d, dtype=np.float64)
+                     for a, d in dirs.items() if ACTION_REGION.get(a) == region]
+            if not peaks:
+                return np.zeros_like(sd), np.zeros_like(sd)
+            return np.minimum(np.min(peaks, axis=0), 0.0), np.maximum(np.max(peaks, axis=0), 0.0)
+
+        fore, left, right, lower = (reach(r) for r in ("forehead", "left_brow", "right_brow", "lower_face"))
+        # the forehead region holds both brows: a forehead action, or a left- and a right-brow action
+        up_lo = np.minimum(fore[0], left[0] + right[0])
+        up_hi = np.maximum(fore[1], left[1] + right[1])
+        base = np.asarray(table.get("neutral_c", np.zeros_like(sd)), dtype=np.float64)  # actions start from neutral
+        lo, hi = np.minimum(lo, base + up_lo + lower[0]), np.maximum(hi, base + up_hi + lower[1])
+    return np.stack([lo, hi], axis=1)
+
+
+def trajectories_to_params(traj: Trajectories, target_model: AppearanceModel, readout: str | None = None,
+                           stats: dict | None = None) -> np.ndarray:
+    """Appearance parameters c (F, k) of the target model for a performance's trajectories (see the module notes).
+
+    ``readout``: "directions" or "mode" (default: the target model's own). Raises
+    ``FaceMapError`` if the trajectories have actions the target lacks. ``stats``
+    (a dict) receives counters: nan_values, clipped_values, clipped_params,
+    readout, actions, absent.
+    """
+    check_target_model(target_model)
+    r = resolve_readout(target_model, readout)
+    check_actions(traj, target_model, r)
+    values, n_nan = action_matrix(traj)
+    c, clipped = params_from_values(values, target_model, r)
+    lim = param_limits(target_model)
+    c_clipped = np.clip(c, lim[:, 0], lim[:, 1])
+    if stats is not None:
+        have = target_model.actions["actions"]
+        stats.update(nan_values=n_nan, clipped_values=clipped,
+                     clipped_params=int(np.sum(np.abs(c_clipped - c) > 1e-12)), readout=r,
+                     actions=[a for a in ACTIONS if a in traj.actions],
+                     absent=[a for a in ACTIONS if a in have and a not in traj.actions])
+    return c_clipped
+
