@@ -1,59 +1,71 @@
-"""A small progress bar on stderr (quiet when not a terminal unless forced)."""
+"""Progress and notes from library code, shown only by a front end that installs a display.
+
+Library code calls ``Progress(total, label)`` (``.update()``, ``.close()``), ``progress(items)`` and
+``note(msg)``; with nothing installed they print nothing. The CLI installs a tqdm bar and a stderr note
+(``set_bar_factory``, ``set_note_handler``). Standard library only: vendored into the Blender add-on.
+"""
 
 from __future__ import annotations
 
 import os
-import sys
-import time
-from collections.abc import Iterable, Iterator
-from typing import TypeVar
+from collections.abc import Callable, Iterable, Iterator
+from typing import Protocol, TypeVar
 
 T = TypeVar("T")
 
-_ENABLED = {"on": None}  # None: auto (stderr is a tty); True / False: forced
+
+class Bar(Protocol):
+    def update(self, n: int = 1) -> object: ...
+
+    def close(self) -> object: ...
 
 
-def set_progress(enabled: bool | None) -> None:
-    _ENABLED["on"] = enabled
+BarFactory = Callable[[int | None, str], Bar]
+NoteHandler = Callable[[str], None]
+
+_HOOKS: dict[str, object] = {"bar": None, "note": None}
 
 
-def _enabled() -> bool:
-    if os.environ.get("FACEMAP_PROGRESS") == "0":
-        return False
-    on = _ENABLED["on"]
-    return sys.stderr.isatty() if on is None else on
+def set_bar_factory(factory: BarFactory | None) -> BarFactory | None:
+    """Install ``factory(total, label) -> bar`` for every later ``Progress``; returns the previous one."""
+    previous = _HOOKS["bar"]
+    _HOOKS["bar"] = factory
+    return previous  # type: ignore[return-value]
+
+
+def set_note_handler(handler: NoteHandler | None) -> NoteHandler | None:
+    """Install ``handler(msg)`` for ``note``; returns the previous one."""
+    previous = _HOOKS["note"]
+    _HOOKS["note"] = handler
+    return previous  # type: ignore[return-value]
+
+
+def note(msg: str) -> None:
+    """A message for the user from library code (e.g. frames left out); dropped unless a handler is installed."""
+    handler = _HOOKS["note"]
+    if handler is not None:
+        handler(msg)  # type: ignore[operator]
 
 
 class Progress:
+    """Counts work done; shows it through the installed bar factory (none: silent; FACEMAP_PROGRESS=0: off)."""
+
     def __init__(self, total: int | None, label: str, every: float = 0.2):
-        self.total, self.label, self.every = total, label, every
+        self.total, self.label = total, label
         self.n = 0
-        self.t0 = time.perf_counter()
-        self._last = 0.0
-        self.on = _enabled()
+        factory = _HOOKS["bar"]
+        on = factory is not None and os.environ.get("FACEMAP_PROGRESS") != "0"
+        self._bar: Bar | None = factory(total, label) if on else None  # type: ignore[operator]
 
     def update(self, k: int = 1) -> None:
         self.n += k
-        if not self.on:
-            return
-        now = time.perf_counter()
-        if now - self._last < self.every and (self.total is None or self.n < self.total):
-            return
-        self._last = now
-        rate = self.n / max(now - self.t0, 1e-9)
-        if self.total:
-            frac = min(self.n / self.total, 1.0)
-            bar = "#" * int(frac * 24)
-            msg = f"\r{self.label} [{bar:<24}] {self.n}/{self.total} {rate:6.1f}/s"
-        else:
-            msg = f"\r{self.label} {self.n} {rate:6.1f}/s"
-        sys.stderr.write(msg)
-        sys.stderr.flush()
+        if self._bar is not None:
+            self._bar.update(k)
 
     def close(self) -> None:
-        if self.on:
-            sys.stderr.write(f"\r{self.label}: {self.n} done in {time.perf_counter() - self.t0:.1f} s\033[K\n")
-            sys.stderr.flush()
+        if self._bar is not None:
+            bar, self._bar = self._bar, None
+            bar.close()
 
 
 def progress(items: Iterable[T], total: int | None = None, label: str = "") -> Iterator[T]:

@@ -47,7 +47,7 @@ case "$MODE" in
     auto)
         step "1. landmarks: automatic (dlib, 68 iBUG points; research-use model)"
         LANDMARKS="$OUT/landmarks.csv"
-        run "$FACEMAP" landmarks "$VIDEO" -o "$LANDMARKS"
+        run "$FACEMAP" landmarks "$VIDEO" -o "$LANDMARKS" --force
         ;;
     keyframes)
         step "1. landmarks: propagated from the keyframes in $KEYFRAMES"
@@ -56,32 +56,38 @@ case "$MODE" in
         # every frame it is given. Look at $OUT/annotate_review/review.png, add the worst frames to the
         # keyframes and run again if they are wrong.
         run "$FACEMAP" annotate "$VIDEO" --keyframes "$KEYFRAMES" -o "$LANDMARKS" --scheme ibug68 --rounds 2 \
-            --omit-lost --report "$OUT/annotate_review"
+            --omit-lost --report "$OUT/annotate_review" --force
         ;;
 esac
 
 # 2. Action labels, proposed from the landmarks' geometry, for review ---------------------------------
-step "2. propose action labels (review $OUT/label_sheets/*.png and edit $OUT/labels.json if needed)"
-run "$FACEMAP" label "$VIDEO" --landmarks "$LANDMARKS" -o "$OUT/labels.json" --sheets "$OUT/label_sheets" \
-    --measures "$OUT/measures.csv"
+# Never --force here: labels.json may hold your corrections. Delete it to have labels proposed again.
+if [[ -e "$OUT/labels.json" ]]; then
+    step "2. action labels: keeping $OUT/labels.json (it exists and may hold your edits; delete it to propose again)"
+else
+    step "2. propose action labels (review $OUT/label_sheets/*.png and edit $OUT/labels.json if needed)"
+    run "$FACEMAP" label "$VIDEO" --landmarks "$LANDMARKS" -o "$OUT/labels.json" --sheets "$OUT/label_sheets" \
+        --measures "$OUT/measures.csv" --force
+fi
 
 # 3. The person's action-specific model (iBUG 68 has no forehead points: they are derived) -------------
 step "3. build the action-specific model (forehead points derived from the brows and eyes)"
 run "$FACEMAP" build --video "$VIDEO" --landmarks "$LANDMARKS" --labels "$OUT/labels.json" --scheme ibug68 \
-    --every 2 -o "$OUT/model.npz"
+    --every 2 -o "$OUT/model.npz" --force
 
 # 4. Its report: orthogonality (Table 2), isolation (Fig. 10), modes (Figs. 3 and 6) --------------------
 step "4. the model's report"
 run "$FACEMAP" report "$OUT/model.npz" --video "$VIDEO" --landmarks "$LANDMARKS" --labels "$OUT/labels.json" \
-    -o "$OUT/report"
+    -o "$OUT/report" --force
 
 # 5. Fit the model to the video with no landmarks: action trajectories ---------------------------------
 step "5. fit the model to the video (no landmarks used): action trajectories"
-run "$FACEMAP" fit "$OUT/model.npz" "$VIDEO" -o "$OUT/trajectories.csv" --landmarks-out "$OUT/fitted_landmarks.csv"
+run "$FACEMAP" fit "$OUT/model.npz" "$VIDEO" -o "$OUT/trajectories.csv" --landmarks-out "$OUT/fitted_landmarks.csv" \
+    --force
 
 # 6. Plot the fitted trajectories (Fig. 7) -------------------------------------------------------------
 step "6. plot the fitted trajectories"
 run "$FACEMAP" report "$OUT/model.npz" --video "$VIDEO" --landmarks "$LANDMARKS" --labels "$OUT/labels.json" \
-    --trajectories "$OUT/trajectories.csv" -o "$OUT/report_fit"
+    --trajectories "$OUT/trajectories.csv" -o "$OUT/report_fit" --force
 
 step "done: $OUT/trajectories.csv (frame, time_s, the 10 actions, quality, lost), $OUT/report_fit/trajectories.png"

@@ -424,7 +424,7 @@ def test_bad_input_on_the_command_line(tmp_path: Path, capfd: pytest.CaptureFixt
     out = tmp_path / "exists.blend"
     out.write_bytes(b"precious")
     rc = cli_main(["keyframe", str(good), "-o", str(out)])
-    assert rc == 2 and "use --force" in capfd.readouterr().err and out.read_bytes() == b"precious"
+    assert rc == 2 and "pass --force" in capfd.readouterr().err and out.read_bytes() == b"precious"
 
 
 # --------------------------------------------------------------------------- the production-style head
@@ -546,7 +546,7 @@ def test_cli_keyframe_end_to_end(tmp_path: Path) -> None:
     r = _run_cli(["keyframe", str(traj), "--blend", str(in_blend), "--object", "Actor", "-o", str(out)], tmp_path)
     assert r.returncode == 2 and r.stderr.strip().startswith("facemap: error:") and "--force" in r.stderr
     r = _run_cli(["keyframe", str(traj), "-o", str(out), "--force", "--map", str(tmp_path / "none.json")], tmp_path)
-    assert r.returncode == 2 and "cannot read mapping preset" in r.stderr
+    assert r.returncode == 2 and "no such mapping preset" in r.stderr
 
 
 def _glb_json(path: Path) -> dict:

@@ -7,12 +7,12 @@ user errors are raised as FaceMapError (the main CLI prints them as one line).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import FaceMapError
 from ..io.files import check_writable
+from . import common
 
 ANNOTATE_HELP = """\
 Semi-automatic annotation (§2): propagate the landmarks of a few keyframes of
@@ -62,7 +62,11 @@ def register(subparsers: Any) -> None:
                    help="frames on the contact sheet (default 24)")
     p.add_argument("--show", type=int, default=10, metavar="N", help="worst frames to list on the terminal "
                                                                      "(default 10)")
+    common.add_force(p)
     p.set_defaults(func=cmd_annotate)
+
+
+REVIEW_FILES = ["review.csv", "review.png", "quality.png", "annotate.json"]
 
 
 def _check_output(path: str | Path) -> Path:
@@ -77,7 +81,9 @@ def _check_output(path: str | Path) -> Path:
 
 
 def cmd_annotate(args: argparse.Namespace) -> int:
-    from ..annotate.propagate import LOST, annotate_video, summary, write_annotation, write_review
+    from ..annotate.annotation import annotate_video
+    from ..annotate.propagate import LOST
+    from ..annotate.review import summary, write_annotation, write_review
     from ..fit.tracking import DEFAULT_MAX_RESIDUAL
 
     out = _check_output(args.output)
@@ -89,6 +95,9 @@ def cmd_annotate(args: argparse.Namespace) -> int:
         raise FaceMapError("report path exists and is not a folder", args.report)
     if not Path(args.keyframes).exists():
         raise FaceMapError("no such keyframes file", args.keyframes)
+    common.check_output_path(args.force, out, ["*.pts"])
+    if args.report:
+        common.check_outputs(args.force, folders={args.report: REVIEW_FILES})
     options = {}
     if args.lost_residual is not None:
         if not 0.0 < args.lost_residual < 1.0:
@@ -98,8 +107,6 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 
     ann = annotate_video(args.video, args.keyframes, args.scheme, rounds=args.rounds, augment=args.augment,
                          progress=True, log=print, deinterlace=args.deinterlace, **options)
-    if out.exists():
-        print(f"note: replacing existing {out}", file=sys.stderr)
     write_annotation(out, ann, omit_lost=args.omit_lost)
     s = summary(ann)
     print(f"{args.video}: {s['frames']} frames from {len(ann.keyframes)} keyframe(s): {s['tracked']} tracked, "

@@ -50,7 +50,7 @@ def run_demo(out: Path, fast: bool = False) -> int:
     from ..model.build import load_training_data
     from ..model.schemes import inter_ocular_distance
     from ..model.storage import save_model
-    from ..synth.actor import make_take, write_take
+    from ..synth import make_take, write_take
 
     out.mkdir(parents=True, exist_ok=True)
     steps = _Steps(6)
@@ -190,14 +190,13 @@ def run_demo(out: Path, fast: bool = False) -> int:
 def _bake_and_render_head(traj_path: Path, blend_out: Path, out_dir: Path, n_frames: int) -> None:
     """Bake onto the default head (trajectory frame i -> scene frame i + 1, no retiming) and render every frame."""
     from blender_addon import headless
+    from blender_addon.scene import open_scene
 
     from ..targets.mapping import Timing
 
     with headless.quiet_blender():
-        import bpy
-
-        bpy.ops.wm.read_factory_settings(use_empty=True)
-        head = headless.make_default_head()
+        open_scene(None)  # a fresh empty scene holding the default head
+        head = headless.find_object(headless.DEFAULT_HEAD_NAME)
         headless.bake_trajectories(head, traj_path, timing=Timing(retime=False, start_frame=1))
         headless.save_blend(blend_out, force=True)
         headless.render_frames(out_dir, range(1, n_frames + 1), obj=head, engine="WORKBENCH",

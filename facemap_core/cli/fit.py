@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 from typing import Any
 
 from ..errors import FaceMapError
+from . import common
 
 FIT_HELP = """\
 Track the face through VIDEO with the person's model and write the 10 action
@@ -31,15 +31,10 @@ outputs are written, then the fault is reported and the exit status is 2.
 """
 
 
-def _check_output(path: str | Path, suffixes: tuple[str, ...], what: str) -> Path:
-    p = Path(path)
-    if p.suffix.lower() not in suffixes:
-        raise FaceMapError(f"{what} must end in {' or '.join(suffixes)}", p)
-    return p
-
-
 def cmd_fit(args: argparse.Namespace) -> int:
-    from ..fit.tracking import TrackWriter, fit_video, set_threads
+    from ..fit.threads import set_threads
+    from ..fit.track import PARAMS_SUFFIXES, TrackWriter
+    from ..fit.tracking import fit_video
     from ..io.video import VideoReader
     from ..model.storage import load_model
 
@@ -48,12 +43,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
             raise FaceMapError(f"--threads must be at least 1, got {args.threads}")
         set_threads(args.threads)
     model = load_model(args.model)
-    out = _check_output(args.output, (".csv",), "the trajectories file (-o)")
-    lm = _check_output(args.landmarks_out, (".csv",), "--landmarks-out") if args.landmarks_out else None
-    pc = _check_output(args.params_out, (".csv", ".npz"), "--params-out") if args.params_out else None
-    names = [p.resolve() for p in (out, lm, pc) if p is not None]
-    if len(set(names)) != len(names):
-        raise FaceMapError("the output files must be different files")
+    out = common.check_suffix(args.output, (".csv",), "the trajectories file (-o)")
+    lm = common.check_suffix(args.landmarks_out, (".csv",), "--landmarks-out") if args.landmarks_out else None
+    pc = common.check_suffix(args.params_out, PARAMS_SUFFIXES, "--params-out") if args.params_out else None
+    common.check_distinct(out, lm, pc)
+    common.check_outputs(args.force, out, lm, pc)
     reader = VideoReader(args.video)
     no_actions = not (model.actions and model.actions.get("actions"))
     writer = TrackWriter(out, model.scheme.n_points, model.n_modes, landmarks=lm, params=pc)
@@ -92,7 +86,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--landmarks-out", default=None, metavar="L.csv",
                    help="also write the fitted landmarks (landmarks CSV layout; empty cells on lost frames)")
     p.add_argument("--params-out", default=None, metavar="C.npz|C.csv",
-                   help="also write the appearance parameters c per frame (.npz: arrays frames, c; .csv: rows)")
+                   help=common.PARAMS_HELP)
     p.add_argument("--lost", choices=("nan", "hold"), default="nan",
                    help="values on lost frames: NaN (default) or the last tracked frame's, held")
     p.add_argument("--smooth", action="store_true",
@@ -100,6 +94,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="threads: OpenCV's thread count, and with 2 or more, video decoding runs in its own "
                         "thread beside the fitting (default: OpenCV's default, decoding in line)")
+    common.add_force(p)
     p.set_defaults(func=cmd_fit)
 
 

@@ -14,7 +14,9 @@ import numpy as np
 
 from ..errors import FaceMapError
 from ..io.files import check_writable
-from ..io.landmark_formats import LandmarkSet, check_in_image, read_landmarks, write_landmarks
+from ..io.landmark_formats import read_landmarks, write_landmarks
+from ..io.landmark_set import LandmarkSet, check_in_image
+from . import common
 
 LANDMARKS_HELP = """\
 Find 68 iBUG landmarks in every frame of VIDEO with dlib (the optional
@@ -43,6 +45,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="L.csv",
                    help="landmarks file to write (.csv, .json, or a folder for .pts files)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
+    common.add_force(p)
     p.set_defaults(func=cmd_landmarks)
 
     q = subparsers.add_parser("label", help="propose action labels from landmark geometry",
@@ -56,12 +59,13 @@ def register(subparsers: Any) -> None:
     q.add_argument("--sheets", default=None, metavar="DIR", help="write a contact sheet PNG per segment here")
     q.add_argument("--measures", default=None, metavar="M.csv",
                    help="also write the per-frame geometric measures and action scores as CSV")
-    q.add_argument("--scheme", default=None, help="landmark scheme (default: ibug68 for 68 points, "
-                                                  "facemap77 for 77)")
+    q.add_argument("--scheme", default=None, help="landmark scheme, checked against the point count as in "
+                                                  "facemap build (default: ibug68 for 68 points, facemap77 for 77)")
     q.add_argument("--high", type=float, default=0.04, help="score a segment must reach, in inter-ocular "
                                                             "distances (default 0.04)")
     q.add_argument("--low", type=float, default=0.02, help="score a segment stays above (default 0.02)")
     q.add_argument("--min-length", type=int, default=6, metavar="FRAMES", help="shortest segment (default 6)")
+    common.add_force(q)
     q.set_defaults(func=cmd_label)
 
 
@@ -74,6 +78,7 @@ def cmd_landmarks(args: argparse.Namespace) -> int:
     elif out.suffix:
         raise FaceMapError("unknown landmarks format: use .csv, .json, or a folder (no extension) for .pts files",
                            out)
+    common.check_output_path(getattr(args, "force", False), out, ["*.pts"])
     load_dlib()
     predictor_model_path()
     ls = detect_landmarks_video(args.video, progress=True, max_frames=args.max_frames)
@@ -104,23 +109,31 @@ def _load_for_video(landmarks_path: str | Path, video_path: str | Path) -> tuple
     return full, size
 
 
-def cmd_label(args: argparse.Namespace) -> int:
-    from ..annotate.labelling import LabelProposal, propose_labels, write_contact_sheets, write_measures_csv
-    from ..io.labels import validate_labels, write_labels
+#: the contact sheets ``--sheets`` writes: ``<action>_<start>-<end>.png`` and ``neutral.png``
+SHEET_FILES = ["*_??????-??????.png", "neutral.png"]
 
-    check_writable(args.output)
-    if args.measures:
-        check_writable(args.measures)
+
+def cmd_label(args: argparse.Namespace) -> int:
+    from ..annotate.labelling import LabelProposal, propose_labels, write_measures_csv
+    from ..annotate.sheets import write_contact_sheets
+    from ..io.labels import validate_labels, write_labels
+    from ..model.build import resolve_scheme
+
+    force = getattr(args, "force", False)
+    common.check_distinct(args.output, args.measures)
+    common.check_outputs(force, args.output, args.measures,
+                         folders={args.sheets: SHEET_FILES} if args.sheets else None)
     if not args.low < args.high:
         raise FaceMapError(f"--low ({args.low}) must be below --high ({args.high})")
     ls, _ = _load_for_video(args.landmarks, args.video)
+    scheme = resolve_scheme(args.scheme, ls.n_points, args.landmarks) if args.scheme else None
     if args.neutral is not None:
         if not 0 <= args.neutral < ls.n_frames:
             raise FaceMapError(f"--neutral {args.neutral} is outside the video's frames 0..{ls.n_frames - 1}")
         if ls.missing[args.neutral]:
             path, line = ls.location(args.neutral)
             raise FaceMapError(f"--neutral {args.neutral}: that frame has no landmarks", path, line)
-    prop: LabelProposal = propose_labels(ls.points, args.scheme, args.neutral, high=args.high, low=args.low,
+    prop: LabelProposal = propose_labels(ls.points, scheme, args.neutral, high=args.high, low=args.low,
                                          min_length=args.min_length)
     n_segments = sum(len(v) for k, v in prop.labels.items() if k != "neutral")
     if n_segments == 0:

@@ -2,7 +2,9 @@
 
 Every command has ``--help``. User errors print one line,
 ``facemap: error: <file>: <what is wrong>``, and exit with status 2; a
-traceback is shown only with ``--debug``.
+traceback is shown only with ``--debug``. ``--quiet`` and ``--debug`` go before
+or after the command; no command replaces an output without ``--force``
+(``cli/common.py``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import FaceMapError
-from ..progress import set_progress
+from . import common
+from .common import add_force, check_outputs
 
 
 def _out_dir(path: str | Path) -> Path:
@@ -25,16 +28,13 @@ def _out_dir(path: str | Path) -> Path:
     return ensure_dir(path)
 
 
-def _note_replace(path: str | Path) -> None:
-    if Path(path).exists():
-        print(f"note: replacing existing {path}", file=sys.stderr)
-
-
 # --- synth -------------------------------------------------------------------
 def cmd_synth(args: argparse.Namespace) -> int:
-    from ..synth.actor import make_take, write_take
+    from ..synth import make_take, write_take
 
     size = _parse_size(args.size)
+    names = ["video.mp4", "landmarks.csv", "truth.csv"] + (["labels.json"] if args.take == "training" else [])
+    check_outputs(args.force, folders={args.output: names})
     take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size)
     out = _out_dir(args.output)
     files = write_take(take, out)
@@ -64,22 +64,19 @@ def cmd_build(args: argparse.Namespace) -> int:
     if not args.standard and not args.labels:
         raise FaceMapError("an action-specific model needs --labels (or pass --standard for a tracking model)")
     labels = read_labels(args.labels) if args.labels else None
-    from ..io.files import check_writable
-
-    check_writable(args.output)
+    check_outputs(args.force, args.output)
     t0 = time.perf_counter()
     data = load_training_data(args.video, args.landmarks, args.scheme, every=args.every,
                               texture_width=args.texture_width, channels=1 if args.gray else 3,
                               skip_missing=args.skip_missing)
     model = build_tracked_model(data, labels=labels, standard=args.standard, variance=args.variance, signed=args.signed)
-    _note_replace(args.output)
     save_model(args.output, model)
     kind = model.kind.replace("_", "-")
     print(f"{kind} model of {len(data.frames)} frames ({data.scheme.name}, reference {model.frame.size[0]}x"
           f"{model.frame.size[1]} px): {model.n_shape_modes} shape, {model.n_texture_modes} texture, "
           f"{model.n_modes} appearance modes, {time.perf_counter() - t0:.1f} s -> {args.output}")
     if labels:
-        print("action modes:")
+        print("action modes (mode 1 = the first mode, as in modes*.png):")
         print("\n".join(label_report(model)))
         missing = model.actions.get("missing", [])
         if missing:
@@ -91,26 +88,25 @@ def cmd_build(args: argparse.Namespace) -> int:
 # --- project -----------------------------------------------------------------
 def cmd_project(args: argparse.Namespace) -> int:
     from ..fit.projection import check_model_has_actions, project_video
-    from ..io.files import check_writable
+    from ..fit.track import PARAMS_SUFFIXES, write_params
     from ..io.trajectories import write_trajectories
     from ..model.build import read_any_landmarks
     from ..model.storage import load_model
 
+    if args.params_out:
+        common.check_suffix(args.params_out, PARAMS_SUFFIXES, "--params-out")
+    common.check_distinct(args.output, args.params_out)
     model = load_model(args.model)
     check_model_has_actions(model, args.model)
-    check_writable(args.output)
+    check_outputs(args.force, args.output, args.params_out)
     frames, points = read_any_landmarks(args.landmarks, skip_missing=args.skip_missing)
     if points.shape[1] != model.scheme.n_points:
         raise FaceMapError(f"landmark count {points.shape[1]} does not match the model's scheme "
                            f"{model.scheme.name} ({model.scheme.n_points} points)", args.landmarks)
     traj, c = project_video(model, args.video, frames, points, limits=args.limits)
-    _note_replace(args.output)
     write_trajectories(args.output, traj)
     if args.params_out:
-        from ..io.files import atomic_path
-
-        with atomic_path(args.params_out, suffix=".npy") as tmp:
-            np.save(tmp, c)
+        write_params(args.params_out, traj.frames, traj.time_s, c)
     print(f"projected {len(traj)} frames -> {args.output}")
     return 0
 
@@ -129,6 +125,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     check_model_has_actions(model, args.model)
     labels = read_labels(args.labels)
+    given = read_trajectories(args.trajectories) if args.trajectories else None  # read before writing anything
+    truth_file = read_trajectories(args.truth, require_all=True) if args.truth else None
+    figures = ["modes_action_specific.png", "modes_standard.png"] if model.kind != "standard" else ["modes.png"]
+    check_outputs(args.force, folders={args.output: ["report.json", "orthogonality.png", "isolation.png",
+                                                     "trajectories.png", *figures]})
     out = _out_dir(args.output)
     frames, points = read_any_landmarks(args.landmarks)
     if points.shape[1] != model.scheme.n_points:
@@ -155,8 +156,8 @@ def cmd_report(args: argparse.Namespace) -> int:
                   title=f"Fig. {'6' if model.kind != 'standard' else '3'}: first modes, {model.kind} model")
     if other is not None:
         rp.plot_modes(other, out / "modes_standard.png", title="Fig. 3: first modes, standard model")
-    if args.trajectories:
-        traj = read_trajectories(args.trajectories)
+    if given is not None:
+        traj = given
         values = np.full((len(traj), len(rp.ACTIONS)), np.nan)
         for i, a in enumerate(rp.ACTIONS):
             if a in traj.actions:
@@ -169,9 +170,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         times = frames / float(model.info.get("fps", 25.0))
         title = "Fig. 7: action trajectories of the training take"
     truth = None
-    if args.truth:
-        t = read_trajectories(args.truth, require_all=True)
-        truth = t.values
+    if truth_file is not None:
+        truth = truth_file.values
         if len(truth) != len(values):
             raise FaceMapError(f"truth has {len(truth)} frames but the trajectories have {len(values)}", args.truth)
         result["correlations"] = trajectory_correlations(values, truth)
@@ -181,7 +181,9 @@ def cmd_report(args: argparse.Namespace) -> int:
           + (f", {result['mean_off_diagonal_standard']:.3f} (standard)" if other is not None else ""))
     if "correlations" in result:
         r = result["correlations"]
-        print("trajectory r vs truth: " + ", ".join(f"{a} {v:.2f}" for a, v in r.items()))
+        absent = [a for a, v in r.items() if not np.isfinite(v)]
+        print("trajectory r vs truth: " + ", ".join(f"{a} {v:.2f}" for a, v in r.items() if np.isfinite(v))
+              + (f"; not in the trajectories: {', '.join(absent)}" if absent else ""))
     print(f"report written to {out}/ (report.json, orthogonality.png, isolation.png, modes*.png, trajectories.png)")
     return 0
 
@@ -190,7 +192,10 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    return run_demo(Path(args.output), fast=args.fast)
+    out = Path(args.output)
+    if out.is_dir() and any(out.iterdir()):
+        common.note(f"the demo replaces the files of an earlier demo in {out}")
+    return run_demo(out, fast=args.fast)
 
 
 # --- parser ------------------------------------------------------------------
@@ -198,24 +203,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="facemap", description="FaceMap: facial performance -> action trajectories -> "
                                 "other faces (Cosker et al.). Run `facemap COMMAND --help` for each command.")
     p.add_argument("--version", action="version", version=f"facemap {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    common.add_global_options(p, top=True)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     s = sub.add_parser("synth", help="generate a synthetic actor's take (video, landmarks, truth, labels)",
                        description="Render a deterministic synthetic actor performing Table 1's actions.")
     s.add_argument("--identity", type=int, required=True, help="seed picking the person")
-    s.add_argument("--take", choices=["training", "performance"], default="training")
+    s.add_argument("--take", choices=["training", "performance"], default="training",
+                   help="training (every action, with labels.json) or performance (default training)")
     s.add_argument("--seed", type=int, default=None, help="seed of the performance (default: from identity and take)")
     s.add_argument("--frames", type=int, default=None, help="number of frames (default: the take's own length)")
     s.add_argument("--size", default="256x256", help="frame size WxH (default 256x256)")
     s.add_argument("-o", "--output", required=True, help="output folder")
+    add_force(s)
     s.set_defaults(func=cmd_synth)
 
     b = sub.add_parser("build", help="build a person's appearance model from an annotated training video",
                        description="Build the action-specific appearance model of §3.1 (or, with --standard, the "
                        "standard model of §2) from a training video, its landmarks and its action labels.")
-    b.add_argument("--video", required=True)
+    b.add_argument("--video", required=True, help="the training video")
     b.add_argument("--landmarks", required=True, help="landmarks file (CSV, OpenFace CSV, JSON, .pts folder)")
     b.add_argument("--labels", help="labels JSON (required unless --standard)")
     b.add_argument("--scheme", default=None, help="landmark scheme name or JSON (default: from the point count)")
@@ -230,36 +236,43 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--skip-missing", action="store_true",
                    help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap annotate`)")
     b.add_argument("-o", "--output", required=True, help="model file (.npz)")
+    add_force(b)
     b.set_defaults(func=cmd_build)
 
     pr = sub.add_parser("project", help="project an annotated video into a model: action trajectories CSV",
                         description="Project each frame (image + landmarks) to c and read off the 10 actions (§3.2).")
-    pr.add_argument("model")
-    pr.add_argument("--video", required=True)
-    pr.add_argument("--landmarks", required=True)
+    pr.add_argument("model", metavar="MODEL.npz", help="the person's action-specific model (facemap build)")
+    pr.add_argument("--video", required=True, help="the video to project")
+    pr.add_argument("--landmarks", required=True,
+                    help="its landmarks on every frame (CSV, OpenFace CSV, JSON, .pts folder)")
     pr.add_argument("--limits", choices=["training", "take"], default="training",
                     help="normalise by the training set's mode limits (default) or this take's own max/min")
-    pr.add_argument("--params-out", help="also save c per frame (.npy)")
+    pr.add_argument("--params-out", metavar="C.npz|C.csv", help=common.PARAMS_HELP)
     pr.add_argument("--skip-missing", action="store_true",
                     help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap fit "
                          "--landmarks-out`)")
     pr.add_argument("-o", "--output", required=True, help="trajectories file (.csv or .json)")
+    add_force(pr)
     pr.set_defaults(func=cmd_project)
 
     r = sub.add_parser("report", help="figures and numbers of §4 (Table 2, Figs. 3, 6, 7, 10) for a model",
                        description="Write orthogonality.png, isolation.png, modes*.png, trajectories.png and "
                        "report.json for a model and its labelled training take.")
-    r.add_argument("model")
-    r.add_argument("--video", required=True)
-    r.add_argument("--landmarks", required=True)
-    r.add_argument("--labels", required=True)
+    r.add_argument("model", metavar="MODEL.npz", help="the model to report on (facemap build)")
+    r.add_argument("--video", required=True, help="the model's training video")
+    r.add_argument("--landmarks", required=True, help="the training video's landmarks")
+    r.add_argument("--labels", required=True, help="the training video's labels JSON")
     r.add_argument("--trajectories", help="plot these trajectories as Fig. 7 (default: the training take's)")
     r.add_argument("--truth", help="truth CSV to plot beside them and correlate")
     r.add_argument("-o", "--output", required=True, help="output folder")
+    add_force(r)
     r.set_defaults(func=cmd_report)
 
-    d = sub.add_parser("demo", help="the whole pipeline on built-in synthetic actors (what `make demo` runs)")
-    d.add_argument("-o", "--output", default="demo_out")
+    d = sub.add_parser("demo", help="the whole pipeline on built-in synthetic actors (what `make demo` runs)",
+                       description="Generate synthetic actors A and B, build their models, track A's performance, "
+                       "retarget it to B and to the default 3D head (Blender), and write an HTML report with "
+                       "Table 2 and Figs. 3, 6, 7, 9 and 10. Replaces the files of an earlier demo in its folder.")
+    d.add_argument("-o", "--output", default="demo_out", help="output folder (default demo_out)")
     d.add_argument("--fast", action="store_true", help="shorter takes (for smoke tests)")
     d.set_defaults(func=cmd_demo)
 
@@ -267,33 +280,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     for m in (fit, landmarks, annotate, retarget, blender):
         m.register(sub)
+    for _, command in common.commands(p):
+        common.add_global_options(command)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.quiet:
-        set_progress(False)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    try:
-        return int(args.func(args) or 0)
-    except FaceMapError as e:
-        if args.debug:
-            raise
-        print(f"facemap: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("facemap: interrupted", file=sys.stderr)
-        return 130
-    except Exception as e:  # a bug, not bad input
-        if args.debug:
-            raise
-        print(f"facemap: internal error: {type(e).__name__}: {e} (run with --debug for the traceback)",
-              file=sys.stderr)
-        return 1
+    with common.front_end(args.quiet):
+        try:
+            return int(args.func(args) or 0)
+        except FaceMapError as e:
+            common.TqdmBar.close_all()
+            if args.debug:
+                raise
+            print(f"facemap: error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            common.TqdmBar.close_all()
+            print("facemap: interrupted", file=sys.stderr)
+            return 130
+        except Exception as e:  # a bug, not bad input (unless the system refused a file)
+            common.TqdmBar.close_all()
+            if args.debug:
+                raise
+            line = common.os_error_line(e)
+            if line:
+                print(f"facemap: error: {line}", file=sys.stderr)
+                return 2
+            print(f"facemap: internal error: {type(e).__name__}: {e} (run with --debug for the traceback)",
+                  file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":

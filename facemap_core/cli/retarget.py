@@ -7,10 +7,9 @@ one line and exits with status 2.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 from ..errors import FaceMapError
+from . import common
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -23,19 +22,14 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _note_replace(*paths: str | Path | None) -> None:
-    for p in paths:
-        if p is not None and Path(p).is_file():
-            print(f"note: replacing existing {p}", file=sys.stderr)
-
-
 def cmd_retarget(args: argparse.Namespace) -> int:
     from ..targets.retarget import retarget_video
 
     size = parse_size(args.size) if args.size else None
     if args.background_landmarks and not args.background:
         raise FaceMapError("--background-landmarks needs --background")
-    _note_replace(args.output, args.landmarks_out)
+    common.check_outputs(args.force, args.output, args.landmarks_out,
+                         folders={args.png_dir: ["frame_*.png"]} if args.png_dir else None)
     summary = retarget_video(args.traj, args.model, args.output, background=args.background, size=size,
                              png_dir=args.png_dir, landmarks_out=args.landmarks_out, readout=args.readout,
                              background_landmarks=args.background_landmarks, background_frame=args.background_frame,
@@ -50,7 +44,8 @@ def cmd_montage(args: argparse.Namespace) -> int:
 
     frames = parse_frames(args.frames) if args.frames else None
     titles = [t.strip() for t in args.titles.split(",")] if args.titles else None
-    _note_replace(args.output)
+    common.check_outputs(args.force, args.output,
+                         folders={args.png_dir: ["montage_*.png", "fig9_montage.png"]} if args.png_dir else None)
     summary = montage(args.source, args.target, args.head, args.output, args.png_dir, frames=frames, titles=titles,
                       head_start=args.head_start, head_fps=args.head_fps)
     print("\n".join(summary.lines()))
@@ -92,6 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="texture standard deviation in [0, 1] units (default: from the background's face, else 0.13)")
     r.add_argument("--refine", type=int, default=2, metavar="N",
                    help="closed-loop texture corrections per frame, undoing resampling blur (default 2; 0 = off)")
+    common.add_force(r)
     r.set_defaults(func=cmd_retarget)
 
     m = subparsers.add_parser(
@@ -114,4 +110,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "frame 0)")
     m.add_argument("--head-fps", type=float, default=None,
                    help="frame rate of the head PNGs if they were retimed (e.g. 24); default: one per source frame")
+    common.add_force(m)
     m.set_defaults(func=cmd_montage)

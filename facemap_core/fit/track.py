@@ -94,6 +94,39 @@ def _num(v: float, decimals: int) -> str:
     return "nan" if not math.isfinite(v) else f"{v:.{decimals}f}"
 
 
+#: The forms of a parameters file (``--params-out`` of ``facemap fit`` and ``facemap project``).
+PARAMS_SUFFIXES = (".csv", ".npz")
+
+
+def _params_header(k: int) -> list[str]:
+    return ["frame", "time_s", *[f"c_{i}" for i in range(k)], "lost"]
+
+
+def _save_params_npz(path: str | Path, frames: np.ndarray, c: np.ndarray) -> None:
+    from ..io.files import atomic_path
+
+    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, frames=np.asarray(frames).astype(np.int64), c=np.asarray(c).astype(np.float32))
+
+
+def write_params(path: str | Path, frames: np.ndarray, time_s: np.ndarray, c: np.ndarray,
+                 lost: np.ndarray | None = None) -> None:
+    """c per frame as ``TrackWriter`` writes it: ``.npz`` (frames int64, c float32) or ``.csv`` rows."""
+    c = np.asarray(c, dtype=np.float64).reshape(len(frames), -1)
+    lost = np.zeros(len(frames), dtype=bool) if lost is None else np.asarray(lost, dtype=bool)
+    if Path(path).suffix.lower() == ".npz":
+        _save_params_npz(path, frames, c)
+        return
+    f = _RowFile(path, _params_header(c.shape[1]))
+    try:
+        for i, t, row, lo in zip(frames, time_s, c, lost):
+            f.row([int(i), f"{float(t):.6f}", *[_num(v, 6) for v in row], int(lo)])
+    except BaseException:
+        f.abort()
+        raise
+    f.commit()
+
+
 class TrackWriter:
     """Sink for ``fit_video``: writes trajectories, landmarks and c as CSV rows as frames arrive.
 
@@ -123,7 +156,7 @@ class TrackWriter:
                 self._spool_path = p.with_name(f".{p.name}.spool")
                 self._spool = open(self._spool_path, "wb")
             else:
-                self._pc = _RowFile(p, ["frame", "time_s", *[f"c_{i}" for i in range(k)], "lost"])
+                self._pc = _RowFile(p, _params_header(k))
                 self._files.append(self._pc)
         self.n = 0
 
@@ -143,12 +176,9 @@ class TrackWriter:
         for f in self._files:
             f.commit()
         if self._npz is not None:
-            from ..io.files import atomic_path
-
             self._spool.close()
             rec = np.fromfile(self._spool_path, dtype=np.float64).reshape(-1, self.k + 1)
-            with atomic_path(self._npz, suffix=".npz") as tmp, open(tmp, "wb") as fh:
-                np.savez_compressed(fh, frames=rec[:, 0].astype(np.int64), c=rec[:, 1:].astype(np.float32))
+            _save_params_npz(self._npz, rec[:, 0], rec[:, 1:])
             self._spool_path.unlink()
 
     def abort(self) -> None:
@@ -160,4 +190,4 @@ class TrackWriter:
                 self._spool_path.unlink()
 
 
-__all__ = ["FrameFit", "Track", "TrackWriter"]
+__all__ = ["FrameFit", "Track", "TrackWriter", "write_params", "PARAMS_SUFFIXES"]
