@@ -27,7 +27,7 @@ def one(n: int, width: int, workdir: Path) -> dict:
     from facemap_core.io.labels import read_labels
     from facemap_core.model.build import load_training_data
     from facemap_core.model.storage import save_model
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     d = workdir / f"n{n}"
     if not (d / "video.mp4").exists():

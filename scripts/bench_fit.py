@@ -40,7 +40,7 @@ def _worker(args: argparse.Namespace) -> None:
     cv2.setNumThreads(args.threads)
     import numpy as np
 
-    from facemap_core.fit.tracking import set_threads
+    from facemap_core.fit.threads import set_threads
 
     set_threads(args.threads)
 
@@ -101,7 +101,8 @@ def memory(video: Path, landmarks: Path, every: int) -> None:
 
     sys.path.insert(0, str(REPO))
     from facemap_core.fit.calibrate import build_tracked_model
-    from facemap_core.fit.tracking import TrackWriter, fit_video
+    from facemap_core.fit.track import TrackWriter
+    from facemap_core.fit.tracking import fit_video
     from facemap_core.io.video import VideoReader
     from facemap_core.model.build import load_training_data
 
@@ -175,7 +176,7 @@ def main() -> None:
         if (DATA / "person_c_take1.mp4").exists():
             video, landmarks = DATA / "person_c_take1.mp4", DATA / "person_c_take1.landmarks68.csv"
         else:
-            from facemap_core.synth.actor import make_take, write_take
+            from facemap_core.synth import make_take, write_take
 
             write_take(make_take(11, "performance"), tmp / "take")
             video, landmarks = tmp / "take" / "video.mp4", tmp / "take" / "landmarks.csv"

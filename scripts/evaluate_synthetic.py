@@ -31,7 +31,7 @@ from facemap_core.io.landmarks import read_landmarks_csv  # noqa: E402
 from facemap_core.io.trajectories import read_trajectories  # noqa: E402
 from facemap_core.model.build import load_training_data  # noqa: E402
 from facemap_core.model.schemes import inter_ocular_distance  # noqa: E402
-from facemap_core.synth.actor import make_take, write_take  # noqa: E402
+from facemap_core.synth import make_take, write_take  # noqa: E402
 
 
 def main() -> None:

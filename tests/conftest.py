@@ -28,7 +28,7 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A training take of the test identity, written as files."""
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     out = tmp_path_factory.mktemp("synth_training")
     write_take(make_take(TEST_IDENTITY, "training"), out)
@@ -37,7 +37,7 @@ def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     out = tmp_path_factory.mktemp("synth_performance")
     write_take(make_take(TEST_IDENTITY, "performance", n_frames=200), out)

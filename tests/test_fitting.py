@@ -53,7 +53,7 @@ def errors_iod(points: np.ndarray, reference: np.ndarray, scheme) -> np.ndarray:
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def synth_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     out = tmp_path_factory.mktemp("fit_synth")
     write_take(make_take(FIT_IDENTITY, "training", n_frames=300), out / "train")
@@ -221,7 +221,8 @@ def test_smoothing_is_optional_and_reduces_jitter(synth_dir: Path, synth_model):
 
 
 def test_streaming_sink_without_keeping_arrays(synth_dir: Path, synth_model, tmp_path: Path):
-    from facemap_core.fit.tracking import TrackWriter, fit_video
+    from facemap_core.fit.track import TrackWriter
+    from facemap_core.fit.tracking import fit_video
     from facemap_core.io.landmarks import read_landmarks_csv
     from facemap_core.io.trajectories import read_trajectories
     from facemap_core.io.video import VideoReader

@@ -75,7 +75,7 @@ def test_pca_keeps_requested_variance():
 def test_derived_forehead_lies_above_brows():
     scheme = load_scheme("ibug68")
     rng = np.random.default_rng(4)
-    from facemap_core.synth.actor import make_take  # any plausible iBUG layout will do
+    from facemap_core.synth import make_take  # any plausible iBUG layout will do
 
     take = make_take(5, "performance", n_frames=3)
     pts68 = take.landmarks[:, :68]

@@ -28,7 +28,7 @@ def _build(identity: int, out: Path):
     from facemap_core.io.labels import read_labels
     from facemap_core.model.build import load_training_data
     from facemap_core.model.storage import save_model
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     d = out / f"train{identity}"
     write_take(make_take(identity, "training", n_frames=TRAIN_FRAMES), d)
@@ -43,7 +43,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Models of A and B, A's performance take and A's trajectories from projecting it with A's model."""
     from facemap_core.fit.projection import project_video
     from facemap_core.model.build import read_any_landmarks
-    from facemap_core.synth.actor import make_take, write_take
+    from facemap_core.synth import make_take, write_take
 
     root = tmp_path_factory.mktemp("retarget")
     model_a, train_a = _build(A_ID, root)
