@@ -37,7 +37,14 @@ def _target(op: bpy.types.Operator, context: bpy.types.Context) -> bpy.types.Obj
 
 
 def _traj_summary(traj: object) -> str:
-    return f"{len(traj)} frames at {traj.fps:g} fps, {len(traj.actions)} actions"
+    """One line on a take: frames, rate, actions with values, lost frames (NaN rows)."""
+    empty = core_mapping.empty_actions(traj.values, traj.actions)
+    have = [j for j, a in enumerate(traj.actions) if a not in empty]
+    lost = int(core_mapping.lost_rows(traj.values[:, have]).sum()) if have else len(traj)
+    text = f"{len(traj)} frames at {traj.fps:g} fps, {len(have)} actions"
+    if empty:
+        text += f" ({len(empty)} without values)"
+    return text + (f", {lost} lost" if lost else "")
 
 
 class FACEMAP_OT_load_trajectories(bpy.types.Operator, ImportHelper):

@@ -106,6 +106,7 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         box.prop(s, "start_frame")
         fps = context.scene.render.fps / context.scene.render.fps_base
         box.prop(s, "retime", text=f"Retime to Scene ({fps:g} fps)")
+        box.prop(s, "lost")
 
         box = layout.box()
         box.label(text="Bake", icon="ACTION")

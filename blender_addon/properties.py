@@ -31,6 +31,12 @@ _NEUTRAL_ITEMS = [
     ("frame", "Frame", "Subtract each action's value at one trajectory frame"),
     ("range", "Range", "Subtract each action's mean over a range of trajectory frames"),
 ]
+_LOST_ITEMS = [
+    ("auto", "Auto", "No key on lost frames: short gaps interpolate, long ones (> 0.5 s) hold the last value"),
+    ("gap", "Interpolate", "No key on lost frames: the curves interpolate across every gap"),
+    ("hold", "Hold", "Key lost frames with the last tracked value"),
+    ("neutral", "Neutral", "Key lost frames at 0, the neutral face"),
+]
 
 
 class FaceMapMappingItem(bpy.types.PropertyGroup):
@@ -59,6 +65,8 @@ class FaceMapSettings(bpy.types.PropertyGroup):
                              description="Scene frame where the take's first frame lands (start-frame offset)")
     retime: BoolProperty(name="Retime to Scene FPS", default=True,
                          description="Resample the take from its own frame rate to the scene's (linear)")
+    lost: EnumProperty(name="Lost Frames", items=_LOST_ITEMS, default="auto",
+                       description="What the curves do where the tracker lost the face (NaN rows)")
     take_name: StringProperty(name="Take", default="",
                               description="Name of the take (the action is FaceMap_<take>; default: file name)")
     status: StringProperty(name="Status", default="")
@@ -86,7 +94,7 @@ def unregister() -> None:
 def timing_from_settings(s: FaceMapSettings) -> core_mapping.Timing:
     return core_mapping.Timing(neutral=s.neutral, neutral_frame=s.neutral_frame,
                                neutral_range=(s.neutral_first, s.neutral_last),
-                               start_frame=s.start_frame, retime=s.retime)
+                               start_frame=s.start_frame, retime=s.retime, lost=s.lost)
 
 
 def mapping_from_settings(s: FaceMapSettings) -> core_mapping.Mapping:
@@ -107,4 +115,4 @@ def settings_from_mapping(s: FaceMapSettings, m: core_mapping.Mapping, with_timi
         t = m.timing
         s.neutral, s.neutral_frame = t.neutral, t.neutral_frame
         s.neutral_first, s.neutral_last = t.neutral_range
-        s.start_frame, s.retime = t.start_frame, t.retime
+        s.start_frame, s.retime, s.lost = t.start_frame, t.retime, t.lost

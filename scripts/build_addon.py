@@ -35,7 +35,8 @@ CORE = ROOT / "facemap_core"
 
 #: facemap_core modules the add-on needs (paths inside the package); they must import only numpy and the stdlib.
 VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/files", "io/trajectories",
-            "targets/__init__", "targets/mapping", "targets/head")
+            "targets/__init__", "targets/mapping", "targets/table", "targets/weights", "targets/gaps",
+            "targets/automap", "targets/presets", "targets/head", "targets/head_relief", "targets/head_targets")
 ADDON_THIRD_PARTY = {"bpy", "bpy_extras", "numpy", "mathutils", "facemap_core"}
 CORE_THIRD_PARTY = {"numpy"}
 _TIMESTAMP = (1980, 1, 1, 0, 0, 0)  # fixed: the zip is reproducible
@@ -214,7 +215,8 @@ def check_zip(zpath: Path) -> list[str]:
             errs.append("blender_manifest.toml is not at the zip's root")
         else:
             errs += validate_manifest(tomllib.loads(z.read("blender_manifest.toml").decode()), f"{zpath.name}!manifest")
-        for need in ["__init__.py", "bake.py", "headless.py", "operators.py", "panel.py", "properties.py", "_core.py",
+        for need in ["__init__.py", "bake.py", "headless.py", "takes.py", "scene.py", "render.py", "export.py",
+                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py",
                      *(f"_vendor/facemap_core/{n}.py" for n in VENDORED)]:
             if need not in names:
                 errs.append(f"{need} is missing from the zip")

@@ -141,9 +141,9 @@ def test_retime_linear_interpolation_keeps_real_time() -> None:
 
 def test_nan_and_missing_actions() -> None:
     vals = np.full((4, 10), 0.2)
-    vals[2, 1] = np.nan
-    with pytest.raises(FaceMapError, match="smile at frame 2"):
-        M.compute_weights(_traj(vals), M.Mapping([M.MappingEntry("smile", "S")]))
+    vals[2, 1] = np.nan  # a lost frame: no key there by default, the neighbours' keys remain
+    frames, w = M.compute_weights(_traj(vals), M.Mapping([M.MappingEntry("smile", "S")]), M.Timing(start_frame=0))
+    assert frames.tolist() == [0.0, 1.0, 3.0] and np.allclose(w["S"], 0.2)
     t = _traj(np.full((4, 2), 0.5), actions=("smile", "frown"))
     m = M.Mapping([M.MappingEntry("smile", "S"), M.MappingEntry("nose_wrinkle", "N")])
     _, w = M.compute_weights(t, m)
@@ -289,7 +289,7 @@ def test_bad_preset_files(tmp_path: Path) -> None:
     (tmp_path / "empty.json").write_text("  \n")
     with pytest.raises(FaceMapError, match="empty"):
         M.load_mapping(tmp_path / "empty.json")
-    with pytest.raises(FaceMapError, match="cannot read"):
+    with pytest.raises(FaceMapError, match="no such mapping preset"):
         M.load_mapping(tmp_path / "missing.json")
 
 
@@ -379,3 +379,101 @@ def test_default_sign_mode_keeps_an_actions_opposite_off_its_key() -> None:
     # the paper's all-positive mode would drive the smile key from the negative half too
     _, w_abs = M.compute_weights(_ramp(), M.Mapping(m.entries, "positive", m.timing))
     np.testing.assert_allclose(w_abs["smile"], np.abs(v))
+
+
+# --------------------------------------------------------------------------- lost frames and absent actions
+
+
+def _lost_take(n: int = 100, fps: float = 25.0) -> tuple[np.ndarray, np.ndarray]:
+    """A smile ramp 0..1 with a short gap (frames 20-24, 0.2 s) and a long one (50-79, 1.2 s)."""
+    v = np.full((n, 10), np.nan)
+    v[:, ACTIONS.index("smile")] = np.linspace(0, 1, n)
+    v[:, ACTIONS.index("frown")] = 0.3
+    v[:, ACTIONS.index("nose_wrinkle")] = np.nan  # an action the model lacks: an all-NaN column
+    v[:, [ACTIONS.index(a) for a in ACTIONS if a not in ("smile", "frown", "nose_wrinkle")]] = 0.0
+    v[20:25] = np.nan
+    v[50:80] = np.nan
+    return v, np.arange(n) / fps
+
+
+def test_lost_frames_auto_bridges_short_gaps_and_holds_long_ones() -> None:
+    v, _ = _lost_take()
+    traj = _traj(v)
+    m = M.auto_match(list(ACTIONS))
+    plan = M.plan_weights(traj, m, M.Timing(start_frame=0, retime=False))
+    f = plan.frames
+    assert not np.isin(np.arange(20, 25), f).any(), "no key on a short gap's lost frames"
+    assert not np.isin(np.arange(50, 79), f).any() and 79 in f, "a long gap: one hold key at its last frame"
+    s = plan.weights["smile"]
+    assert s[f.tolist().index(79)] == pytest.approx(s[f.tolist().index(49)]), "the hold repeats the last value"
+    assert "nose_wrinkle" not in plan.weights and plan.empty_actions == ["nose_wrinkle"]
+    assert plan.lost_frames == 35 and plan.gaps == 2
+    notes = " ".join(plan.notes)
+    assert "nose_wrinkle" in notes and "35 of 100 frames are lost" in notes
+
+
+def test_lost_frames_other_policies() -> None:
+    v, _ = _lost_take()
+    traj = _traj(v)
+    m = M.auto_match(list(ACTIONS))
+    i_s = ACTIONS.index("smile")
+    gap = M.plan_weights(traj, m, M.Timing(start_frame=0, retime=False, lost="gap"))
+    assert len(gap.frames) == 65 and not np.isin(np.r_[20:25, 50:80], gap.frames).any()
+    hold = M.plan_weights(traj, m, M.Timing(start_frame=0, retime=False, lost="hold"))
+    assert len(hold.frames) == 100
+    assert np.allclose(hold.weights["smile"][50:80], v[49, i_s]) and np.allclose(hold.weights["smile"][20:25], v[19, i_s])
+    neutral = M.plan_weights(traj, m, M.Timing(start_frame=0, retime=False, lost="neutral"))
+    assert np.allclose(neutral.weights["smile"][50:80], 0.0) and np.allclose(neutral.weights["frown"][50:80], 0.0)
+    with pytest.raises(FaceMapError, match="lost"):
+        M.Mapping(m.entries, m.sign_mode, M.Timing(lost="interpolate")).validate()
+
+
+def test_lost_frames_with_retiming_keep_real_time_and_leave_gaps_unkeyed() -> None:
+    v, _ = _lost_take()
+    v[:3] = np.nan  # leading lost frames: the first key is at the first tracked frame's time
+    traj = _traj(v)
+    plan = M.plan_weights(traj, M.auto_match(list(ACTIONS)), M.Timing(start_frame=1), scene_fps=50.0)
+    assert plan.retimed == (25.0, 50.0) and "from 25 fps to the scene's 50 fps" in " ".join(plan.notes)
+    f = plan.frames - 1
+    assert f[0] == pytest.approx(6.0) and f[-1] == pytest.approx(198.0)
+    assert not ((f > 38) & (f < 50)).any(), "no key inside the short gap (take frames 19..25 at 50 fps)"
+    # on kept frames the smile ramp is reproduced at real time: value = time / 4 s
+    s = plan.weights["smile"]
+    ok = (f <= 38) | ((f >= 50) & (f < 98))  # outside the gaps, and before the long gap's hold
+    assert np.allclose(s[ok], f[ok] / 50.0 * 25.0 / 99.0, atol=1e-9)
+
+
+def test_entirely_lost_take_is_a_clear_error() -> None:
+    with pytest.raises(FaceMapError, match="has values"):  # every value NaN: nothing at all to bake
+        M.plan_weights(_traj(np.full((10, 10), np.nan)), M.auto_match(list(ACTIONS)))
+    v = np.full((10, 2), np.nan)
+    v[3, 0] = 0.1  # a smile on one frame, frown never: frown has no channel, 9 frames are lost
+    plan = M.plan_weights(_traj(v, actions=("smile", "frown")),
+                          M.Mapping([M.MappingEntry("smile", "S"), M.MappingEntry("frown", "F")]))
+    assert set(plan.weights) == {"S"} and plan.lost_frames == 9 and len(plan.frames) == 1
+    w = np.zeros((10, 10))
+    w[:, 1] = np.nan  # only smile is lost everywhere: it has no channel, the rest bake
+    plan = M.plan_weights(_traj(w), M.auto_match(list(ACTIONS)))
+    assert "smile" not in plan.weights and len(plan.frames) == 10 and plan.lost_frames == 0
+    with pytest.raises(FaceMapError, match="every frame of the take is lost"):
+        M.apply_lost_policy(np.arange(4) / 25, np.full((4, 2), np.nan))
+
+
+def test_a_two_action_take_bakes_only_those_two() -> None:
+    t = _traj(np.column_stack([np.linspace(0, 1, 5), np.full(5, np.nan), np.full(5, 0.5)]),
+              actions=("smile", "nose_wrinkle", "frown"))
+    plan = M.plan_weights(t, M.auto_match(list(ACTIONS)))
+    assert set(plan.weights) == {"smile", "frown"}
+    assert plan.empty_actions == ["nose_wrinkle"]
+
+
+def test_lost_policy_round_trips_through_presets(tmp_path: Path) -> None:
+    m = M.Mapping([M.MappingEntry("smile", "S")], timing=M.Timing(lost="hold"))
+    M.save_mapping(tmp_path / "m.json", m)
+    assert M.load_mapping(tmp_path / "m.json").timing.lost == "hold"
+    doc = M.mapping_to_json(m)
+    del doc["timing"]["lost"]  # presets written before the policy existed load with the default
+    assert M.mapping_from_json(doc).timing.lost == "auto"
+    doc["timing"]["lost"] = "sometimes"
+    with pytest.raises(FaceMapError, match="lost"):
+        M.mapping_from_json(doc, "p.json")
