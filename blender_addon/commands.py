@@ -7,11 +7,13 @@ import math
 import time
 from pathlib import Path
 
+import bpy
+
 from ._core import FaceMapError
 from ._core import mapping as core_mapping
 from .export import check_output, export_fbx, export_gltf, export_weights_csv, save_blend
 from .render import render_frames
-from .scene import DEFAULT_HEAD_NAME, find_object, open_scene
+from .scene import DEFAULT_HEAD_NAME, find_object, open_scene, ready_to_render
 from .takes import bake_trajectories, load_trajectories, resolve_mapping
 
 
@@ -39,7 +41,10 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 
 def _timing_from_args(args: argparse.Namespace, base: core_mapping.Timing) -> core_mapping.Timing:
-    t = core_mapping.Timing(base.neutral, base.neutral_frame, base.neutral_range, base.start_frame, base.retime)
+    t = core_mapping.Timing(base.neutral, base.neutral_frame, base.neutral_range, base.start_frame, base.retime,
+                            base.lost)
+    if getattr(args, "lost", None):
+        t.lost = args.lost
     if getattr(args, "start_frame", None) is not None:
         t.start_frame = args.start_frame
     if getattr(args, "neutral_frame", None) is not None:
@@ -81,7 +86,7 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
     traj = load_trajectories(args.traj)  # fail fast, before Blender loads anything
     if args.map:
         core_mapping.load_mapping(args.map)
-    open_scene(args.blend, args.head)
+    open_scene(args.blend, args.head, fps=traj.fps)
     obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
     m = resolve_mapping(obj, args.map, args.sign_mode)
     timing = _timing_from_args(args, m.timing)
@@ -92,6 +97,8 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
     print(result.message)
     if not args.map:
         print(describe_mapping(m, "auto-matched by name"))
+    for n in ready_to_render(bpy.context.scene, obj):
+        print(f"note: {n}, so that the saved .blend renders with F12")
     save_blend(out, force=args.force)
     print(f"saved {out} (bake {dt:.3f} s{'' if args.blend else ', default head'})")
     if args.render:
@@ -123,10 +130,11 @@ def cmd_export(args: argparse.Namespace) -> int:
         row = {"take": stem, "status": "ok", "frames": "", "keys": "", "seconds": "", "detail": ""}
         try:
             traj = load_trajectories(traj_path)
-            open_scene(args.blend, args.head)
+            open_scene(args.blend, args.head, fps=traj.fps)
             obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
             m = resolve_mapping(obj, args.map, args.sign_mode)
             result = bake_trajectories(obj, traj, m, timing=_timing_from_args(args, m.timing), take_name=stem)
+            ready_to_render(bpy.context.scene, obj)
             files = [save_blend(outdir / f"{stem}.blend", args.force),
                      export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),
                      export_fbx(outdir / f"{stem}.fbx", force=args.force),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -13,6 +14,18 @@ from ._core import progress as core_progress
 from .scene import add_default_lights, front_camera, quiet_blender
 
 ENGINES = {"WORKBENCH": "BLENDER_WORKBENCH", "CYCLES": "CYCLES", "EEVEE": "BLENDER_EEVEE"}
+
+
+RENDER_INFO = "render.json"
+
+
+def _write_timing(out: Path, scene: bpy.types.Scene, frames: list[int], prefix: str) -> None:
+    """``render.json`` beside the PNGs: the scene's rate and first frame, so a montage pairs frames by time."""
+    info = {"format": "facemap-render", "version": 1, "fps": float(scene.render.fps) / float(scene.render.fps_base),
+            "frame_start": int(scene.frame_start), "frames": frames, "prefix": prefix}
+    tmp = out / f".{RENDER_INFO}.tmp"
+    tmp.write_text(json.dumps(info) + "\n")
+    tmp.replace(out / RENDER_INFO)
 
 
 def render_frames(out_dir: str | Path, frames: Iterable[int], *, obj: bpy.types.Object | None = None,
@@ -77,6 +90,7 @@ def render_frames(out_dir: str | Path, frames: Iterable[int], *, obj: bpy.types.
             paths.append(p)
             bar.update()
         bar.close()
+        _write_timing(out, scene, frames, prefix)
         return paths
     finally:
         (r.engine, r.resolution_x, r.resolution_y, r.resolution_percentage, r.filepath,

@@ -172,8 +172,30 @@ def add_default_lights(scene: bpy.types.Scene) -> list:
 # --------------------------------------------------------------------------- the scene and its mesh
 
 
-def open_scene(blend: str | None, head: str = "default") -> None:
-    """Load ``blend`` (read only) or a fresh empty scene holding the default head."""
+def set_scene_fps(scene: bpy.types.Scene, fps: float) -> None:
+    """Set the scene's frame rate to ``fps`` (``render.fps`` / ``render.fps_base``, e.g. 30 / 1.001)."""
+    n = max(1, round(float(fps)))
+    scene.render.fps, scene.render.fps_base = n, n / float(fps)
+
+
+def ready_to_render(scene: bpy.types.Scene, obj: bpy.types.Object | None) -> list[str]:
+    """Give ``scene`` what F12 needs where it lacks it: a camera framing ``obj`` and lights; say what was added."""
+    notes = []
+    if scene.camera is None:
+        scene.camera = front_camera(obj, scene, scene.render.resolution_x / max(1, scene.render.resolution_y))
+        notes.append("added a front camera (the scene had none)")
+    if not any(o.type == "LIGHT" for o in scene.objects):
+        add_default_lights(scene)
+        notes.append("added two sun lights (the scene had none)")
+    return notes
+
+
+def open_scene(blend: str | None, head: str = "default", fps: float | None = None) -> None:
+    """Load ``blend`` (read only) or a fresh scene holding the default head, at ``fps``, ready to render.
+
+    A fresh scene takes the take's frame rate (no retiming), Workbench (renders without a GPU), a
+    camera and lights, so its saved .blend renders with F12 as it is.
+    """
     if blend:
         p = Path(blend)
         if not p.is_file():
@@ -186,7 +208,13 @@ def open_scene(blend: str | None, head: str = "default") -> None:
         return
     with quiet_blender():
         bpy.ops.wm.read_factory_settings(use_empty=True)
-    make_default_head(DEFAULT_HEAD_NAME, arkit="arkit" in head, dense="dense" in head)
+    obj = make_default_head(DEFAULT_HEAD_NAME, arkit="arkit" in head, dense="dense" in head)
+    scene = bpy.context.scene
+    if fps:
+        set_scene_fps(scene, fps)
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x = scene.render.resolution_y = 512
+    ready_to_render(scene, obj)
 
 
 def find_object(name: str | None) -> bpy.types.Object:

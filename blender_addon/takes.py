@@ -8,7 +8,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
-import numpy as np
 
 from . import bake as _bake
 from ._core import FaceMapError
@@ -17,13 +16,15 @@ from ._core import trajectories as core_traj
 
 
 def load_trajectories(path: str | Path) -> core_traj.Trajectories:
-    """Read a trajectories CSV/JSON; NaN, wrong columns and empty files are FaceMapErrors naming the file."""
-    return core_traj.read_trajectories(path, allow_nan=False)
+    """Read a trajectories CSV/JSON; wrong columns, text in a number field and empty files are FaceMapErrors.
+
+    NaN values are lost frames and actions the model lacks: the bake's lost-frame policy handles them.
+    """
+    return core_traj.read_trajectories(path)
 
 
 def _as_trajectories(traj: str | Path | core_traj.Trajectories) -> tuple[core_traj.Trajectories, str]:
     if isinstance(traj, core_traj.Trajectories):
-        core_mapping.check_finite(traj)
         return traj, ""
     return load_trajectories(traj), str(traj)
 
@@ -60,17 +61,17 @@ def scene_fps(scene: bpy.types.Scene | None = None) -> float:
 def plan_bake(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
               mapping: core_mapping.Mapping | str | Path | None = None, *, timing: core_mapping.Timing | None = None,
               sign_mode: str | None = None, scene: bpy.types.Scene | None = None,
-              ) -> tuple[np.ndarray, dict[str, np.ndarray], core_mapping.Mapping, core_traj.Trajectories, str]:
-    """Validate everything and compute the weights, changing nothing.
+              ) -> tuple[core_mapping.WeightPlan, core_mapping.Mapping, core_traj.Trajectories, str]:
+    """Validate everything and plan the weights (lost frames, absent actions, retiming), changing nothing.
 
-    Returns (frames, weights, mapping, trajectories, source path).
+    Returns (the plan, mapping, trajectories, source path).
     """
     _bake.shape_key_datablock(obj)
     t, source = _as_trajectories(traj)
     m = resolve_mapping(obj, mapping, sign_mode)
-    frames, weights = core_mapping.compute_weights(t, m, timing, scene_fps(scene))
-    _bake.check_weights(obj, frames, weights)
-    return frames, weights, m, t, source
+    plan = core_mapping.plan_weights(t, m, timing, scene_fps(scene))
+    _bake.check_weights(obj, plan.frames, plan.weights)
+    return plan, m, t, source
 
 
 def bake_trajectories(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
@@ -88,13 +89,14 @@ def bake_trajectories(obj: bpy.types.Object, traj: str | Path | core_traj.Trajec
     scene unchanged.
     """
     scene = scene or bpy.context.scene
-    frames, weights, m, t, source = plan_bake(obj, traj, mapping, timing=timing, sign_mode=sign_mode, scene=scene)
+    plan, m, t, source = plan_bake(obj, traj, mapping, timing=timing, sign_mode=sign_mode, scene=scene)
     name = take_name or (Path(source).stem if source else "take")
-    result = _bake.bake_weights(obj, frames, weights, name, source=source, scene=scene,
+    result = _bake.bake_weights(obj, plan.frames, plan.weights, name, source=source, scene=scene,
                                 set_frame_range=set_frame_range, progress=progress)
     miss = core_mapping.missing_actions(t, m)
     if miss:
         result.notes.append(f"Actions {miss} are not in the trajectories; their rows were skipped.")
+    result.notes += [n[0].upper() + n[1:] + "." for n in plan.notes]
     settings = getattr(obj, "facemap", None)  # the add-on's panel state, when it is registered
     if settings is not None and hasattr(settings, "status"):
         settings.status = result.message

@@ -330,9 +330,10 @@ def test_evaluated_mesh_matches_eq1(tmp_path: Path) -> None:
 
 def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, object, str]]:
     good = write_take(tmp_path / "good.csv", 20)
-    nan_vals = smooth_values(20)
-    nan_vals[7, 3] = np.nan
-    nan = write_take(tmp_path / "nan.csv", values=nan_vals)
+    text = write_take(tmp_path / "text.csv", 20)  # a lost frame (NaN) bakes; text in a number field does not
+    lines = text.read_text().splitlines()
+    lines[8] = ",".join(c if i != 5 else "high" for i, c in enumerate(lines[8].split(",")))
+    text.write_text("\n".join(lines) + "\n")
     wrong = tmp_path / "wrong.csv"
     wrong.write_text("frame,time_s,grin,smirk\n0,0.0,0.1,0.2\n1,0.04,0.2,0.3\n")
     empty = tmp_path / "empty.csv"
@@ -341,7 +342,7 @@ def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, object, str]]:
     M.save_mapping(bad_map, M.Mapping([M.MappingEntry("smile", "smile"), M.MappingEntry("frown", "mouthFrown_X")]))
     return {
         "missing shape key": (good, bad_map, r"shape key\(s\) \['mouthFrown_X'\]"),
-        "NaN": (nan, None, "NaN"),
+        "text in a number field": (text, None, r"text\.csv:9: not a number"),
         "wrong columns": (wrong, None, r"unknown column\(s\) \['grin', 'smirk'\]"),
         "empty file": (empty, None, "empty"),
     }
@@ -536,7 +537,10 @@ def test_cli_keyframe_end_to_end(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "Baked" in r.stdout and "auto-matched" in r.stdout and "rendered 2 frame(s)" in r.stdout
     assert file_hash(in_blend) == h0
-    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_0002.png", "frame_0003.png"]
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_0002.png", "frame_0003.png",
+                                                                        "render.json"]
+    info = json.loads((tmp_path / "frames" / "render.json").read_text())
+    assert info["frames"] == [2, 3] and info["fps"] > 0 and info["frame_start"] >= 0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
     with fm.quiet_blender():
         bpy.ops.wm.open_mainfile(filepath=str(out))
@@ -584,7 +588,7 @@ def test_cli_export_end_to_end(tmp_path: Path) -> None:
         assert len(csv_rows) - 1 == g["accessors"][sampler["input"]]["count"]  # one glTF key per baked frame
     # the CSV holds the baked weights: compare with the core's computation
     traj = fm.load_trajectories(t1)
-    frames, weights = M.compute_weights(traj, M.auto_match(ACTIONS), scene_fps=24.0)
+    frames, weights = M.compute_weights(traj, M.auto_match(ACTIONS), scene_fps=traj.fps)  # a fresh scene: the take's rate
     data = np.loadtxt(outdir / "takeA_weights.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, 0], frames)
     np.testing.assert_allclose(data[:, 1 + ACTIONS.index("smile")], weights["smile"], atol=2e-6)

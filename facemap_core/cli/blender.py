@@ -12,7 +12,7 @@ from pathlib import Path
 from types import ModuleType
 
 from ..errors import FaceMapError
-from ..targets.mapping import SIGN_MODES
+from ..targets.mapping import LOST_POLICIES, SIGN_MODES
 from . import common
 
 _HEADS = ("default", "dense", "arkit", "dense-arkit")
@@ -41,6 +41,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="neutral calibration: subtract each action's mean over trajectory frames A..B")
     p.add_argument("--no-retime", action="store_true",
                    help="keep one key per trajectory frame instead of resampling to the scene's frame rate")
+    p.add_argument("--lost", choices=LOST_POLICIES, default=None,
+                   help="lost frames (NaN rows of `facemap fit`): 'auto' (default) keys none of them, so short gaps "
+                        "(up to 0.5 s) interpolate and longer ones hold the last tracked value; 'gap' interpolates "
+                        "across every gap; 'hold' keys the last tracked value; 'neutral' keys 0")
     common.add_force(p)
 
 
@@ -101,7 +105,7 @@ def export_files(outdir: str | Path, trajs: list[str]) -> list[Path]:
 
 
 def cmd_keyframe(args: argparse.Namespace) -> int:
-    common.check_outputs(args.force, args.output, folders={args.render: ["frame_*.png"]} if args.render else None)
+    common.check_outputs(args.force, args.output, folders={args.render: ["frame_*.png", "render.json"]} if args.render else None)
     return _commands().cmd_keyframe(args)
 
 

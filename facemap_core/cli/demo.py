@@ -188,16 +188,16 @@ def run_demo(out: Path, fast: bool = False) -> int:
 
 
 def _bake_and_render_head(traj_path: Path, blend_out: Path, out_dir: Path, n_frames: int) -> None:
-    """Bake onto the default head (trajectory frame i -> scene frame i + 1, no retiming) and render every frame."""
+    """Bake onto the default head in a scene at the take's rate (frame i -> scene frame i + 1); render every frame."""
     from blender_addon import headless
     from blender_addon.scene import open_scene
 
-    from ..targets.mapping import Timing
+    from ..io.trajectories import read_trajectories
 
     with headless.quiet_blender():
-        open_scene(None)  # a fresh empty scene holding the default head
+        open_scene(None, fps=read_trajectories(traj_path).fps)  # a fresh scene with the default head
         head = headless.find_object(headless.DEFAULT_HEAD_NAME)
-        headless.bake_trajectories(head, traj_path, timing=Timing(retime=False, start_frame=1))
+        headless.bake_trajectories(head, traj_path)
         headless.save_blend(blend_out, force=True)
         headless.render_frames(out_dir, range(1, n_frames + 1), obj=head, engine="WORKBENCH",
                                resolution=(256, 256))

@@ -20,6 +20,14 @@ from .metrics import isolation, mean_off_diagonal, orthogonality_matrix, region_
 
 SHORT = ["1 surp. fh", "2 smile", "3 sad fh", "4 frown", "5 ann. fh", "6 nose wr.", "7 L raise", "8 L lower",
          "9 R raise", "10 R lower"]
+#: The abbreviations' legend (Table 1's actions; L and R are the subject's own left and right).
+LEGEND = ("fh = forehead (surprised, sad, annoyed), nose wr. = nose wrinkle, L/R raise, lower = the subject's own "
+          "left/right brow raised or lowered")
+
+
+def _missing_note(present: int) -> str:
+    return "" if present >= len(ACTIONS) else (f" — {len(ACTIONS) - present} of {len(ACTIONS)} actions are not in "
+                                              "this model (no labelled frames): blank")
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
@@ -39,7 +47,11 @@ def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
     fig, axes = plt.subplots(1, len(matrices), figsize=(6.2 * len(matrices), 5.4))
     axes = np.atleast_1d(axes)
     for ax, (title, m) in zip(axes, matrices.items()):
+        present = int(np.isfinite(np.diag(m)).sum())
+        ax.set_facecolor("0.88")
         im = ax.imshow(m, vmin=0, vmax=1, cmap="magma_r")
+        for i in np.nonzero(~np.isfinite(np.diag(m)))[0]:
+            ax.text(i, i, "n/a", ha="center", va="center", fontsize=6, color="0.4")
         for i in range(len(m)):
             for j in range(len(m)):
                 if np.isfinite(m[i, j]):
@@ -47,8 +59,10 @@ def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
                             color="white" if m[i, j] > 0.55 else "black")
         ax.set_xticks(range(10), SHORT, rotation=60, ha="right", fontsize=7)
         ax.set_yticks(range(10), SHORT, fontsize=7)
-        ax.set_title(f"{title}\nmean off-diagonal {mean_off_diagonal(m):.3f}", fontsize=10)
+        note = "" if present == len(m) else f"\n{len(m) - present} of {len(m)} actions not in this model (grey, n/a)"
+        ax.set_title(f"{title}\nmean off-diagonal {mean_off_diagonal(m):.3f}{note}", fontsize=10)
     fig.colorbar(im, ax=axes.tolist(), shrink=0.8, label="M(c_i, c_j), Eq. 2")
+    fig.text(0.01, -0.02, LEGEND, fontsize=7, color="0.3")
     _save(fig, path)
 
 
@@ -60,19 +74,26 @@ def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
     scale = model.frame.shape_to_frame[0]
     texs = {a: isolation(model, a) for a in ACTIONS if a in model.actions.get("actions", {})}
     vmax = max((t.max() for _, t in texs.values()), default=1.0)
+    im = None
     for ax, a, label in zip(axes.ravel(), ACTIONS, SHORT):
         ax.set_axis_off()
         ax.set_title(label, fontsize=9)
         if a not in texs:
-            ax.text(0.5, 0.5, "not labelled", ha="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, "not in this model\n(no labelled frames)", ha="center", va="center", fontsize=8,
+                    color="0.4", transform=ax.transAxes)
             continue
         d_shape, d_tex = texs[a]
-        ax.imshow(model.frame.to_image(d_tex.astype(np.float32), fill=np.nan), cmap="inferno", vmin=0, vmax=vmax)
+        im = ax.imshow(model.frame.to_image(d_tex.astype(np.float32), fill=np.nan), cmap="inferno", vmin=0,
+                       vmax=vmax)
         ax.quiver(mean_pts[:, 0], mean_pts[:, 1], d_shape[:, 0] * scale, d_shape[:, 1] * scale, color="cyan",
                   angles="xy", scale_units="xy", scale=1, width=0.006)
         shares[a] = region_isolation(model, a)
         ax.text(0.02, 0.02, f"in region: {shares[a]:.0%}", color="white", fontsize=7, transform=ax.transAxes)
-    fig.suptitle("Fig. 10: change from the mean with each action mode at its limit (texture heat, shape arrows)")
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.7, label="|texture change| from the mean face")
+    fig.suptitle("Fig. 10: change from the mean with each action mode at its limit (texture heat, shape arrows "
+                 "in cyan)" + _missing_note(len(texs)), fontsize=10)
+    fig.text(0.01, 0.01, LEGEND, fontsize=7, color="0.3")
     _save(fig, path)
     return shares
 
@@ -102,9 +123,17 @@ def plot_modes(model: AppearanceModel, path: Path, n_modes: int = 4, sds: float 
 def plot_trajectories(values: np.ndarray, time_s: np.ndarray, path: Path, truth: np.ndarray | None = None,
                       title: str = "Fig. 7: action trajectories") -> None:
     fig, axes = plt.subplots(len(ACTIONS), 1, figsize=(9, 11), sharex=True)
+    present = np.isfinite(values).any(axis=0)
+    lost = ~np.isfinite(values[:, present]).all(axis=1) if present.any() else np.ones(len(values), dtype=bool)
     for i, (ax, label) in enumerate(zip(axes, SHORT)):
         if truth is not None:
             ax.plot(time_s, truth[:, i], color="0.6", lw=2.2, label="truth")
+        if not present[i]:
+            ax.text(0.5, 0.5, "not in this model (no labelled frames)", ha="center", va="center", fontsize=7,
+                    color="0.45", transform=ax.transAxes)
+        elif lost.any():
+            ax.fill_between(time_s, -1.1, 1.1, where=lost, color="0.9", step="mid", lw=0,
+                            label="lost (no fit)" if i == int(np.argmax(present)) else None)
         ax.plot(time_s, values[:, i], color="C3", lw=1.0, label="recovered")
         ax.set_ylim(-1.1, 1.1)
         ax.axhline(0, color="0.85", lw=0.6)
@@ -112,7 +141,8 @@ def plot_trajectories(values: np.ndarray, time_s: np.ndarray, path: Path, truth:
         ax.tick_params(labelsize=7)
     axes[0].legend(loc="upper right", fontsize=7, ncol=2)
     axes[-1].set_xlabel("time (s)")
-    fig.suptitle(title)
+    fig.suptitle(title + _missing_note(int(present.sum())), fontsize=10)
+    fig.text(0.01, 0.005, LEGEND, fontsize=7, color="0.3")
     _save(fig, path)
 
 

@@ -23,6 +23,7 @@ the montage has two columns.
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -99,6 +100,19 @@ def parse_frames(text: str) -> list[int]:
 
 
 # ----------------------------------------------------------------------------- head frames
+def _render_info(folder: Path) -> dict | None:
+    """The ``render.json`` that the Blender renders leave beside their PNGs (scene rate, first frame), if any."""
+    p = folder / "render.json"
+    if not p.is_file():
+        return None
+    try:
+        info = json.loads(p.read_text())
+        float(info["fps"]), int(info["frame_start"])
+    except (ValueError, KeyError, TypeError):
+        raise FaceMapError("not a FaceMap render description (needs fps and frame_start)", p) from None
+    return info
+
+
 class HeadSource:
     """Head render frames looked up by source frame index (see the module notes)."""
 
@@ -119,6 +133,11 @@ class HeadSource:
             if not files:
                 raise FaceMapError("no numbered PNG frames (such as frame_0001.png) in this folder", self.path)
             self.files = files
+            info = _render_info(self.path)
+            if info and head_fps is None:
+                self.head_fps = float(info["fps"])  # frames rendered by `facemap keyframe --render`: pair by time
+            if head_start is None and info:
+                head_start = int(info["frame_start"])
             self.start = head_start if head_start is not None else (0 if 0 in files else 1)
             self.kind = "folder"
         elif self.path.is_file() and self.path.suffix.lower() in VIDEO_SUFFIXES:
@@ -333,6 +352,10 @@ def montage(source_video: str | Path, target_video: str | Path, head: str | Path
     else:
         n_guess = max(n_known, 1)
         png_frames = sorted({int(v) for v in np.linspace(0, n_guess - 1, SHEET_COLUMNS).round()})
+        if hd is not None and hd.kind == "folder":  # show frames that have a head render
+            rendered = [i for i in range(n_guess) if hd._index(i) in hd.files]
+            if rendered and not set(png_frames) <= set(rendered):
+                png_frames = _pick(rendered, SHEET_COLUMNS)
     sheet_frames = set(_pick(png_frames, MAX_SHEET_COLUMNS))
     wanted_png = set(png_frames) if png is not None else set()
 

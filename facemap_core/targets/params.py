@@ -91,7 +91,7 @@ def check_actions(traj: Trajectories, model: AppearanceModel, readout: str, traj
     have = set(table.get("actions", {}))
     if readout == "directions":
         have &= set(table.get("directions", {})) & set(table.get("direction_max", {}))
-    lacking = [a for a in traj.actions if a not in have]
+    lacking = [a for a in traj.actions if a not in have and np.isfinite(traj.column(a)).any()]  # all-NaN: no action
     if lacking:
         raise FaceMapError(f"the target model {model_path} has no action mode for {', '.join(lacking)} (no labelled "
                            f"frames of {'it' if len(lacking) == 1 else 'them'} when it was built): drop "
@@ -118,6 +118,8 @@ def action_matrix(traj: Trajectories) -> tuple[np.ndarray, int]:
     for j, a in enumerate(traj.actions):
         v = np.array(traj.values[:, j], dtype=np.float64)
         bad = ~np.isfinite(v)
+        if bad.all():  # an action the performer's model lacks: absent, like a missing column
+            continue
         n_nan += int(bad.sum())
         if bad.any():
             idx = np.where(~bad, np.arange(len(v)), -1)
