@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -52,37 +51,6 @@ def _parse_size(text: str) -> tuple[int, int]:
     if w < 64 or h < 64:
         raise FaceMapError(f"size {text} is too small (at least 64x64)")
     return w, h
-
-
-# --- build -------------------------------------------------------------------
-def cmd_build(args: argparse.Namespace) -> int:
-    from ..fit.calibrate import build_tracked_model
-    from ..io.labels import read_labels
-    from ..model.build import label_report, load_training_data
-    from ..model.storage import save_model
-
-    if not args.standard and not args.labels:
-        raise FaceMapError("an action-specific model needs --labels (or pass --standard for a tracking model)")
-    labels = read_labels(args.labels) if args.labels else None
-    check_outputs(args.force, args.output)
-    t0 = time.perf_counter()
-    data = load_training_data(args.video, args.landmarks, args.scheme, every=args.every,
-                              texture_width=args.texture_width, channels=1 if args.gray else 3,
-                              skip_missing=args.skip_missing)
-    model = build_tracked_model(data, labels=labels, standard=args.standard, variance=args.variance, signed=args.signed)
-    save_model(args.output, model)
-    kind = model.kind.replace("_", "-")
-    print(f"{kind} model of {len(data.frames)} frames ({data.scheme.name}, reference {model.frame.size[0]}x"
-          f"{model.frame.size[1]} px): {model.n_shape_modes} shape, {model.n_texture_modes} texture, "
-          f"{model.n_modes} appearance modes, {time.perf_counter() - t0:.1f} s -> {args.output}")
-    if labels:
-        print("action modes (mode 1 = the first mode, as in modes*.png):")
-        print("\n".join(label_report(model)))
-        missing = model.actions.get("missing", [])
-        if missing:
-            print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",
-                  file=sys.stderr)
-    return 0
 
 
 # --- project -----------------------------------------------------------------
@@ -218,27 +186,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_force(s)
     s.set_defaults(func=cmd_synth)
 
-    b = sub.add_parser("build", help="build a person's appearance model from an annotated training video",
-                       description="Build the action-specific appearance model of §3.1 (or, with --standard, the "
-                       "standard model of §2) from a training video, its landmarks and its action labels.")
-    b.add_argument("--video", required=True, help="the training video")
-    b.add_argument("--landmarks", required=True, help="landmarks file (CSV, OpenFace CSV, JSON, .pts folder)")
-    b.add_argument("--labels", help="labels JSON (required unless --standard)")
-    b.add_argument("--scheme", default=None, help="landmark scheme name or JSON (default: from the point count)")
-    b.add_argument("--standard", action="store_true", help="the standard model of §2 (no region construction)")
-    b.add_argument("--every", type=int, default=1, help="use every Nth frame (default 1)")
-    b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
-    b.add_argument("--texture-width", type=int, default=64, help="reference frame width in pixels (default 64)")
-    b.add_argument("--gray", action="store_true", help="grey-level texture instead of colour")
-    b.add_argument("--signed", action="store_true",
-                   help="signed trajectories in [-1, 1]: below 0, how far a frame lies on an action's opposite "
-                        "side (a mouth narrower than neutral: a negative smile); default: in [0, 1]")
-    b.add_argument("--skip-missing", action="store_true",
-                   help="leave out frames without landmarks (empty rows, e.g. lost frames of `facemap annotate`)")
-    b.add_argument("-o", "--output", required=True, help="model file (.npz)")
-    add_force(b)
-    b.set_defaults(func=cmd_build)
-
     pr = sub.add_parser("project", help="project an annotated video into a model: action trajectories CSV",
                         description="Project each frame (image + landmarks) to c and read off the 10 actions (§3.2).")
     pr.add_argument("model", metavar="MODEL.npz", help="the person's action-specific model (facemap build)")
@@ -276,9 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--fast", action="store_true", help="shorter takes (for smoke tests)")
     d.set_defaults(func=cmd_demo)
 
-    from . import annotate, blender, fit, landmarks, retarget
+    from . import annotate, blender, build, fit, landmarks, retarget
 
-    for m in (fit, landmarks, annotate, retarget, blender):
+    for m in (build, fit, landmarks, annotate, retarget, blender):
         m.register(sub)
     for _, command in common.commands(p):
         common.add_global_options(command)

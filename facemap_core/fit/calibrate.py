@@ -21,26 +21,36 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
                         note: Callable[[str], None] | None = None) -> bool:
     """Track the training video with ``model``; record the tracker's errors in its action table."""
     true_c = model.params_from_sample(data.shapes, data.textures)
-    try:
-        track = fit_video(model, data.video, require_face=False, progress=True)
-    except FaceMapError as e:  # the metric for tracked takes then stays the neutral one
-        if note:
-            note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
-        return False
-    index = {int(f): i for i, f in enumerate(track.frames)}
+    params: dict[int, np.ndarray] = {}
+    for video, offset in data.takes or [(data.video, 0)]:
+        try:
+            track = fit_video(model, video, require_face=False, progress=True)
+        except FaceMapError as e:  # the metric for tracked takes then stays the neutral one
+            if note:
+                note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
+            return False
+        params.update({offset + int(f): track.params[i] for i, f in enumerate(track.frames)})
     fitted = np.full_like(true_c, np.nan)
     for j, f in enumerate(data.frames):
-        r = index.get(int(f), -1)
-        if r >= 0:
-            fitted[j] = track.params[r]
+        if int(f) in params:
+            fitted[j] = params[int(f)]
     add_tracking_noise(model.actions, fitted, true_c, neutral=neutral_frames(labels, data.frames))
     return True
 
 
 def build_tracked_model(data: TrainingData, labels: dict | None = None, *, tracking_noise: bool = True,
-                        note: Callable[[str], None] | None = None, **kwargs: object) -> AppearanceModel:
-    """``model.build.build_model``, then, for a labelled model, the tracked read-out."""
+                        tracker: bool = True, note: Callable[[str], None] | None = None,
+                        **kwargs: object) -> AppearanceModel:
+    """``model.build.build_model``, then the tracker and, for a labelled model, the tracked read-out.
+
+    ``tracker``: an action-specific model carries a standard model of the same frames (§2), which
+    tracks the whole face, head turns included; the actions are then read through the action
+    model at the tracked landmarks (§3.2). The tracked read-out is measured along the same path.
+    """
     model = build_model(data, labels=labels, **kwargs)  # type: ignore[arg-type]
+    if tracker and model.kind != "standard":
+        opts = {k: v for k, v in kwargs.items() if k in ("variance", "max_texture_modes")}
+        model.tracker = build_model(data, standard=True, **opts)  # type: ignore[arg-type]
     if labels and tracking_noise and model.actions:
         add_tracked_readout(model, data, labels, note)
     return model

@@ -117,6 +117,8 @@ class _Tracker:
         self.recent: deque[float] = deque(maxlen=250)
         self._baseline: float | None = None
         self.detections = 0
+        self.frames_with_box = 0  # detections that found a face box (whether or not the fit was kept)
+        self.best_rejected = math.inf  # the lowest residual of a detection's fit
         self.since_refit = REFIT_COOLDOWN
 
     def _update_baseline(self, residual: float) -> None:
@@ -177,6 +179,8 @@ class _Tracker:
         """Detect faces and fit each box from several placements of the mean shape; keep the best fit."""
         self.detections += 1
         boxes = self.detector.detect(image)
+        if len(boxes):
+            self.frames_with_box += 1
         coarse = self.fitter.detect_levels[:-1] or self.fitter.detect_levels
         cands: list[tuple[float, FitResult, np.ndarray]] = []
         for box in boxes:
@@ -197,10 +201,25 @@ class _Tracker:
         if best is None:
             return None
         fit, box = best
+        self.best_rejected = min(self.best_rejected, fit.residual)
         if fit.residual <= self.threshold and self._inside(fit, image.shape):
             i, j = self.model.scheme.inter_ocular
             self.cal.update(box, fit.points[[i, j]])
         return fit
+
+
+POLISH_MAX_RESIDUAL = 0.15  # a polished fit above this residual is not trusted
+POLISH_MAX_MOVE = 0.05  # nor one that moves the points by more than this (mean, in inter-ocular distances)
+
+
+def _polish(reader: Fitter, image: np.ndarray, points: np.ndarray, scheme) -> np.ndarray:
+    """The action model's own fit at its finest level, started from the tracker's points, if it agrees."""
+    pose, p = reader.project_points(points)
+    fit = reader.fit(None, pose, p, pyramid=reader.prepare(image), levels=reader.track_levels[-1:])
+    i, j = scheme.inter_ocular
+    iod = float(np.linalg.norm(points[i] - points[j])) or 1.0
+    move = float(np.linalg.norm(fit.points - points, axis=1).mean()) / iod
+    return fit.points if fit.residual <= POLISH_MAX_RESIDUAL and move <= POLISH_MAX_MOVE else points
 
 
 def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: float = 25.0,
@@ -216,9 +235,12 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     """
     if lost not in LOST_CHOICES:
         raise FaceMapError(f"lost must be one of {LOST_CHOICES}, got {lost!r}")
-    fitter = get_fitter(model, **(fitter_options or {}))
+    tracking_model = model.tracker if model.tracker is not None else model  # a standard model tracks for it
+    fitter = get_fitter(tracking_model, **(fitter_options or {}))
+    reader = fitter if tracking_model is model else get_fitter(model)  # reads c in the model at the fit
     refiner = get_refiner(model) if refine else None
-    tracker = _Tracker(model, fitter, detector or FaceDetector(), calibration or model_calibration(model),
+    tracker = _Tracker(tracking_model, fitter, detector or FaceDetector(),
+                       calibration or model_calibration(tracking_model),
                        lost_residual, lost_factor, max_residual)
     n_stored = model.scheme.n_points
     k = model.n_modes
@@ -239,6 +261,9 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         fit, detected = tracker.step(image)
         stats["frames"] += 1
         stats["detections"] = tracker.detections
+        stats["boxes"] = tracker.frames_with_box
+        stats["best_residual"] = tracker.best_rejected
+        stats["lost_threshold"] = tracker.threshold
         if fit is None:
             stats["lost"] += 1
             f_c.reset()
@@ -248,7 +273,9 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
             continue
         stats["tracked"] += 1
         pts = fit.points[:n_stored]
-        c = fitter.project(image, fit.points)
+        if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
+            pts = _polish(reader, image, fit.points, tracking_model.scheme)[:n_stored]
+        c = reader.project(image, fit.points)
         if refiner is not None:
             c = refiner.refine(image, fit.points, c)[0]
         if smooth:
@@ -274,6 +301,19 @@ def _collect(fits: Iterable[FrameFit], rows: dict[str, list], sink: Callable[[Fr
             rows["lost"].append(ff.lost)
         if bar is not None:
             bar.update()
+
+
+def _no_face_message(n: int, stats: dict) -> str:
+    """Why no frame was tracked: the detector found no face, or the model could not fit the faces it found."""
+    boxes = stats.get("boxes", 0)
+    if boxes == 0:
+        return (f"no face found in any of the {n} frames: OpenCV's face detector found none (is the face frontal, "
+                "lit and large enough?)")
+    return (f"the detector found a face in {boxes} of the {n} frames, but the model could not fit it (best "
+            f"residual {stats.get('best_residual', math.nan):.2f}, the limit is {stats.get('lost_threshold', math.nan):.2f}): "
+            "the recording looks unlike the model's training frames (glasses, other light, another person?). "
+            "Add a few annotated frames of this recording to the model: `facemap build` with this video as a "
+            "second --video/--landmarks group")
 
 
 def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterable[np.ndarray], *,
@@ -314,8 +354,7 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
     if n == 0:
         raise FaceMapError("the video has no frames", name)
     if require_face and stats.get("tracked", 0) == 0:
-        raise FaceMapError(f"no face found in any of the {n} frames (OpenCV Haar detector, then the model's fit)",
-                           name)
+        raise FaceMapError(_no_face_message(n, stats), name)
     n_pts, k = model.scheme.n_points, model.n_modes
     track = Track(
         frames=np.asarray(rows["frames"], dtype=np.int64),

@@ -119,3 +119,18 @@ def frames_mask(labels: dict[str, list[tuple[int, int]]], name: str, frames: np.
     for a, b in labels.get(name, []):
         m |= (frames >= a) & (frames <= b)
     return m
+
+
+def shift_labels(labels: dict[str, list[tuple[int, int]]], offset: int) -> dict[str, list[tuple[int, int]]]:
+    """The same labels with every frame range moved by ``offset`` (a clip placed after others)."""
+    return {a: [(int(s) + offset, int(e) + offset) for s, e in rs] for a, rs in labels.items()}
+
+
+def merge_labels(parts: list[dict[str, list[tuple[int, int]]]]) -> dict[str, list[tuple[int, int]]]:
+    """Several clips' labels (already shifted to their frame offsets) as one labels dict."""
+    out: dict[str, list[tuple[int, int]]] = {}
+    for lab in parts:
+        for a, rs in lab.items():
+            out.setdefault(a, []).extend(rs)
+    return {a: sorted(rs) for a, rs in out.items()}
+

@@ -62,6 +62,7 @@ class AppearanceModel:
     region_masks: dict[str, np.ndarray] = field(default_factory=dict)  # soft (P,) masks
     actions: dict = field(default_factory=dict)  # filled by action_modes.identify_action_modes
     info: dict = field(default_factory=dict)
+    tracker: AppearanceModel | None = None  # a standard model of the same frames, that tracks for this one
 
     # --- sizes ---------------------------------------------------------
     @property

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +11,7 @@ from ..actions import ACTIONS, REGIONS
 from ..errors import FaceMapError
 from ..io.labels import frames_mask
 from ..io.video import VideoReader, iter_selected
-from ..progress import Progress
+from ..progress import Progress, note
 from .action_modes import action_directions, add_direction_readout, identify_action_modes
 from .appearance import (
     DEFAULT_TEXTURE_WIDTH,
@@ -40,6 +40,7 @@ class TrainingData:
     channels: int
     fps: float
     video: str
+    takes: list[tuple[str, int]] = field(default_factory=list)  # (video, frame offset) per clip; empty: one video
 
 
 def read_any_landmarks(path: str | Path, skip_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -50,8 +51,6 @@ def read_any_landmarks(path: str | Path, skip_missing: bool = False) -> tuple[np
     ``facemap fit`` and ``facemap annotate`` write lost frames) are left out,
     with a note; a frame with only some coordinates missing is still an error.
     """
-    import sys
-
     from ..io.landmark_formats import read_landmarks
 
     ls = read_landmarks(path)
@@ -66,7 +65,7 @@ def read_any_landmarks(path: str | Path, skip_missing: bool = False) -> tuple[np
         raise FaceMapError(f"NaN or missing landmarks in frame {int(ls.frames[i])} "
                            f"({len(bad)} frame(s) affected){hint}", file or path, line)
     if empty.any():
-        print(f"note: {path}: left out {int(empty.sum())} frame(s) without landmarks", file=sys.stderr)
+        note(f"{path}: left out {int(empty.sum())} frame(s) without landmarks")
     return ls.frames[~empty], ls.points[~empty]
 
 
@@ -104,6 +103,49 @@ def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | S
     photometric = np.zeros((len(frames), 2))
     textures, fps = sample_textures(video, frames, pts, frame, channels, landmarks, photometric)
     return TrainingData(sch, frames, pts, aligned, mean, frame, textures, photometric, channels, fps, str(video))
+
+
+def load_training_takes(takes: list[tuple[str | Path, str | Path]], scheme: str | Scheme | None = None,
+                        every: int = 1, texture_width: int = DEFAULT_TEXTURE_WIDTH, channels: int = 3,
+                        skip_missing: bool = False) -> TrainingData:
+    """Several clips of one person (video, landmarks) as one training set (§2): one alignment, one frame.
+
+    Clip k's frame f becomes frame ``offset_k + f``, the offsets being the earlier clips' lengths in
+    landmark frames; shift each clip's labels by its offset (``io.labels.shift_labels``).
+    """
+    if len(takes) == 1:
+        return load_training_data(takes[0][0], takes[0][1], scheme, every, texture_width, channels,
+                                  skip_missing=skip_missing)
+    if every < 1:
+        raise FaceMapError(f"--every must be at least 1, got {every}")
+    read = [read_any_landmarks(lm, skip_missing) for _, lm in takes]
+    sch = resolve_scheme(scheme, read[0][1].shape[1], takes[0][1])
+    for (_, lm), (_, pts) in zip(takes, read, strict=True):
+        if pts.shape[1] != read[0][1].shape[1]:
+            raise FaceMapError(f"{pts.shape[1]} landmarks per frame, but {Path(takes[0][1]).name} has "
+                               f"{read[0][1].shape[1]}: every clip needs the same scheme", lm)
+    offsets, frames_all, pts_all, off = [], [], [], 0
+    for frames, pts in read:
+        keep = np.arange(0, len(frames), every)
+        offsets.append(off)
+        frames_all.append(frames[keep] + off)
+        pts_all.append(sch.extend(pts[keep]))
+        off += int(frames.max()) + 1 if len(frames) else 0
+    pts = np.concatenate(pts_all)
+    aligned, mean = generalised_procrustes(pts, sch.inter_ocular)
+    frame = ReferenceFrame.from_shape(mean, texture_width)
+    photometric = np.zeros((len(pts), 2))
+    textures = np.empty((len(pts), frame.n_pixels * channels), dtype=np.float32)
+    start, fps = 0, 25.0
+    for k, ((video, lm), fr) in enumerate(zip(takes, frames_all, strict=True)):
+        n = len(fr)
+        ph = np.zeros((n, 2))
+        tex, rate = sample_textures(video, fr - offsets[k], pts[start:start + n], frame, channels, lm, ph)
+        textures[start:start + n], photometric[start:start + n] = tex, ph
+        fps = rate if k == 0 else fps
+        start += n
+    return TrainingData(sch, np.concatenate(frames_all), pts, aligned, mean, frame, textures, photometric, channels,
+                        fps, str(takes[0][0]), takes=[(str(v), o) for (v, _), o in zip(takes, offsets, strict=True)])
 
 
 def sample_textures(video: str | Path, frames: np.ndarray, image_points: np.ndarray, frame: ReferenceFrame,
@@ -192,7 +234,7 @@ def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
 
 
 def label_report(model: AppearanceModel) -> list[str]:
-    """Human-readable lines on the action table (which mode, sign, share)."""
+    """Human-readable lines on the action table (which mode, 1-based as in the figures; sign; share)."""
     lines = []
     acts = model.actions.get("actions", {})
     for a in ACTIONS:
@@ -201,7 +243,7 @@ def label_report(model: AppearanceModel) -> list[str]:
             lines.append(f"  {a:<20} not labelled: left out")
         else:
             shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
-            lines.append(f"  {a:<20} mode {e['mode']:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
+            lines.append(f"  {a:<20} mode {e['mode'] + 1:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
                          f"share {e['share']:.2f}{shared}")
     if model.actions.get("signed"):
         lines.append("trajectories: signed, in [-1, 1] (--signed): below 0 on an action's opposite side")

@@ -24,7 +24,23 @@ FORMAT = "facemap-model"
 VERSION = 1
 
 
+TRACKER_PREFIX = "tracker__"
+
+
 def save_model(path: str | Path, model: AppearanceModel) -> None:
+    """Write ``model`` (and its tracker, a standard model of the same frames, if it has one)."""
+    meta, arrays = _parts(model)
+    if model.tracker is not None:
+        t_meta, t_arrays = _parts(model.tracker)
+        meta["tracker"] = t_meta
+        arrays.update({TRACKER_PREFIX + k: v for k, v in t_arrays.items()})
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    with atomic_path(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def _parts(model: AppearanceModel) -> tuple[dict, dict[str, np.ndarray]]:
     from ..actions import REGIONS
 
     meta = {
@@ -38,7 +54,6 @@ def save_model(path: str | Path, model: AppearanceModel) -> None:
         "regions": list(REGIONS),
     }
     arrays = {
-        "meta": np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8),
         "mean_shape": model.mean_shape, "frame_points": model.frame.points, "triangles": model.frame.triangles,
         "shape_mean": model.shape_pca.mean, "shape_components": model.shape_pca.components,
         "shape_variances": model.shape_pca.variances,
@@ -48,15 +63,20 @@ def save_model(path: str | Path, model: AppearanceModel) -> None:
         "combined_components": model.combined_pca.components, "combined_variances": model.combined_pca.variances,
         "region_masks": np.stack([model.region_masks[r] for r in REGIONS]) if model.region_masks else np.zeros((0, 0)),
     }
-    with atomic_path(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+    return meta, arrays
 
 
 def load_model(path: str | Path) -> AppearanceModel:
     p = Path(path)
     if not p.exists():
         raise FaceMapError("no such model file", p)
+    try:
+        with open(p, "rb") as fh:
+            magic = fh.read(4)
+    except OSError:
+        magic = b""
+    if magic[:2] != b"PK":  # an .npz is a zip archive; a CSV, video or .npy is not a model
+        raise FaceMapError("not a FaceMap model file (expected the .npz that `facemap build` writes)", p)
     try:
         with np.load(p, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
@@ -73,11 +93,19 @@ def load_model(path: str | Path) -> AppearanceModel:
     if meta.get("version") != VERSION:
         raise FaceMapError(f"model format version {meta.get('version')!r} is not supported; this FaceMap reads "
                            f"version {VERSION} (rebuild the model with `facemap build`)", p)
+    model = _model_from(meta, data, p)
+    if "tracker" in meta:  # files written before the tracker have none: the model tracks for itself
+        sub = {k[len(TRACKER_PREFIX):]: v for k, v in data.items() if k.startswith(TRACKER_PREFIX)}
+        model.tracker = _model_from(meta["tracker"], sub, p, "the tracker's ")
+    return model
+
+
+def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, what: str = "") -> AppearanceModel:
     need = ["mean_shape", "frame_points", "triangles", "shape_mean", "shape_components", "shape_variances",
             "texture_mean", "texture_components", "texture_variances", "combined_components", "combined_variances"]
     missing = [k for k in need if k not in data]
     if missing:
-        raise FaceMapError(f"model file lacks arrays {missing}", p)
+        raise FaceMapError(f"model file lacks {what}arrays {missing}", p)
     try:
         scheme = scheme_from_json(meta["scheme"])
         frame = ReferenceFrame(data["frame_points"], data["triangles"], tuple(meta["frame_size"]))
@@ -96,9 +124,9 @@ def load_model(path: str | Path) -> AppearanceModel:
         ]
         bad = [name for ok, name in checks if not ok]
         if bad:
-            raise FaceMapError(f"model arrays are inconsistent: {bad}", p)
+            raise FaceMapError(f"{what}model arrays are inconsistent: {bad}", p)
     except (KeyError, TypeError, ValueError) as e:
-        raise FaceMapError(f"model metadata is incomplete or inconsistent ({e})", p) from None
+        raise FaceMapError(f"{what}model metadata is incomplete or inconsistent ({e})", p) from None
     tot = meta.get("totals", {})
     model = AppearanceModel(
         kind=meta["kind"], scheme=scheme, frame=frame, channels=channels, mean_shape=data["mean_shape"],
