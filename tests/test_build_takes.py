@@ -11,8 +11,8 @@ import pytest
 
 from facemap_core.fit.calibrate import build_tracked_model
 from facemap_core.fit.projection import project_video
-from facemap_core.io.landmarks import read_landmarks_csv
 from facemap_core.io.labels import merge_labels, read_labels, shift_labels
+from facemap_core.io.landmarks import read_landmarks_csv
 from facemap_core.model.build import load_training_data, load_training_takes
 from facemap_core.model.storage import TRACKER_PREFIX, load_model, save_model
 
