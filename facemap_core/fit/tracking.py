@@ -212,14 +212,26 @@ POLISH_MAX_RESIDUAL = 0.15  # a polished fit above this residual is not trusted
 POLISH_MAX_MOVE = 0.05  # nor one that moves the points by more than this (mean, in inter-ocular distances)
 
 
-def _polish(reader: Fitter, image: np.ndarray, points: np.ndarray, scheme) -> np.ndarray:
-    """The action model's own fit at its finest level, started from the tracker's points, if it agrees."""
+def _polish(reader: Fitter, tracker: Fitter, image: np.ndarray, fit: FitResult, scheme) -> np.ndarray:
+    """The model's own fit at its finest level, started from the tracker's; kept where both models agree.
+
+    Kept only if it stays close (``POLISH_MAX_MOVE``), fits (``POLISH_MAX_RESIDUAL``) and does not fit the
+    tracker's own appearance model worse than the tracker's points do.
+    """
+    points = fit.points
     pose, p = reader.project_points(points)
-    fit = reader.fit(None, pose, p, pyramid=reader.prepare(image), levels=reader.track_levels[-1:])
+    polished = reader.fit(None, pose, p, pyramid=reader.prepare(image), levels=reader.track_levels[-1:])
     i, j = scheme.inter_ocular
     iod = float(np.linalg.norm(points[i] - points[j])) or 1.0
-    move = float(np.linalg.norm(fit.points - points, axis=1).mean()) / iod
-    return fit.points if fit.residual <= POLISH_MAX_RESIDUAL and move <= POLISH_MAX_MOVE else points
+    move = float(np.linalg.norm(polished.points - points, axis=1).mean()) / iod
+    if polished.residual > POLISH_MAX_RESIDUAL or move > POLISH_MAX_MOVE:
+        return points
+    pyr = tracker.prepare(image)
+    q = Fitter._q(fit.pose)
+    level = tracker.levels[tracker.track_levels[-1]]
+    before = tracker._evaluate(pyr, q, points, level)[1]
+    after = tracker._evaluate(pyr, q, polished.points, level)[1]
+    return polished.points if after <= before else points
 
 
 def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: float = 25.0,
@@ -274,7 +286,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         stats["tracked"] += 1
         pts = fit.points[:n_stored]
         if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
-            pts = _polish(reader, image, fit.points, tracking_model.scheme)[:n_stored]
+            pts = _polish(reader, fitter, image, fit, tracking_model.scheme)[:n_stored]
         c = reader.project(image, fit.points)
         if refiner is not None:
             c = refiner.refine(image, fit.points, c)[0]
