@@ -125,3 +125,45 @@ def test_the_tracker_tracks_and_the_model_reads(tmp_path: Path, action_model_pat
     r_with = trajectory_correlations(with_tracker.values, truth)
     assert min(r_with.values()) > 0.85, r_with
     assert not np.allclose(with_tracker.params, alone.params)  # the tracker's fit, not the model's own, was read
+
+
+def _sunglasses(src: Path, landmarks: Path, dst: Path, n: int = 60) -> None:
+    """The first ``n`` frames of a take with dark round glasses drawn over the eyes (a later, other-looking recording)."""
+    import cv2
+
+    _, pts = read_landmarks_csv(landmarks)
+    cap = cv2.VideoCapture(str(src))
+    out = None
+    for i in range(n):
+        ok, img = cap.read()
+        assert ok
+        for eye in (range(36, 42), range(42, 48)):
+            e = pts[i][list(eye)]
+            c, r = e.mean(axis=0), float((e.max(axis=0) - e.min(axis=0)).max()) * 0.9
+            cv2.circle(img, (int(c[0]), int(c[1])), int(r), (20, 20, 20), -1)
+        cv2.line(img, tuple(pts[i][39].astype(int)), tuple(pts[i][42].astype(int)), (20, 20, 20), 3)
+        if out is None:
+            out = cv2.VideoWriter(str(dst), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (img.shape[1], img.shape[0]))
+        out.write(img)
+    out.release()
+
+
+def test_a_recording_with_glasses_says_why_and_a_second_clip_fixes_it(tmp_path: Path, synth_training: Path,
+                                                                      synth_performance: Path) -> None:
+    d = synth_training
+    glasses = tmp_path / "glasses.mp4"
+    _sunglasses(synth_performance / "video.mp4", synth_performance / "landmarks.csv", glasses)
+    run("build", "--video", d / "video.mp4", "--landmarks", d / "landmarks.csv", "--standard", "--every", 2,
+        "-o", tmp_path / "m1.npz")
+    p = run("fit", tmp_path / "m1.npz", glasses, "-o", tmp_path / "t1.csv", ok=False)
+    assert "detector found a face" in p.stderr and "could not fit" in p.stderr and "--video" in p.stderr
+    # the fix the message names: a few annotated frames of the new recording as a second clip
+    lines = (synth_performance / "landmarks.csv").read_text().splitlines()
+    (tmp_path / "some.csv").write_text("\n".join([lines[0], *lines[1:61:4]]) + "\n")
+    run("build", "--video", d / "video.mp4", "--landmarks", d / "landmarks.csv", "--video", glasses,
+        "--landmarks", tmp_path / "some.csv", "--standard", "--every", 2, "-o", tmp_path / "m2.npz")
+    run("fit", tmp_path / "m2.npz", glasses, "-o", tmp_path / "t2.csv")
+    from facemap_core.io.trajectories import read_trajectories
+
+    lost = read_trajectories(tmp_path / "t2.csv").extra["lost"]
+    assert lost.mean() < 0.1
