@@ -5,7 +5,8 @@
 3. Fit A's performance by tracking from detection alone (no landmarks given).
 4. Retarget the trajectories to B's appearance model (§3.2), and to the default
    3D head through the add-on's headless bake and a Workbench render (§3.3).
-5. Write one HTML report with Table 2, Fig. 7, Fig. 9 and Fig. 10 as PNGs.
+5. Write one HTML report with Table 2, Fig. 7, Fig. 9 and Fig. 10 as PNGs, and
+   the montage as a WebM copy that browsers play (the .mp4 files are mp4v).
 """
 
 from __future__ import annotations
@@ -131,12 +132,14 @@ def run_demo(out: Path, fast: bool = False) -> int:
 
     steps.start("montage (Fig. 9) and the HTML report")
     from ..evaluate.page import write_html_report
+    from ..io.video import copy_video
     from ..targets.montage import expressive_frames, montage
 
     mont_dir = figs / "fig9"
     picks = expressive_frames(traj_a.values)
     montage(perf / "video.mp4", target_video, head_dir, out / "montage.mp4", mont_dir, frames=picks,
             titles=["performer (A)", "A -> B's appearance model", "A -> 3D head"], progress=False)
+    page_video = copy_video(out / "montage.mp4", out / "montage.webm")  # VP8: the page's <video> player
     fit = results["fit"]
     sections = [
         {"title": "The pipeline",
@@ -162,7 +165,9 @@ def run_demo(out: Path, fast: bool = False) -> int:
                    ("B's retargeted video", str(target_video)), ("montage video", str(out / "montage.mp4")),
                    ("A's trajectories (CSV)", str(traj_path))]},
         {"title": "Fig. 9: one performance, three faces", "figures": [(mont_dir / "fig9_montage.png",
-         "Columns are frames; rows are the performer A, B's appearance model and the 3D head.")]},
+         "Columns are frames; rows are the performer A, B's appearance model and the 3D head.")],
+         "videos": [(page_video, "The whole performance: A, B's appearance model and the 3D head, side by side "
+                                 "(montage.mp4, re-encoded as WebM for the browser).")]},
         {"title": "Fig. 7: action trajectories", "figures": [(figs / "fig7_trajectories.png",
          "A's performance tracked with A's model (red), beside the synthetic ground truth (grey).")]},
         {"title": "Table 2: orthogonality of the action modes (Eq. 2)", "figures": [(figs / "table2.png",

@@ -2,9 +2,9 @@
 
 ``write_html_report(out_dir, sections)`` writes ``out_dir/index.html``: no
 scripts, no external style sheets or fonts, only relative links to the PNG
-figures (figures outside ``out_dir`` are copied into ``out_dir/figures/`` so the
-folder can be moved or zipped as a whole; ``embed=True`` puts them in the page
-itself as data URIs instead).
+figures and the videos (files outside ``out_dir`` are copied into
+``out_dir/figures/`` so the folder can be moved or zipped as a whole;
+``embed=True`` puts them in the page itself as data URIs instead).
 
 A section is a ``Section`` or a plain dict with the same keys::
 
@@ -13,11 +13,14 @@ A section is a ``Section`` or a plain dict with the same keys::
      "figures": ["fig9.png", ("traj.png", "caption"), {"path": "x.png", "caption": "..."}],
      "numbers": {"mean off-diagonal (action-specific)": 0.041, ...},   # a two-column table
      "tables": [{"caption": "...", "columns": ["action", "r"], "rows": [["smile", 0.99], ...]}],
+     "videos": [("montage.webm", "caption")],   # <video> players: WebM (VP8), see below
      "links": [("retargeted video", "B.mp4")]}
 
 Numbers are shown with 3 decimals (``float_format``), NaN and None as an
-en dash. Every figure must exist: a missing one is an error, before anything
-is written.
+en dash. Every figure and video must exist: a missing one is an error, before
+anything is written. Browsers play WebM (``VideoWriter`` writes VP8 for a
+``.webm`` name) but not FaceMap's mp4v ``.mp4``: a video in that codec is an
+error too (give the page a WebM copy, ``io.video.copy_video``).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ padding:1.5em 2em 4em;color:#222;background:#fafafa;line-height:1.45}
 h1{font-size:1.7em;margin-bottom:.2em}h2{font-size:1.3em;margin-top:2.2em;border-bottom:1px solid #ddd;
 padding-bottom:.2em}.meta{color:#777;font-size:.9em}nav ol{columns:2;font-size:.95em}
 figure{margin:1.2em 0;background:#fff;border:1px solid #e4e4e4;padding:.8em;border-radius:4px}
-figure img{max-width:100%;height:auto;display:block;margin:0 auto;image-rendering:auto}
+figure img,figure video{max-width:100%;height:auto;display:block;margin:0 auto;image-rendering:auto}
 figcaption{font-size:.92em;color:#444;margin-top:.5em}
 table{border-collapse:collapse;margin:1em 0;background:#fff;font-size:.93em}
 caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}
@@ -54,6 +57,12 @@ td.num{text-align:right;font-variant-numeric:tabular-nums}ul.links{padding-left:
 
 @dataclass
 class Figure:
+    path: str | Path
+    caption: str = ""
+
+
+@dataclass
+class Video:
     path: str | Path
     caption: str = ""
 
@@ -72,6 +81,7 @@ class Section:
     figures: list[Figure] = field(default_factory=list)
     tables: list[Table] = field(default_factory=list)
     links: list[tuple[str, str | Path]] = field(default_factory=list)
+    videos: list[Video] = field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- coercion
@@ -85,6 +95,13 @@ def _figure(f: Any) -> Figure:
     if isinstance(f, Sequence) and len(f) == 2:
         return Figure(f[0], str(f[1]))
     raise TypeError(f"not a figure: {f!r}")
+
+
+def _video(v: Any) -> Video:
+    if isinstance(v, Video):
+        return v
+    f = _figure(v)
+    return Video(f.path, f.caption)
 
 
 def _table(t: Any) -> Table:
@@ -110,7 +127,8 @@ def as_section(s: Section | Mapping[str, Any]) -> Section:
                                str(s.get("numbers_caption", ""))))
     return Section(title=str(s["title"]), text=str(s.get("text", "")),
                    figures=[_figure(f) for f in s.get("figures", [])], tables=tables,
-                   links=[(str(a), b) for a, b in s.get("links", [])])
+                   links=[(str(a), b) for a, b in s.get("links", [])],
+                   videos=[_video(v) for v in s.get("videos", [])])
 
 
 # ----------------------------------------------------------------------------- formatting
@@ -161,22 +179,38 @@ def _is_inside(path: Path, folder: Path) -> bool:
         return False
 
 
+_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webm": "video/webm",
+         ".mp4": "video/mp4", ".m4v": "video/mp4", ".ogv": "video/ogg"}
+_UNPLAYABLE = {"mp4v", "FMP4", "XVID", "DIVX", "DX50", "MJPG"}  # codecs browsers do not decode
+
+
+def _check_videos(secs: Sequence[Section]) -> None:
+    from ..io.video import video_fourcc
+
+    for v in (v for s in secs for v in s.videos):
+        code = video_fourcc(v.path)
+        if code in _UNPLAYABLE or Path(v.path).suffix.lower() not in _MIME:
+            raise FaceMapError(f"browsers cannot play this video ({code or 'unknown codec'}): give the page a "
+                               ".webm copy (VP8)", v.path)
+
+
 def write_html_report(out_dir: str | Path, sections: Sequence[Section | Mapping[str, Any]],
                       title: str = "FaceMap report", intro: str = "", filename: str = "index.html",
                       embed: bool = False, float_format: str = "{:.3f}", footer: str = "") -> Path:
     """Write the page and return its path (see the module notes)."""
     out = Path(out_dir)
     secs = [as_section(s) for s in sections]
-    missing = [str(f.path) for s in secs for f in s.figures if not Path(f.path).is_file()]
+    missing = [str(f.path) for s in secs for f in [*s.figures, *s.videos] if not Path(f.path).is_file()]
     if missing:
-        raise FaceMapError(f"report figure(s) not found: {', '.join(missing)}")
+        raise FaceMapError(f"report figure(s) or video(s) not found: {', '.join(missing)}")
+    _check_videos(secs)
     ensure_dir(out, "report folder")
     copied: dict[str, Path] = {}
 
     def figure_src(p: Path) -> str:
         if embed:
             data = base64.b64encode(p.read_bytes()).decode("ascii")
-            mime = "image/png" if p.suffix.lower() == ".png" else "image/jpeg"
+            mime = _MIME.get(p.suffix.lower(), "image/jpeg")
             return f"data:{mime};base64,{data}"
         if _is_inside(p, out):
             return _rel(p, out)
@@ -222,6 +256,12 @@ def write_html_report(out_dir: str | Path, sections: Sequence[Section | Mapping[
             alt = html.escape(f.caption or p.stem, quote=True)
             cap = f"<figcaption>{html.escape(f.caption)}</figcaption>" if f.caption else ""
             body.append(f'<figure><img src="{html.escape(figure_src(p), quote=True)}" alt="{alt}">{cap}</figure>')
+        for v in s.videos:
+            p = Path(v.path)
+            label = html.escape(v.caption or p.stem, quote=True)
+            cap = f"<figcaption>{html.escape(v.caption)}</figcaption>" if v.caption else ""
+            body.append(f'<figure><video src="{html.escape(figure_src(p), quote=True)}" controls loop muted '
+                        f'playsinline preload="metadata" aria-label="{label}"></video>{cap}</figure>')
         if s.links:
             items = []
             for label, target in s.links:
@@ -241,4 +281,4 @@ def write_html_report(out_dir: str | Path, sections: Sequence[Section | Mapping[
     return path
 
 
-__all__ = ["Figure", "Table", "Section", "as_section", "write_html_report", "format_value"]
+__all__ = ["Figure", "Video", "Table", "Section", "as_section", "write_html_report", "format_value"]

@@ -3,12 +3,15 @@
 ``VideoReader`` never holds more than one frame; a read failure part-way
 through is reported with the number of frames read so far (``truncated``).
 Timestamps come from the container (``CAP_PROP_POS_MSEC``), so variable frame
-rate video keeps its real timing.
+rate video keeps its real timing. ``VideoWriter`` picks the codec by suffix:
+``.webm`` is VP8 (browsers play it), anything else MPEG-4 Part 2 (mp4v).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,6 +24,42 @@ from .files import check_writable
 # FFmpeg's own log lines (e.g. "moov atom not found") would break the one-line error
 # contract; FaceMap reports decoding problems itself.
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+# fourcc by output suffix; mp4v for every other suffix. See docs/development.md (the browser check).
+CODECS = {".webm": "VP80"}
+DEFAULT_CODEC = "mp4v"
+
+
+def codec_for(path: str | Path) -> str:
+    """The fourcc ``VideoWriter`` uses for a file name (by its suffix)."""
+    return CODECS.get(Path(path).suffix.lower(), DEFAULT_CODEC)
+
+
+def video_fourcc(path: str | Path) -> str:
+    """The container's four-character codec code (e.g. ``"mp4v"``, ``"VP80"``), or ``""`` if unknown."""
+    cap = cv2.VideoCapture(str(path))
+    code = int(cap.get(cv2.CAP_PROP_FOURCC) or 0) if cap.isOpened() else 0
+    cap.release()
+    text = "".join(chr((code >> (8 * i)) & 0xFF) for i in range(4))
+    return text if code and text.isprintable() else ""
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Hide what C code prints on file descriptor 2 (OpenCV's "tag ... is not supported" for WebM)."""
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no file descriptor 2
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 class VideoReader:
@@ -100,13 +139,17 @@ def count_frames(path: str | Path) -> int:
 
 
 class VideoWriter:
-    """mp4 writer that writes to a temporary file and renames it into place on ``close``."""
+    """Video writer (codec by suffix, ``codec_for``) that writes to a temporary file, renamed on ``close``."""
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int]):
         self.path = check_writable(path)
         self._tmp = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix or '.mp4'}")
-        fourcc = cv2.VideoWriter_fourcc(*"mp4v")
-        self._w = cv2.VideoWriter(str(self._tmp), fourcc, float(fps), (int(size[0]), int(size[1])))
+        self.codec = codec_for(self._tmp)
+        fourcc = cv2.VideoWriter_fourcc(*self.codec)
+        # WebM has no fourcc table: OpenCV prints a harmless "tag not supported" line as it falls back
+        quiet = _quiet_stderr() if self.codec != DEFAULT_CODEC else contextlib.nullcontext()
+        with quiet:
+            self._w = cv2.VideoWriter(str(self._tmp), fourcc, float(fps), (int(size[0]), int(size[1])))
         if not self._w.isOpened():
             raise FaceMapError("cannot open a video for writing", self.path)
         self.size = (int(size[0]), int(size[1]))
@@ -137,3 +180,12 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+def copy_video(src: str | Path, dst: str | Path) -> Path:
+    """Re-encode ``src`` into ``dst`` (codec by ``dst``'s suffix), same frames, size and fps."""
+    reader = VideoReader(src)
+    with VideoWriter(dst, reader.fps, reader.size) as writer:
+        for frame in reader:
+            writer.write(frame)
+    return writer.path
