@@ -10,7 +10,6 @@ import os
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -279,13 +278,20 @@ def test_operators_end_to_end(tmp_path: Path) -> None:
         assert bpy.ops.facemap.bake() == {"FINISHED"}
         assert "Baked" in s.status and s.status.endswith(".")
         kb = obj.data.shape_keys.key_blocks[smile_rows[0].shape_key]
-        assert kb.slider_max >= 1.2 - 1e-6 or fm.read_baked_weights(obj)[1][kb.name].max() <= 1.0
+        # gain 1.5 takes this take's smile (0.77-0.9) past 1, up to the row's clamp of 1.2; the key's slider is
+        # opened so that Blender does not cut the weights back to 1
+        baked = fm.read_baked_weights(obj)[1][kb.name]
+        assert baked.min() > 1.0 and baked.max() == pytest.approx(1.2, abs=1e-6)
+        assert kb.slider_max >= baked.max() - 1e-6
+        bpy.context.scene.frame_set(10)
+        assert kb.value > 1.0  # the evaluated weight, too
         assert bpy.context.scene.frame_start == 5
         assert bpy.ops.facemap.clear() == {"FINISHED"}
         assert obj.data.shape_keys.animation_data.action is None
 
 
-def test_progress_callback_and_bulk_speed() -> None:
+def test_progress_callback_and_bulk_bake() -> None:
+    """10 keys x 100k frames, baked in bulk with progress per key, read back as given (speed: bench_keyframe.py)."""
     me = bpy.data.meshes.new("bench")
     me.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
     obj = bpy.data.objects.new("bench", me)
@@ -298,13 +304,15 @@ def test_progress_callback_and_bulk_speed() -> None:
     frames = np.arange(1, n + 1, dtype=np.float64)
     weights = {k: 0.5 + 0.5 * np.sin(frames / (10 + i)) for i, k in enumerate(names)}
     calls: list = []
-    best = float("inf")
-    for rep in range(2):
-        t0 = time.perf_counter()
+    for rep in range(2):  # the second bake replaces the first as the key's action
         fm_bake.bake_weights(obj, frames, weights, f"bench{rep}", progress=lambda i, t: calls.append((i, t)))
-        best = min(best, time.perf_counter() - t0)
-    assert calls[:10] == [(i, 10) for i in range(1, 11)]
-    assert best < 1.0, f"10 keys x 100k frames took {best:.2f} s"
+    assert calls == [(i, 10) for i in range(1, 11)] * 2
+    got_frames, got = fm.read_baked_weights(obj)
+    assert obj.data.shape_keys.animation_data.action.name.endswith("bench1")
+    np.testing.assert_array_equal(got_frames, frames)
+    assert sorted(got) == sorted(names)
+    for k in names:
+        np.testing.assert_allclose(got[k], weights[k], rtol=0, atol=1e-6, err_msg=k)
 
 
 # --------------------------------------------------------------------------- Eq. 1 through the depsgraph
@@ -626,3 +634,29 @@ def test_cli_handlers_are_registered() -> None:
     assert a.func is cli_blender.cmd_export and a.trajs == ["a.csv", "b.csv"]
     help_text = sub.choices["keyframe"].format_help()
     assert "default head" in help_text
+
+
+def test_load_and_bake_a_fit_output_with_lost_frames_and_absent_actions(tmp_path: Path) -> None:
+    """The add-on's Load Trajectories and Bake take `facemap fit`'s NaN rows and columns (one lost-frame policy)."""
+    obj = fm.make_default_head(arkit=True)
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 25, 1.0  # the take's rate: no retiming
+    vals = smooth_values(40)
+    vals[:, [ACTIONS.index(a) for a in ("sad_forehead", "nose_wrinkle")]] = np.nan  # actions the model lacks
+    vals[10:14] = np.nan  # a short gap: bridged
+    vals[20:36] = np.nan  # 0.64 s: held
+    p = write_take(tmp_path / "fit_output.csv", values=vals)
+    with bpy.context.temp_override(object=obj, active_object=obj):
+        assert bpy.ops.facemap.load_trajectories(filepath=str(p)) == {"FINISHED"}
+        s = obj.facemap
+        assert "8 actions (2 without values)" in s.traj_info and "20 lost" in s.traj_info, s.traj_info
+        assert s.lost == "auto"
+        assert bpy.ops.facemap.bake() == {"FINISHED"}
+        assert "no channel for them" in s.status and "20 of 40 frames are lost" in s.status
+        frames, weights = fm.read_baked_weights(obj)
+        take = frames - s.start_frame
+        assert not np.isin(np.r_[10:14, 20:35], take).any() and 35 in take
+        assert not any(k.startswith("noseSneer") for k in weights)
+        s.lost = "neutral"
+        assert bpy.ops.facemap.bake() == {"FINISHED"}
+        frames, weights = fm.read_baked_weights(obj)
+        assert len(frames) == 40 and np.allclose(weights["mouthSmile_L"][20:36], 0.0)
