@@ -167,3 +167,18 @@ def test_a_recording_with_glasses_says_why_and_a_second_clip_fixes_it(tmp_path: 
 
     lost = read_trajectories(tmp_path / "t2.csv").extra["lost"]
     assert lost.mean() < 0.1
+
+
+def test_build_says_when_an_action_will_read_poorly(tmp_path: Path, synth_training: Path) -> None:
+    import json
+
+    d = synth_training
+    doc = json.loads((d / "labels.json").read_text())
+    a, _ = doc["actions"]["smile"][0]
+    doc["actions"] = {"neutral": doc["actions"]["neutral"], "smile": [[a + 8, a + 9]],
+                      "frown": doc["actions"]["frown"]}
+    (tmp_path / "few.json").write_text(json.dumps(doc))
+    p = run("build", "--video", d / "video.mp4", "--landmarks", d / "landmarks.csv", "--labels", tmp_path / "few.json",
+            "--no-tracker", "-o", tmp_path / "m.npz")
+    warned = [line for line in p.stderr.splitlines() if "will read poorly" in line]
+    assert len(warned) == 1 and warned[0].startswith("warning: smile") and "label more" in warned[0]

@@ -16,8 +16,10 @@ from ..actions import ACTIONS
 from ..errors import FaceMapError
 from . import common
 
-#: Below this share of its mode an action reads poorly (§3.2): the build says so.
-LOW_SHARE = 0.35
+#: An action whose read-out noise exceeds this fraction of its full strength, or with fewer labelled
+#: frames than MIN_FRAMES, reads poorly (§3.2): the build says so.
+NOISY_READOUT = 0.15
+MIN_FRAMES = 5
 
 
 class _GroupAction(argparse.Action):
@@ -169,8 +171,12 @@ def cmd_build(args: argparse.Namespace) -> int:
         if missing:
             print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",
                   file=sys.stderr)
-        weak = [(a, e["share"]) for a, e in model.actions.get("actions", {}).items() if e.get("share", 1) < LOW_SHARE]
-        for a, share in weak:
-            print(f"warning: {a} has only {share:.0%} of its mode: its trajectory will read poorly; label more of "
-                  "its frames, or cleaner ones (its apex, without other actions)", file=sys.stderr)
+        from ..model.action_modes import readout_noise
+
+        counts = model.actions.get("frames", {})
+        for a, noise in readout_noise(model.actions).items():
+            if noise > NOISY_READOUT or counts.get(a, MIN_FRAMES) < MIN_FRAMES:
+                print(f"warning: {a} will read poorly (noise {noise:.0%} of its full strength on a neutral frame, "
+                      f"{counts.get(a, '?')} labelled frames): label more of its frames, or cleaner ones (its "
+                      "apex, without other actions)", file=sys.stderr)
     return 0

@@ -358,8 +358,25 @@ def action_values(model, c: np.ndarray, limits: str = "training", readout: str |
     table = for_tracking(model.actions) if tracked else model.actions
     return normalise_values(raw_action_values(c, table, readout), table, limits, readout)
 
+def readout_noise(table: dict, tracked: bool = True) -> dict[str, float]:
+    """Per action, the read-out's noise on a neutral frame in units of the action's training maximum (§3.2).
 
-__all__ = ["REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
+    The standard error of each coefficient of the mix, in the metric of the neutral scatter (with the
+    tracker's errors when ``tracked``): above ~0.15 an action reads poorly (too few, or too mixed, labels).
+    """
+    acts = [a for a in table.get("directions", {}) if a in table.get("actions", {})]
+    if not acts:
+        return {}
+    key = "_tracking" if tracked and "whitener_tracking" in table else ""
+    w = np.asarray(table["whitener" + key], dtype=np.float64)
+    dmax = table["direction_max" + key]
+    d = np.stack([np.asarray(table["directions"][a], dtype=np.float64) * float(dmax[a]) for a in acts], axis=1)
+    wd = (w[:, None] * d) if w.ndim == 1 else w @ d
+    cov = np.linalg.pinv(wd.T @ wd)
+    return {a: float(np.sqrt(max(cov[i, i], 0.0))) for i, a in enumerate(acts)}
+
+
+__all__ = ["readout_noise", "REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
            "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
            "add_direction_readout", "opposite_sides", "two_sided_actions",
            "add_tracking_noise", "for_tracking"]
