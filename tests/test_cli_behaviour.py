@@ -146,14 +146,15 @@ def test_walkthrough_keeps_edited_labels(tmp_path: Path):
                        text=True)
     assert r.returncode == 0, r.stderr
     calls = log.read_text().splitlines()
-    assert [c.split()[0] for c in calls] == ["label", "build", "report", "fit", "report"]
+    assert [c.split()[0] for c in calls] == ["label", "build", "report", "fit", "report", "keyframe", "export"]
     assert all("--force" in c for c in calls)
     (out / "labels.json").write_text("{}")  # the user's edits
     log.unlink()
     r = subprocess.run(["bash", str(script), str(video), str(lms), str(out)], env=env, capture_output=True,
                        text=True)
     assert r.returncode == 0 and "keeping" in r.stdout
-    assert [c.split()[0] for c in log.read_text().splitlines()] == ["build", "report", "fit", "report"]
+    assert [c.split()[0] for c in log.read_text().splitlines()] == ["build", "report", "fit", "report", "keyframe",
+                                                                    "export"]
 
 
 def test_demo_says_once_that_it_replaces(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch):
