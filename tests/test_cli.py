@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -136,7 +135,16 @@ def test_synth_command(tmp_path: Path):
     assert {p.name for p in (tmp_path / "s").iterdir()} >= {"video.mp4", "landmarks.csv", "truth.csv"}
     header = (tmp_path / "s" / "truth.csv").read_text().splitlines()[0]
     assert header == "frame,time_s," + ",".join(ACTIONS)
-    assert shutil.which("true")  # environment sanity for the subprocess PATH
+    # the take has the 12 frames asked for, in the video, the landmarks and the truth alike
+    truth = (tmp_path / "s" / "truth.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in truth] == list(range(12))
+    assert len((tmp_path / "s" / "landmarks.csv").read_text().splitlines()) == 1 + 12
+    cap = cv2.VideoCapture(str(tmp_path / "s" / "video.mp4"))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == 12
 
 
 def test_build_skips_frames_without_a_face_only_when_asked(tmp_path: Path, synth_training: Path):

@@ -213,11 +213,36 @@ def test_smoothing_is_optional_and_reduces_jitter(synth_dir: Path, synth_model):
     noisy = 1.0 + 0.1 * rng.standard_normal((100, 3))
     out = np.stack([f(x, i / 25) for i, x in enumerate(noisy)])
     assert out[20:].std(axis=0).max() < 0.5 * noisy[20:].std(axis=0).min()
+    # it follows a change of the signal: a step is reached within a few tenths of a second, not at once
+    g = OneEuroFilter(min_cutoff=1.0, beta=0.0)
+    step = np.r_[np.zeros((50, 3)), np.ones((50, 3))]
+    followed = np.stack([g(x, i / 25) for i, x in enumerate(step)])
+    assert (followed[50] < 0.5).all() and (np.abs(followed[75:] - 1.0) < 0.01).all()
     frames = list(itertools.islice(VideoReader(synth_dir / "perf" / "video.mp4"), 30))
     raw = fit_video(synth_model, frames)
     smooth = fit_video(synth_model, frames, smooth=True)
-    assert not np.allclose(raw.values, smooth.values)
     assert np.abs(np.diff(smooth.params, axis=0)).mean() <= np.abs(np.diff(raw.params, axis=0)).mean()
+    # ... and still follows the face: the smoothed landmarks stay close to the raw ones while the face moves
+    iod = inter_ocular_distance(raw.landmarks, synth_model.scheme)
+    lag = np.linalg.norm(smooth.landmarks - raw.landmarks, axis=2).mean(axis=1) / iod
+    print(f"\n[smoothing] moving take: mean lag {lag.mean():.4f} IOD")
+    assert lag.mean() < 0.05
+    # a still face with fresh sensor noise in every frame: the truth is constant, so every frame-to-frame
+    # change is jitter, and smoothing must take most of it away
+    noise = np.random.default_rng(1)
+    still = [np.clip(frames[0] + noise.normal(0.0, 4.0, frames[0].shape), 0, 255).astype(np.uint8)
+             for _ in range(30)]
+    raw_still = fit_video(synth_model, still)
+    smooth_still = fit_video(synth_model, still, smooth=True)
+    assert not raw_still.lost.any() and not smooth_still.lost.any()
+
+    def jitter(a: np.ndarray) -> float:
+        return float(np.var(np.diff(a[5:], axis=0), axis=0).sum())
+
+    for name in ("params", "landmarks", "values"):
+        r, s = jitter(getattr(raw_still, name)), jitter(getattr(smooth_still, name))
+        print(f"[smoothing] still face: {name} jitter {r:.3g} raw, {s:.3g} smoothed")
+        assert r > 0 and s < 0.25 * r, (name, r, s)
 
 
 def test_streaming_sink_without_keeping_arrays(synth_dir: Path, synth_model, tmp_path: Path):

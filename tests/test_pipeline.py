@@ -51,10 +51,24 @@ def test_trajectories_follow_the_truth(action_model_path: Path, synth_performanc
     truth = read_trajectories(d / "truth.csv").values
     r = trajectory_correlations(traj.values, truth)
     assert min(r.values()) >= 0.9, r
-    assert np.nanmax(traj.values) <= 1.0 and np.nanmin(traj.values) >= -1.0
-    # the paper's one-mode read-out gives values in [-1, 1] too
+    # the non-negative read-out lies in [0, 1]: 1 is the action's training maximum, and a face beyond it reads 1
+    assert np.nanmax(traj.values) <= 1.0 and np.nanmin(traj.values) >= 0.0
+    table = model.actions
+    c0 = np.asarray(table["neutral_c"])
+    for a in ("smile", "surprised_forehead", "left_brow_lower"):
+        d, hi = np.asarray(table["directions"][a]), table["direction_max"][a]
+        got = action_values(model, c0 + np.outer([0.5, 1.0, 2.0, 3.0, -1.0], hi * d))[:, ACTIONS.index(a)]
+        np.testing.assert_allclose(got, [0.5, 1.0, 1.0, 1.0, 0.0], atol=0.02, err_msg=a)
+    # the paper's one-mode read-out gives values in [-1, 1] too: the mode's training max (or |min|) reads 1 (-1),
+    # beyond it is clipped; a mode shared by a brow's raise and lowering gives each only its own side
     by_mode = action_values(model, c, readout="mode")
     assert np.nanmax(np.abs(by_mode)) <= 1.0
+    for a, e in table["actions"].items():
+        probe = np.zeros((4, model.n_modes))
+        probe[:, e["mode"]] = e["sign"] * np.array([0.5 * e["max"], 2.0 * e["max"], 0.5 * e["min"], 2.0 * e["min"]])
+        got = action_values(model, probe, readout="mode")[:, ACTIONS.index(a)]
+        want = [0.5, 1.0, 0.0, 0.0] if e.get("shared_with") else [0.5, 1.0, -0.5, -1.0]
+        np.testing.assert_allclose(got, want, atol=1e-9, err_msg=a)
     with_lost = c.copy()
     with_lost[5] = np.nan  # a lost frame stays NaN: no value is invented
     v_lost = action_values(model, with_lost)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import time
 from pathlib import Path
 
 import cv2
@@ -381,12 +380,24 @@ def test_contact_sheet():
     assert np.abs(sheet[96:, 192:].astype(int) - 255).max() == 0  # the unused tile stays blank
 
 
-def test_render_is_fast():
+def test_render_noise_is_seeded_sensor_noise():
+    """A frame is a function of its arguments; the seed picks zero-mean noise of the given sigma, which never
+    moves the landmarks. (Render speed is measured by scripts/bench_synth.py, not here.)"""
     actor = synth.get_actor(0)
     v = np.full(10, 0.3)
-    actor.render(v, (1, 1, 0.01, 0.01), (1.0, 2.0, 0.02, 0.02), (0, 0, 7))
-    t = time.perf_counter()
-    for i in range(10):
-        actor.render(v, (1, 1, 0.01, 0.01), (1.0, 2.0, 0.02, 0.02), (0, i, 7))
-    per_frame = (time.perf_counter() - t) / 10
-    assert per_frame < 0.1  # typically ~6 ms; generous for loaded CI machines
+    pose, light = (1, 1, 0.01, 0.01), (1.0, 2.0, 0.02, 0.02)
+    clean, lm = actor.render(v, pose, light)
+    frames = [actor.render(v, pose, light, (0, i, 7), noise_sigma=4.0) for i in range(3)]
+    again, lm_again = actor.render(v, pose, light, (0, 0, 7), noise_sigma=4.0)
+    np.testing.assert_array_equal(again, frames[0][0])
+    np.testing.assert_array_equal(lm_again, lm)
+    for _, pts in frames:
+        np.testing.assert_array_equal(pts, lm)
+    assert not np.array_equal(frames[0][0], frames[1][0])
+    inside = (clean > 20) & (clean < 235)  # where the noise is not clipped
+    assert inside.mean() > 0.5
+    for img, _ in frames:
+        d = img.astype(np.float64) - clean
+        assert abs(d[inside].mean()) < 0.05
+        assert d[inside].std() == pytest.approx(np.sqrt(4.0**2 + 1 / 6), rel=0.05)  # plus two roundings
+    np.testing.assert_array_equal(actor.render(v, pose, light, (0, 1, 7), noise_sigma=0.0)[0], clean)
