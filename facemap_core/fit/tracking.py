@@ -27,7 +27,7 @@ from .threads import blas_threads, prefetch
 from .track import FrameFit, Track
 
 #: Lost-threshold floor on the residual, its multiple of the take's median residual, and its cap.
-DEFAULT_LOST_RESIDUAL = 0.12
+DEFAULT_LOST_RESIDUAL = 0.15
 DEFAULT_LOST_FACTOR = 5.0
 DEFAULT_MAX_RESIDUAL = 0.35
 #: A tracked frame whose residual is above this multiple of the take's usual residual (and above
@@ -254,9 +254,6 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     tracker = _Tracker(tracking_model, fitter, detector or FaceDetector(),
                        calibration or model_calibration(tracking_model),
                        lost_residual, lost_factor, max_residual)
-    # where the tracker loses a frame, the model itself tries it (an expression the standard model cannot fit)
-    fallback = None if reader is fitter else _Tracker(model, reader, tracker.detector, model_calibration(model),
-                                                      lost_residual, lost_factor, max_residual)
     n_stored = model.scheme.n_points
     k = model.n_modes
     has_actions = bool(model.actions and model.actions.get("actions"))
@@ -274,12 +271,6 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
             checked = True
         t = timestamps[idx] if timestamps is not None and idx < len(timestamps) else idx / fps
         fit, detected = tracker.step(image)
-        own = False
-        if fit is None and fallback is not None:
-            fit, detected_too = fallback.step(image)
-            detected, own = detected or detected_too, fit is not None
-        elif fallback is not None:
-            fallback.prev = fallback.prev_q = None  # the fallback starts afresh (by detection) next time
         stats["frames"] += 1
         stats["detections"] = tracker.detections
         stats["boxes"] = tracker.frames_with_box
@@ -294,7 +285,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
             continue
         stats["tracked"] += 1
         pts = fit.points[:n_stored]
-        if reader is not fitter and not own:  # landmarks: the tracker's fit polished in the model, where it fits
+        if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
             pts = _polish(reader, fitter, image, fit, tracking_model.scheme)[:n_stored]
         c = reader.project(image, fit.points)
         if refiner is not None:
