@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--identities", default="21,22,23")
     ap.add_argument("--seed-offset", type=int, default=1000, help="performance seed = identity + this")
     ap.add_argument("--workdir", default=None)
+    ap.add_argument("--no-tracker", action="store_true",
+                    help="action models without their standard-model tracker (as before it existed)")
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="facemap_eval_"))
     rows = []
@@ -51,7 +53,7 @@ def main() -> None:
         frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
         truth = read_trajectories(d / "perf" / "truth.csv").values
         for standard in (False, True):
-            model = build_tracked_model(data, labels=labels, standard=standard)
+            model = build_tracked_model(data, labels=labels, standard=standard, tracker=not args.no_tracker)
             ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labels))
             traj, _ = project_video(model, d / "perf" / "video.mp4", frames, pts)
             r_proj = trajectory_correlations(traj.values, truth)
