@@ -11,21 +11,27 @@ import bpy
 
 from . import bake as _bake
 from ._core import FaceMapError
+from ._core import arkit as core_arkit
+from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from ._core import trajectories as core_traj
 
+Take = core_traj.Trajectories | core_llf.LiveLinkFaceTake
 
-def load_trajectories(path: str | Path) -> core_traj.Trajectories:
-    """Read a trajectories CSV/JSON; wrong columns, text in a number field and empty files are FaceMapErrors.
+
+def load_trajectories(path: str | Path) -> Take:
+    """Read a trajectories CSV/JSON, or a Live Link Face CSV (by its header); bad input is a FaceMapError.
 
     NaN values are lost frames and actions the model lacks: the bake's lost-frame policy handles them.
     """
+    if core_llf.is_livelinkface(path):
+        return core_llf.read_livelinkface_take(path)
     return core_traj.read_trajectories(path)
 
 
-def _as_trajectories(traj: str | Path | core_traj.Trajectories) -> tuple[core_traj.Trajectories, str]:
-    if isinstance(traj, core_traj.Trajectories):
-        return traj, ""
+def _as_trajectories(traj: str | Path | Take) -> tuple[Take, str]:
+    if isinstance(traj, (core_traj.Trajectories, core_llf.LiveLinkFaceTake)):
+        return traj, getattr(traj, "source", "")
     return load_trajectories(traj), str(traj)
 
 
@@ -58,23 +64,30 @@ def scene_fps(scene: bpy.types.Scene | None = None) -> float:
     return float(scene.render.fps) / float(scene.render.fps_base)
 
 
-def plan_bake(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
+def plan_bake(obj: bpy.types.Object, traj: str | Path | Take,
               mapping: core_mapping.Mapping | str | Path | None = None, *, timing: core_mapping.Timing | None = None,
               sign_mode: str | None = None, scene: bpy.types.Scene | None = None,
-              ) -> tuple[core_mapping.WeightPlan, core_mapping.Mapping, core_traj.Trajectories, str]:
+              ) -> tuple[core_mapping.WeightPlan, core_mapping.Mapping | None, Take, str]:
     """Validate everything and plan the weights (lost frames, absent actions, retiming), changing nothing.
 
-    Returns (the plan, mapping, trajectories, source path).
+    Returns (the plan, mapping, trajectories, source path). A Live Link Face take needs no mapping
+    (its ARKit columns drive the shape keys of the same names; the mapping is None).
     """
     _bake.shape_key_datablock(obj)
     t, source = _as_trajectories(traj)
+    if isinstance(t, core_llf.LiveLinkFaceTake):
+        tm = timing or core_mapping.Timing()
+        plan = core_arkit.plan_livelinkface(t, _bake.shape_key_names(obj), scene_fps(scene), tm.start_frame,
+                                            tm.retime)
+        _bake.check_weights(obj, plan.frames, plan.weights)
+        return plan, None, t, source
     m = resolve_mapping(obj, mapping, sign_mode)
     plan = core_mapping.plan_weights(t, m, timing, scene_fps(scene))
     _bake.check_weights(obj, plan.frames, plan.weights)
     return plan, m, t, source
 
 
-def bake_trajectories(obj: bpy.types.Object, traj: str | Path | core_traj.Trajectories,
+def bake_trajectories(obj: bpy.types.Object, traj: str | Path | Take,
                       mapping: core_mapping.Mapping | str | Path | None = None, *,
                       timing: core_mapping.Timing | None = None, sign_mode: str | None = None,
                       take_name: str | None = None, scene: bpy.types.Scene | None = None,
@@ -93,7 +106,7 @@ def bake_trajectories(obj: bpy.types.Object, traj: str | Path | core_traj.Trajec
     name = take_name or (Path(source).stem if source else "take")
     result = _bake.bake_weights(obj, plan.frames, plan.weights, name, source=source, scene=scene,
                                 set_frame_range=set_frame_range, progress=progress)
-    miss = core_mapping.missing_actions(t, m)
+    miss = core_mapping.missing_actions(t, m) if m is not None else []
     if miss:
         result.notes.append(f"Actions {miss} are not in the trajectories; their rows were skipped.")
     result.notes += [n[0].upper() + n[1:] + "." for n in plan.notes]

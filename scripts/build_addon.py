@@ -35,6 +35,7 @@ CORE = ROOT / "facemap_core"
 
 #: facemap_core modules the add-on needs (paths inside the package); they must import only numpy and the stdlib.
 VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/files", "io/trajectories",
+            "io/livelinkface", "targets/arkit",
             "targets/__init__", "targets/mapping", "targets/table", "targets/weights", "targets/gaps",
             "targets/automap", "targets/presets", "targets/head", "targets/head_relief", "targets/head_targets")
 ADDON_THIRD_PARTY = {"bpy", "bpy_extras", "numpy", "mathutils", "facemap_core"}

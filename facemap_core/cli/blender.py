@@ -12,10 +12,14 @@ from pathlib import Path
 from types import ModuleType
 
 from ..errors import FaceMapError
-from ..targets.mapping import LOST_POLICIES, SIGN_MODES
+from ..io.files import ensure_dir
+from ..io.trajectories import read_trajectories
+from ..targets import arkit
+from ..targets.mapping import LOST_POLICIES, SIGN_MODES, Timing, load_mapping
 from . import common
 
 _HEADS = ("default", "dense", "arkit", "dense-arkit")
+_FORMATS = ("blender", "livelinkface")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -76,6 +80,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("trajs", nargs="+", metavar="TRAJ.csv", help="trajectories files (CSV or JSON)")
     _common(e)
     e.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder (created if needed)")
+    e.add_argument("--format", choices=_FORMATS, default="blender",
+                   help="'blender' (default): the files above; 'livelinkface': only OUTDIR/<take>_livelinkface.csv, "
+                        "ARKit's 52 blendshapes as an iPhone Live Link Face CSV, computed without Blender")
     e.set_defaults(func=cmd_export)
 
 
@@ -90,9 +97,11 @@ def _commands() -> ModuleType:
     return commands
 
 
-def export_files(outdir: str | Path, trajs: list[str]) -> list[Path]:
+def export_files(outdir: str | Path, trajs: list[str], fmt: str = "blender") -> list[Path]:
     """The files ``facemap export`` writes: OUTDIR/<take>.blend, .glb, .fbx and <take>_weights.csv per take
-    (a repeated take name gets _2, _3.., as in ``blender_addon.commands.cmd_export``)."""
+    (a repeated take name gets _2, _3.., as in ``blender_addon.commands.cmd_export``);
+    OUTDIR/<take>_livelinkface.csv with ``fmt="livelinkface"``."""
+    exts = ("_livelinkface.csv",) if fmt == "livelinkface" else (".blend", ".glb", ".fbx", "_weights.csv")
     seen: dict[str, int] = {}
     out = []
     for t in trajs:
@@ -100,7 +109,7 @@ def export_files(outdir: str | Path, trajs: list[str]) -> list[Path]:
         seen[stem] = seen.get(stem, 0) + 1
         if seen[stem] > 1:
             stem = f"{stem}_{seen[stem]}"
-        out += [Path(outdir) / f"{stem}{ext}" for ext in (".blend", ".glb", ".fbx", "_weights.csv")]
+        out += [Path(outdir) / f"{stem}{ext}" for ext in exts]
     return out
 
 
@@ -113,6 +122,42 @@ def cmd_export(args: argparse.Namespace) -> int:
     outdir = Path(args.output)
     if outdir.exists() and not outdir.is_dir():
         raise FaceMapError("the output must be a folder", outdir)
-    names = [p.name for p in export_files(outdir, args.trajs)]
+    fmt = getattr(args, "format", "blender")
+    names = [p.name for p in export_files(outdir, args.trajs, fmt)]
     common.check_outputs(args.force, folders={outdir: names})
+    if fmt == "livelinkface":
+        return _export_livelinkface(args, export_files(outdir, args.trajs, fmt))
     return _commands().cmd_export(args)
+
+
+def _export_livelinkface(args: argparse.Namespace, outputs: list[Path]) -> int:
+    """``facemap export --format livelinkface``: each take as a Live Link Face CSV, without Blender."""
+    if args.blend or args.object:
+        raise FaceMapError("--format livelinkface writes ARKit's 52 blendshapes without Blender; "
+                           "--blend and --object do not apply")
+    m = load_mapping(args.map) if args.map else arkit.arkit_mapping(args.sign_mode or "signed")
+    t = m.timing
+    timing = Timing(t.neutral, t.neutral_frame, t.neutral_range, t.start_frame, t.retime, args.lost or t.lost)
+    if args.neutral_frame is not None:
+        timing.neutral, timing.neutral_frame = "frame", args.neutral_frame
+    if args.neutral_range:
+        a, _, b = args.neutral_range.partition(":")
+        try:
+            timing.neutral, timing.neutral_range = "range", (int(a), int(b or a))
+        except ValueError:
+            raise FaceMapError(f"--neutral-range must look like A:B, not {args.neutral_range!r}") from None
+    ensure_dir(args.output)
+    failed = 0
+    for traj_path, out in zip(args.trajs, outputs, strict=True):
+        try:
+            curves = arkit.write_take_livelinkface(out, read_trajectories(traj_path), m, timing, args.sign_mode)
+        except FaceMapError as e:
+            failed += 1
+            print(f"{Path(traj_path).stem}: FAILED - {e}", flush=True)
+            continue
+        notes = "".join(f"; {n}" for n in curves.plan.notes)
+        print(f"{out.stem}: ok - {len(curves.time_s)} rows, {len(curves.mapped)} of 52 ARKit shapes driven "
+              f"({', '.join(curves.mapped)}){notes}", flush=True)
+    print(f"\n{len(outputs) - failed} of {len(outputs)} take(s) exported to {args.output}"
+          + (f"; {failed} failed" if failed else ""))
+    return 1 if failed else 0
