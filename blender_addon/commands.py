@@ -10,7 +10,9 @@ from pathlib import Path
 import bpy
 
 from ._core import FaceMapError
+from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
+from .bake import BakeResult
 from .export import check_output, export_fbx, export_gltf, export_weights_csv, save_blend
 from .render import render_frames
 from .scene import DEFAULT_HEAD_NAME, find_object, open_scene, ready_to_render
@@ -88,14 +90,15 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
         core_mapping.load_mapping(args.map)
     open_scene(args.blend, args.head, fps=traj.fps)
     obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
-    m = resolve_mapping(obj, args.map, args.sign_mode)
-    timing = _timing_from_args(args, m.timing)
+    llf = isinstance(traj, core_llf.LiveLinkFaceTake)  # ARKit columns drive same-named keys: no mapping
+    m = None if llf else resolve_mapping(obj, args.map, args.sign_mode)
+    timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
     take = args.take or Path(args.traj).stem
     t0 = time.perf_counter()
     result = bake_trajectories(obj, traj, m, timing=timing, take_name=take)
     dt = time.perf_counter() - t0
     print(result.message)
-    if not args.map:
+    if m is not None and not args.map:
         print(describe_mapping(m, "auto-matched by name"))
     for n in ready_to_render(bpy.context.scene, obj):
         print(f"note: {n}, so that the saved .blend renders with F12")
@@ -107,6 +110,23 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
                               samples=args.samples)
         print(f"rendered {len(paths)} frame(s) with {args.engine.upper()} to {args.render}")
     return 0
+
+
+def export_take(traj_path: str | Path, outdir: Path, stem: str, args: argparse.Namespace) -> tuple[BakeResult, list[Path]]:
+    """One take of ``facemap export``: bake it into a fresh scene (or ``args.blend``), then save
+    ``outdir/<stem>.blend``, ``.glb``, ``.fbx`` and ``<stem>_weights.csv``; returns the bake and the files."""
+    traj = load_trajectories(traj_path)
+    open_scene(args.blend, args.head, fps=traj.fps)
+    obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
+    m = None if isinstance(traj, core_llf.LiveLinkFaceTake) else resolve_mapping(obj, args.map, args.sign_mode)
+    timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
+    result = bake_trajectories(obj, traj, m, timing=timing, take_name=stem)
+    ready_to_render(bpy.context.scene, obj)
+    files = [save_blend(outdir / f"{stem}.blend", args.force),
+             export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),
+             export_fbx(outdir / f"{stem}.fbx", force=args.force),
+             export_weights_csv(outdir / f"{stem}_weights.csv", obj, force=args.force)]
+    return result, files
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -129,16 +149,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         row = {"take": stem, "status": "ok", "frames": "", "keys": "", "seconds": "", "detail": ""}
         try:
-            traj = load_trajectories(traj_path)
-            open_scene(args.blend, args.head, fps=traj.fps)
-            obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
-            m = resolve_mapping(obj, args.map, args.sign_mode)
-            result = bake_trajectories(obj, traj, m, timing=_timing_from_args(args, m.timing), take_name=stem)
-            ready_to_render(bpy.context.scene, obj)
-            files = [save_blend(outdir / f"{stem}.blend", args.force),
-                     export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),
-                     export_fbx(outdir / f"{stem}.fbx", force=args.force),
-                     export_weights_csv(outdir / f"{stem}_weights.csv", obj, force=args.force)]
+            result, files = export_take(traj_path, outdir, stem, args)
             row.update(frames=str(result.n_frames), keys=str(len(result.shape_keys)),
                        detail=" ".join(f.name for f in files))
         except FaceMapError as e:

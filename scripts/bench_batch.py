@@ -1,0 +1,66 @@
+"""Benchmark of ``facemap batch``: the same takes on a LocalCluster of 1 worker and of 2 workers.
+
+    python scripts/bench_batch.py [--takes 8] [--frames 150] [--size 128x128]
+
+Makes a synthetic actor's model and ``--takes`` short performances in a temporary folder, then runs
+``facemap batch`` on them (in a fresh subprocess each time, cluster start-up included) with
+``--workers 1`` and ``--workers 2``, and prints a table: wall time, takes per second and the
+throughput ratio. The machine may be shared: the figures are of one run each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _facemap(*argv: str) -> None:
+    env = {**os.environ, "FACEMAP_PROGRESS": "0"}
+    subprocess.run([sys.executable, "-m", "facemap_core.cli", "--quiet", *argv], check=True, cwd=REPO, env=env,
+                   stdout=subprocess.DEVNULL)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--takes", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--size", default="128x128")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
+        d = Path(tmp)
+        _facemap("synth", "--identity", "1", "--take", "training", "--frames", "60", "--size", args.size,
+                 "-o", str(d / "training"))
+        _facemap("build", "--video", str(d / "training/video.mp4"), "--landmarks", str(d / "training/landmarks.csv"),
+                 "--labels", str(d / "training/labels.json"), "-o", str(d / "model.npz"))
+        rows = []
+        for i in range(args.takes):
+            _facemap("synth", "--identity", "1", "--take", "performance", "--seed", str(100 + i), "--frames",
+                     str(args.frames), "--size", args.size, "-o", str(d / f"take{i}"))
+            rows.append(f"take{i}/video.mp4,model.npz,take{i}")
+        (d / "takes.csv").write_text("video,model,take\n" + "\n".join(rows) + "\n")
+        results = []
+        for n in (1, 2):
+            t0 = time.perf_counter()
+            code = subprocess.run([sys.executable, "-m", "facemap_core.cli", "--quiet", "batch", str(d / "takes.csv"),
+                                   "-o", str(d / f"out{n}"), "--workers", str(n)], cwd=REPO,
+                                  env={**os.environ, "FACEMAP_PROGRESS": "0"}, stdout=subprocess.DEVNULL).returncode
+            dt = time.perf_counter() - t0
+            done = sum(1 for p in (d / f"out{n}").iterdir() if (p / "take.json").is_file())
+            results.append((n, dt, done, code))
+    print(f"{args.takes} takes of {args.frames} frames at {args.size} (fit + bake + .blend/.glb/.fbx/CSV each)\n")
+    print(f"{'workers':>7}  {'seconds':>7}  {'takes/s':>7}  {'done':>4}  exit")
+    for n, dt, done, code in results:
+        print(f"{n:>7}  {dt:>7.1f}  {done / dt:>7.2f}  {done:>4}  {code}")
+    print(f"\nthroughput ratio, 2 workers / 1 worker: {results[0][1] / results[1][1]:.2f}x "
+          f"({os.cpu_count()} cores on this machine)")
+
+
+if __name__ == "__main__":
+    main()
