@@ -1,65 +1,9 @@
-"""Action modes (§3.2): which mode of c carries each action of Table 1, and read-out.
+"""Action modes and the read-out (§3.2): which mode of c carries each action of Table 1, and its value.
 
-Identification. For each action, the labelled training frames are turned into
-artificial samples of the action's region (§3.1) and projected to c. Their
-mean offset from the neutral frames' is the action's direction d_a. The mode
-carrying the largest share of d_a's energy is the action's mode, and the sign
-of d_a on it the action's sign. Modes are assigned greedily, best share first,
-each to one action, except that a brow's raise and lowering may share a mode
-when their signs are opposite (the paired-action case).
-
-Read-out. An action's raw value is  v = sign * c[mode].  Normalisation follows
-§3.2: values are divided by the maximum (when positive) or by the magnitude of
-the minimum (when negative) that the mode took over the training set, so they
-lie in [-1, 1] (clipped). A positive value means the action is present.
-
-Read-out by directions (the default; beyond the paper). Reading one mode per
-action assumes PCA put each action on its own mode; with sensor noise and
-lighting drift in the training take it does so only partly (an action's share
-of its best mode can be well under 0.5), so one mode is a weak read-out. By
-default FaceMap therefore solves, per frame, for the non-negative mix of the
-10 action directions d_a that best explains c - c_neutral, weighting it by the
-inverse of c's scatter over the neutral training frames (generalised
-non-negative least squares: the scatter is what noise, lighting and small pose
-changes do to c). The §3.1 construction is what makes this possible: without
-region samples the two actions of an expression always co-occur and their
-directions coincide. Raise and lowering of a brow come out as separate
-non-negative values. ``readout="mode"`` gives the paper's single-mode read-out.
-
-Neutral offset. The directions are offsets from the neutral frames' mean c, so
-the mix explains c minus that mean (``neutral_c``). c = 0 is not neutral: it is
-the mean of all the training samples, a little of every action, so a model
-without the offset read a neutral face as slightly "negative" on every action
-and clipped small intensities of an action to 0 (a dead zone). For tracked
-takes the offset is the tracker's own reading of the neutral training frames
-(``neutral_c_tracking``, from the build's tracking pass), so its bias there
-cancels too. On a webcam take (a model of the first half, tracking the second)
-this lifted the smile trajectory's correlation with mouth-corner spread from
-0.37 to 0.65. Models written before the offset existed are read without it.
-
-Signed read-out (``opposite_sides``; ``facemap build --signed``). The
-non-negative mix reads 0 for an action whenever the face lies on the far side
-of neutral from it (a mouth narrower than neutral). A signed model reports
-instead, for an action the mix leaves at 0, the generalised least-squares
-coefficient of the mix's residual on the action's direction (<= 0 at the
-optimum), as the paper's §3.2 trajectories are signed in [-1, 1]. Both sides
-are normalised by the action's training maximum, so the read-out is linear
-along d_a. A brow's raise and lowering stay >= 0 (each is the other's opposite
-side). Shape keys use the positive part (§3.3, ``mapping``); retargeting
-synthesises the positive part only. It is not the default: on the synthetic
-actor, whose actions have no opposite, the negative side is cross-talk and
-lowers the tracked trajectories' correlation with the truth (lowest r 0.905 to
-0.947 non-negative, 0.905 to 0.942 signed, identities 21-24).
-
-Paired actions. When a raise and a lowering share a mode, each gets its own
-side of the mode: the raise column is the positive part of the mode, the
-lowering column the positive part of its negation, and neither goes negative.
-The paper's §3.3 "setting all these values to positive" (taking the absolute
-value) would, on a shared mode, make every lowering also drive the raise
-target, and every raise the lowering target; ``nonnegative_weights`` therefore
-clips at zero instead, which is the same as the absolute value for unshared
-modes whose negative excursions are noise around neutral, and correct for
-shared ones.
+Identification finds each action's direction d_a (mean offset of its region samples, §3.1, from the
+neutral frames) and its mode; the default read-out is the non-negative mix of the directions that best
+explains c - c_neutral in the neutral scatter's metric; ``readout="mode"`` is the paper's one mode per
+action. Design notes: docs/notes/readout.md.
 """
 
 from __future__ import annotations

@@ -1,52 +1,8 @@
 """A performance's action trajectories to a target model's appearance parameters c (§3.2): the inverse read-out.
 
-Inverse read-out. ``trajectories_to_params`` inverts the read-out of
-``action_modes`` for the target model:
-
-* ``readout="directions"`` (the default for models that have them):
-  ``c = c_neutral + sum_a value_a * direction_max_a * d_a``, where ``c_neutral``
-  is the mean c of the target's neutral training frames and ``d_a`` is the target's
-  action direction (the mean c offset of its region samples of the action
-  from neutral, §3.1) and ``direction_max_a`` the largest unmixed value of the
-  action over the target's training take. A value of 1 therefore reproduces
-  the target's strongest trained instance of the action, and the target
-  model's own read-out of the synthesised c gives the values back. Negative
-  values (an action's opposite side, ``action_modes.opposite_sides``: a mouth
-  narrower than neutral, say) are taken as 0: only actions are synthesised, so
-  the target's read-out of its frames gives the positive parts back exactly.
-* ``readout="mode"`` (the paper's): ``c[mode_a] = sign_a * value_a * max_a``
-  for positive values and ``sign_a * value_a * |min_a|`` for negative ones,
-  ``max_a`` / ``min_a`` being the largest and smallest value the mode took over
-  the target's training set (§3.2: "limits on the values of these modes relate
-  to the maximum and minimum mode-weight values recorded from the training
-  set"). A brow's raise and lowering that share one mode each drive only their
-  own side of it.
-
-Limits. Values are clipped to [-1, 1] (counted in the summary). Each
-synthesised c is then clipped per mode to the target's limits, the widest of:
-
-* +-3 standard deviations of the mode over the target's training samples;
-* for each action mode, the range it took over the training set (the action
-  table's max / min, the paper's limits);
-* with directions, the range reachable by the trained combinations of actions
-  at their trained maxima: a lower-face action, plus either a forehead action
-  or a left-brow and a right-brow action (the forehead region R1 contains
-  both brows, so a forehead action and a brow action both move the brows).
-
-(+-3 sd alone would be wrong: an action held in a few per cent of the
-training samples sits far out on its mode, often 5-7 sd.) The clip binds only
-for combinations the target never made, typically a forehead action read
-together with single-brow actions, which would raise the brows past anything
-in the target's training. The model file does not store every mode's
-training range, so this is the nearest it allows.
-
-Neutral. All values 0 give the target's neutral face (the mean c of its
-neutral training frames), which its read-out reads as no action. (The model's
-mean face, c = 0, is not neutral: it carries a trace of every trained action.
-Models written before ``neutral_c`` existed start from it, as before.)
-
-Missing values. NaN values (lost frames of a tracked take) hold the last
-tracked value, and are 0 before the first; the summary says how many.
+``c = c_neutral + sum_a value_a * direction_max_a * d_a`` (or the paper's one mode per action), each mode
+clipped to the target's training limits; NaN values hold the last tracked value. Design notes:
+docs/notes/readout.md.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ from .backgrounds import (
     read_background_landmarks,
     render_defaults,
 )
-from .outputs import VIDEO_SUFFIXES, PngStage, check_png_dir, check_video_output, distinct_outputs
+from .outputs import PngStage, check_png_dir, check_video_output, distinct_outputs
 from .params import (
     check_actions,
     check_schemes,
@@ -268,6 +268,4 @@ def retarget_video(traj: Trajectories | str | Path, target_model: AppearanceMode
 
 
 __all__ = ["RetargetSummary", "trajectories_to_params", "retarget_video", "default_pose", "pose_from_landmarks",
-           "check_schemes", "check_actions", "check_target_model", "param_limits", "DEFAULT_SIZE",
-           # re-exported for callers of the module before its split (montage uses them)
-           "VIDEO_SUFFIXES", "PngStage", "check_png_dir", "check_video_output"]
+           "check_schemes", "check_actions", "check_target_model", "param_limits", "DEFAULT_SIZE"]
