@@ -11,8 +11,21 @@ import numpy as np
 import pytest
 
 from facemap_core.actions import ACTIONS
-from facemap_core.annotate.labelling import hysteresis_segments, propose_labels
-from facemap_core.annotate.measures import MEASURES, geometric_measures, pick_neutral_frame, similarity_align
+from facemap_core.annotate.labelling import (
+    OPPOSITES,
+    hysteresis_segments,
+    labels_for_clip,
+    propose_labels,
+    resolve_opposites,
+)
+from facemap_core.annotate.measures import (
+    MEASURES,
+    geometric_measures,
+    median_shape_frame,
+    neutral_problems,
+    pick_neutral_frame,
+    similarity_align,
+)
 from facemap_core.annotate.sheets import contact_sheet_png, write_contact_sheets
 from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
@@ -24,6 +37,8 @@ from facemap_core.model.schemes import load_scheme
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 needs_data = pytest.mark.skipif(not (DATA / "person_c_take1.landmarks68.csv").exists(),
                                 reason=f"real data folder {DATA} is absent")
+needs_posed = pytest.mark.skipif(not all((DATA / f"{c}.landmarks68.csv").exists() for c in ("posed_woman", "posed_man")),
+                                 reason=f"the posed clips' landmarks are not in {DATA}")
 
 IOD_UNITS = 1.14  # inter-ocular distance (36 to 45) of base_face, in its own units
 UP = np.array([0.0, -1.0])  # face "up" in base_face's units (image y grows downwards)
@@ -356,3 +371,302 @@ def test_real_take_proposes_segments_and_measures_behave() -> None:
     # brow height goes with the inner and outer brow heights, and is independent of mouth spread
     assert np.corrcoef(m["brow_height"], m["outer_brow_height"])[0, 1] > 0.7
     assert abs(np.corrcoef(m["brow_height"], m["mouth_corner_spread"])[0, 1]) < 0.6
+
+
+# ------------------------------------------------------------------------------------------- local neutral
+
+
+def _moved(pts: np.ndarray, frames: slice, idx: tuple[int, ...], up: float, across: float = 0.0) -> np.ndarray:
+    """``pts`` with points ``idx`` moved by (across, up) inter-ocular distances in ``frames`` (no head motion)."""
+    out = pts.copy()
+    s = 60.0 * IOD_UNITS
+    out[frames, list(idx)] += s * (across * np.array([1.0, 0.0]) + up * UP)
+    return out
+
+
+BROWS = tuple(range(17, 27))
+
+
+def two_clips(jump: bool) -> tuple[np.ndarray, int]:
+    """Two still clips of 120 frames joined: A smiles at 30-50; B was recorded with its brows resting 0.05
+    IOD lower (a different clip's rest level) and raises them by 0.07 from there at 50-75, which is only
+    +0.02 over A's rest. ``jump``: B's face is elsewhere in the image (as when two recordings are joined)."""
+    a = synthetic_take(1, [("smile", 30, 50, EVENTS[3][3])], 120, pose=False)
+    b = synthetic_take(2, [], 120, pose=False)
+    b = _moved(b, slice(None), BROWS, -0.05)
+    b = _moved(b, slice(50, 76), BROWS, 0.07)
+    if jump:
+        b = 1.15 * (b - 150.0) + np.array([230.0, 160.0])
+    return np.concatenate([a, b]), 120
+
+
+def test_each_clip_gets_its_own_neutral() -> None:
+    pts, n = two_clips(jump=False)
+    prop = propose_labels(pts, clips=[n])
+    assert prop.pieces == [(0, n - 1), (n, 2 * n - 1)]
+    assert len(prop.neutral_frames) == 2 and prop.neutral_frames[1] >= n
+    assert overlaps(prop.labels["smile"], 30, 50)
+    assert overlaps(prop.labels["surprised_forehead"], n + 50, n + 75)  # B's raise, from B's own rest
+    for action in ("annoyed_forehead", "left_brow_lower", "right_brow_lower", "sad_forehead", "frown"):
+        assert prop.labels[action] == [], (action, prop.labels[action])  # B's rest is not an action
+    assert any(a <= n + 10 and b >= n + 40 for a, b in prop.labels["neutral"])  # B's rest is neutral
+    # one neutral frame for the whole take (the old behaviour) hides B's raise and calls B's rest annoyed
+    single = propose_labels(pts, neutral_frame=5, local=False, cuts=False)
+    assert not overlaps(single.labels["surprised_forehead"], n + 50, n + 75)
+    assert any(a < n + 50 and b >= n for a, b in single.labels["annoyed_forehead"])
+
+
+def test_a_take_is_split_where_the_face_jumps() -> None:
+    pts, n = two_clips(jump=True)
+    prop = propose_labels(pts)
+    assert prop.pieces == [(0, n - 1), (n, 2 * n - 1)]
+    assert overlaps(prop.labels["surprised_forehead"], n + 50, n + 75)
+    assert prop.labels["annoyed_forehead"] == []
+    assert propose_labels(pts, cuts=False).pieces == [(0, 2 * n - 1)]
+
+
+def test_local_baseline_follows_a_drifting_rest_level() -> None:
+    """The brows' rest level creeps up by 0.035 IOD over the take (say the head slowly pitches), then at
+    280-310 both brows are lowered by 0.05 from there: only 0.015 below the neutral frame's level, so from
+    the neutral frame alone the lowering is lost; from the local rest level it is found."""
+    pts = synthetic_take(3, [], 360, pose=False)
+    for f in range(360):
+        pts[f, list(BROWS)] += 60.0 * IOD_UNITS * 0.035 * f / 359 * UP
+    pts = _moved(pts, slice(280, 311), BROWS, -0.05)
+    prop = propose_labels(pts, neutral_frame=20)
+    assert overlaps(prop.labels["annoyed_forehead"], 280, 310), prop.labels["annoyed_forehead"]
+    assert prop.labels["surprised_forehead"] == []  # nor is the drifted rest a raise
+    assert np.nanmax(prop.baseline["brow_height"]) > 0.025  # the baseline followed the drift
+    assert prop.rest[-1][0] > 310 and prop.rest[-1][1] >= 350  # rest found after the lowering, at its level
+    assert not any(a <= 295 <= b for a, b in prop.rest)  # and not in it
+    plain = propose_labels(pts, neutral_frame=20, local=False)
+    assert plain.labels["annoyed_forehead"] == [], plain.labels["annoyed_forehead"]
+
+
+def test_opposing_actions_are_flagged_not_both_labelled() -> None:
+    """Brows raised and drawn together at once (both surprised and annoyed forehead by their scores)."""
+    pts = synthetic_take(4, [], 120, pose=False)
+    pts = _moved(pts, slice(40, 71), BROWS, 0.1)
+    pts = _moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
+    pts = _moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
+    prop = propose_labels(pts, neutral_frame=5)
+    assert prop.flags, prop.labels
+    flag = prop.flags[0]
+    assert flag["actions"] == ["surprised_forehead", "annoyed_forehead"] and flag["kept"] in flag["actions"]
+    a, b = flag["frames"]
+    assert a <= 45 and b >= 65
+    dropped = [x for x in flag["actions"] if x != flag["kept"]][0]
+    assert overlaps(prop.labels[flag["kept"]], 40, 70)
+    for x, y in prop.labels[dropped]:
+        assert y < a or x > b, (dropped, x, y)  # never both on a frame
+
+
+def test_resolve_opposites_keeps_the_stronger_action() -> None:
+    scores = {"smile": np.zeros(80), "frown": np.zeros(80)}
+    scores["smile"][10:41] = 0.08
+    scores["frown"][30:61] = 0.05
+    thresholds = {"smile": (0.04, 0.02), "frown": (0.04, 0.02)}
+    labels = {"smile": [(10, 40)], "frown": [(30, 60)], "neutral": [(65, 79)]}
+    flags = resolve_opposites(labels, scores, thresholds, min_length=3)
+    assert flags == [{"frames": [30, 40], "actions": ["smile", "frown"], "kept": "smile"}]
+    assert labels["smile"] == [(10, 40)] and labels["frown"] == [(41, 60)]
+    assert OPPOSITES and all(a in ACTIONS and b in ACTIONS for a, b in OPPOSITES)
+
+
+def test_a_neutral_frame_that_is_not_neutral_is_warned_about() -> None:
+    pts = synthetic_take(5, [("open", 60, 80, {(57, 58, 59, 65, 66, 67): (0.0, -0.15)}),
+                             ("raise", 100, 120, {BROWS: (0.0, 0.08)})], 160, pose=False)
+    assert propose_labels(pts).warnings == []  # the picked neutral frame is neutral
+    assert neutral_problems(pts, 10) == []
+    open_mouth = propose_labels(pts, neutral_frame=70).warnings
+    assert len(open_mouth) == 1 and "neutral frame 70" in open_mouth[0] and "mouth open" in open_mouth[0]
+    brows = propose_labels(pts, neutral_frame=110).warnings
+    assert any("neutral frame 110" in w and "left brow raised by 0.08" in w for w in brows), brows
+    assert any("right brow raised" in w for w in brows)
+
+
+def test_pick_neutral_frame_is_the_rest_the_face_returns_to() -> None:
+    """A take that smiles for most of its frames: the median shape smiles, the neutral frame does not."""
+    smile = EVENTS[3][3]
+    events = [("smile", a, b, smile) for a, b in ((10, 60), (75, 125), (140, 190))]
+    pts = synthetic_take(6, events, 200)
+    f = pick_neutral_frame(pts)
+    assert not any(a - 2 <= f <= b + 2 for _, a, b, _ in events), f
+    assert median_shape_frame(pts) in range(10, 191)  # what the old choice would be (inside a smile)
+
+
+def test_labels_for_clip() -> None:
+    smile = EVENTS[3][3]
+    pts = synthetic_take(7, [("smile", 20, 60, smile), ("smile", 80, 120, smile)], 140)
+    labels = labels_for_clip(pts, "smile")
+    assert set(labels) == {"smile", "neutral"}
+    assert overlaps(labels["smile"], 20, 60) and overlaps(labels["smile"], 80, 120)
+    for a, b in labels["neutral"]:
+        assert b < 20 or 60 < a < 80 or a > 120, (a, b)
+    assert labels["neutral"]
+    validate_labels({"format": "facemap-labels", "version": 1, "actions": {k: [list(r) for r in v]
+                                                                             for k, v in labels.items()}})
+    with pytest.raises(FaceMapError, match="the clip does not show smile"):
+        labels_for_clip(synthetic_take(7, [], 140), "smile")
+    with pytest.raises(FaceMapError, match="unknown action"):
+        labels_for_clip(pts, "grin")
+
+
+def test_labels_for_clip_apex_and_a_clip_mostly_in_the_action() -> None:
+    """A raise that builds up to an apex and holds it for most of the clip: the apex frames are the top of
+    it, and the neutral frame is found in the short rest (not in the raise, where the median shape is)."""
+    pts = synthetic_take(8, [], 100, pose=False)
+    for f in range(15, 90):
+        pts[f, list(BROWS)] += 60.0 * IOD_UNITS * min(0.1, 0.1 * (f - 14) / 20) * UP
+    labels = labels_for_clip(pts, "surprised_forehead")
+    (a, b), = labels["surprised_forehead"]
+    assert 22 <= a <= 30 and 86 <= b <= 92, (a, b)  # half the peak from halfway up the ramp
+    assert labels["neutral"] and all(y <= 20 or x >= 88 for x, y in labels["neutral"])  # within low of rest
+
+
+def test_cli_label_several_clips(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pts, n = two_clips(jump=False)
+    files = []
+    for k, part in enumerate((pts[:n], pts[n:])):
+        video, lm = tmp_path / f"clip{k}.mp4", tmp_path / f"clip{k}.json"
+        _write_video(video, part)
+        write_landmarks(lm, LandmarkSet(np.arange(len(part)), part))
+        files.append((video, lm))
+    out = tmp_path / "labels.json"
+    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+                                 str(files[1][1]), "-o", str(out), "--sheets", str(tmp_path / "sheets")])
+    assert args.func(args) == 0
+    d = json.loads(out.read_text())
+    assert [c["first_frame"] for c in d["clips"]] == [0, n] and [c["frames"] for c in d["clips"]] == [n, n]
+    assert d["clips"][1]["neutral_frame"] >= n
+    labels = read_labels(out)
+    assert overlaps(labels["smile"], 30, 50) and overlaps(labels["surprised_forehead"], n + 50, n + 75)
+    names = sorted(p.name for p in (tmp_path / "sheets").iterdir())
+    assert "clip1_neutral.png" in names and "clip2_neutral.png" in names
+    assert any(x.startswith("clip2_surprised_forehead_") for x in names)
+    assert "neutral frames" in capsys.readouterr().out
+    # --neutral takes one frame per clip, in the clip's own numbering
+    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+                                 str(files[1][1]), "-o", str(tmp_path / "l2.json"), "--neutral", "3", "7"])
+    assert args.func(args) == 0
+    assert [c["neutral_frame"] for c in json.loads((tmp_path / "l2.json").read_text())["clips"]] == [3, n + 7]
+    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+                                 "-o", str(tmp_path / "l3.json")])
+    with pytest.raises(FaceMapError, match="2 video\\(s\\) but 1 landmarks file"):
+        args.func(args)
+
+
+def test_cli_label_flags_and_warnings(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pts = synthetic_take(4, [], 160, pose=False)
+    pts = _moved(pts, slice(40, 71), BROWS, 0.1)
+    pts = _moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
+    pts = _moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
+    pts = _moved(pts, slice(100, 131), (57, 58, 59, 65, 66, 67), -0.15)  # the jaw dropped
+    video, lm = tmp_path / "take.mp4", tmp_path / "take.json"
+    _write_video(video, pts)
+    write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
+    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l.json")])
+    assert args.func(args) == 0
+    d = json.loads((tmp_path / "l.json").read_text())
+    (flag,) = d["flags"]
+    a, b = flag["frames"]
+    out = capsys.readouterr().out
+    assert f"frames {a}-{b} were proposed for both surprised_forehead and annoyed_forehead" in out
+    assert "warnings" not in d and "does not look neutral" not in out
+    read_labels(tmp_path / "l.json")  # the extra keys keep it a valid labels file
+    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l2.json"),
+                                 "--neutral", "115"])
+    assert args.func(args) == 0
+    d = json.loads((tmp_path / "l2.json").read_text())
+    assert d["neutral_frame"] == 115 and any("mouth open" in w for w in d["warnings"])
+    assert "warning: neutral frame 115 does not look neutral: mouth open" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------------------- posed clips
+
+
+def _posed(name: str) -> np.ndarray:
+    return read_landmarks(DATA / f"{name}.landmarks68.csv", n_points=68).reindex().points
+
+
+def _covers(ranges: list[tuple[int, int]], frame: int) -> bool:
+    return any(a <= frame <= b for a, b in ranges)
+
+
+def _inside(ranges: list[tuple[int, int]], a: int, b: int) -> list[tuple[int, int]]:
+    return [(x, y) for x, y in ranges if x <= b and y >= a]
+
+
+@pytest.mark.realdata
+@needs_posed
+def test_posed_woman_proposals() -> None:
+    """Frames 6-21 a wink with the nose wrinkled and the upper lip raised on one side (disgust), 34-46 a
+    wink with a one-sided lip pull, 54-100 eyes closed, 108-165 and 229-270 a strong frown (brows down and
+    knitted), 288-354 a surprise (brows up, then the jaw dropped)."""
+    pts = _posed("posed_woman")
+    prop = propose_labels(pts, "ibug68")
+    lab = prop.labels
+    assert prop.warnings == [] and not any(a <= prop.neutral_frame <= b for a, b in ((6, 50), (105, 290)))
+    assert _inside(lab["nose_wrinkle"], 10, 18), lab["nose_wrinkle"]  # the disgust apex
+    assert _inside(lab["smile"], 0, 55) == [], lab["smile"]  # one-sided lip pulls are not smiles
+    assert _inside(lab["annoyed_forehead"], 0, 55) == []
+    assert _covers(lab["annoyed_forehead"], 140) and _covers(lab["annoyed_forehead"], 255)
+    assert _inside(lab["surprised_forehead"], 110, 165) == [] and _inside(lab["surprised_forehead"], 235, 270) == []
+    # the surprise's apex: its brows highest (over the eye corners, measured from the eyes-closed rest)
+    brow = geometric_measures(pts, "ibug68", pts[70])["brow_height"]
+    apex = 280 + int(np.argmax(np.convolve(brow[280:], np.ones(5) / 5, mode="same")))
+    seg = [(a, b) for a, b in lab["surprised_forehead"] if a <= apex <= b]
+    assert seg and seg[0][0] <= apex - 5, (apex, lab["surprised_forehead"])  # not after the apex
+    assert _inside(lab["annoyed_forehead"], 295, 353) == [] and _inside(lab["frown"], 300, 353) == []
+    assert prop.flags == []
+
+
+@pytest.mark.realdata
+@needs_posed
+def test_posed_man_proposals() -> None:
+    """Frames 16-48 lips pressed and corners down, 64-92 a jaw drop, 116-152 a wide open smile, 160-216
+    lips pressed again; neutral at 0-12, 52-60 and 100-112."""
+    pts = _posed("posed_man")
+    prop = propose_labels(pts, "ibug68")
+    lab = prop.labels
+    assert prop.warnings == [] and neutral_problems(pts, prop.neutral_frame) == []
+    assert any(a <= prop.neutral_frame <= b for a, b in ((0, 12), (50, 62), (98, 114))), prop.neutral_frame
+    assert _covers(lab["smile"], 125) and _covers(lab["smile"], 145), lab["smile"]  # the wide open smile
+    assert _inside(lab["smile"], 62, 95) == [] and _inside(lab["smile"], 15, 50) == []  # jaw drop, lips pressed
+    assert _covers(lab["frown"], 30), lab["frown"]
+    assert _inside(lab["frown"], 110, 160) == []
+    for action in ("annoyed_forehead", "sad_forehead", "nose_wrinkle"):
+        assert _inside(lab[action], 110, 160) == [], (action, lab[action])  # the smile is only a smile
+    assert prop.flags == []
+
+
+@pytest.mark.realdata
+@needs_posed
+def test_posed_clips_joined_keep_their_own_neutral() -> None:
+    """The two posed clips as one take: each gets its own neutral (at the cut between them), so both are
+    proposed as each alone; with one neutral for the whole take the first clip's proposals are wrong."""
+    woman, man = _posed("posed_woman"), _posed("posed_man")
+    n = len(woman)
+    joined = np.concatenate([woman, man])
+    alone = [propose_labels(woman, "ibug68").labels, propose_labels(man, "ibug68").labels]
+    for prop in (propose_labels(joined, "ibug68", clips=[n]), propose_labels(joined, "ibug68")):
+        assert prop.pieces == [(0, n - 1), (n, len(joined) - 1)]
+        for a in ACTIONS:  # the same segments (to within a few frames: noise thresholds are the take's)
+            want = alone[0][a] + [(x + n, y + n) for x, y in alone[1][a]]
+            assert len(prop.labels[a]) == len(want) and all(overlaps(prop.labels[a], x, y) for x, y in want), a
+    one = propose_labels(joined, "ibug68", local=False, cuts=False).labels
+    assert _inside(one["nose_wrinkle"], 30, 350) or _inside(one["surprised_forehead"], 100, 280)
+
+
+@pytest.mark.realdata
+@needs_posed
+def test_posed_whole_clip_labels() -> None:
+    woman, man = _posed("posed_woman"), _posed("posed_man")
+    smile = labels_for_clip(man[100:160], "smile")  # neutral 100-112, then the wide smile
+    assert smile["smile"] and all(113 <= a + 100 and b + 100 <= 156 for a, b in smile["smile"]), smile
+    assert smile["neutral"] and all(b + 100 <= 113 for _, b in smile["neutral"])
+    frown = labels_for_clip(woman[50:200], "annoyed_forehead")  # eyes closed, then the strong frown
+    assert frown["annoyed_forehead"] and all(105 <= a + 50 and b + 50 <= 185 for a, b in frown["annoyed_forehead"])
+    assert frown["neutral"] and all(b + 50 < 105 for _, b in frown["neutral"])
+    lips = labels_for_clip(man[0:62], "frown")
+    assert lips["frown"] and all(14 <= a and b <= 48 for a, b in lips["frown"]), lips

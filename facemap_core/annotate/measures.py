@@ -1,5 +1,6 @@
 """Geometric measures of expression (§2, Table 1) from iBUG-68 landmarks: each frame similarity-aligned to a
-neutral frame on rigid points, distances in the neutral face's axes and inter-ocular units, 0 at the neutral frame.
+neutral frame on rigid points, distances in the neutral face's axes and inter-ocular units, 0 at the neutral frame;
+and the choice of that frame, and what is not neutral about one.
 
 Only the first 68 points are used (68- and 77-point landmarks both work); "left" and "right" are the subject's own;
 frames without landmarks get NaN (docs/notes/annotation.md).
@@ -40,9 +41,14 @@ MEASURES: dict[str, str] = {
     "mouth_corner_height": "height of the mouth corners (48, 54) over the mouth's vertical centre (51, 57, 62, 66); "
                            "positive = raised (smile), negative = lowered (frown)",
     "mouth_open": "gap between the inner lips (62, 66); positive = more open",
-    "nose_lip_distance": "height of the nose bottom (33) over the top of the upper lip (51); positive = longer, "
+    "nose_lip_distance": "height of the nose bottom (33) over the top of the upper lip (the highest of 50, 51, 52: "
+                         "a lip raised on one side counts); positive = longer, "
                          "negative = shorter (nose wrinkle / upper lip raise)",
     "nostril_height": "height of the nostril wings (31, 35) over the eye line; positive = raised (nose wrinkle)",
+    "mouth_corner_asymmetry": "height of the left mouth corner (54) over the right one (48); positive = the left "
+                              "one raised more (a one-sided lip pull)",
+    "mouth_corner_lift": "height of the mouth corners (48, 54) over the nose bottom (33); positive = raised, "
+                         "negative = lowered (a frown that lowers the whole mouth, or a jaw drop)",
 }
 
 
@@ -80,11 +86,8 @@ def similarity_align(points: np.ndarray, target: np.ndarray, use: Sequence[int] 
     return np.stack([out.real, out.imag], axis=-1)
 
 
-def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None) -> int:
-    """The most typical frame: nearest (after alignment) to the per-point median shape.
-
-    Index into ``points``; frames with NaN are never picked.
-    """
+def median_shape_frame(points: np.ndarray) -> int:
+    """The frame nearest (after alignment) to the per-point median shape; frames with NaN are never picked."""
     p = check_points(points)
     ok = np.isfinite(p).all(axis=(1, 2))
     if not ok.any():
@@ -98,6 +101,87 @@ def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None) -
         best = int(np.argmin(d))
         ref = p[best]
     return best
+
+
+def mouth_gap(points: np.ndarray) -> np.ndarray:
+    """(F,) gap between the inner lips (61-67, 62-66, 63-65) in each frame's own inter-ocular distances."""
+    p = check_points(points)
+    gap = np.linalg.norm(p[:, [61, 62, 63]] - p[:, [67, 66, 65]], axis=2).mean(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return gap / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
+
+
+#: Measures a neutral frame's brows are checked on, and the words for being above / below the take's rest.
+BROW_CHECKS: dict[str, tuple[str, str, str]] = {"left_brow_height": ("left brow", "raised", "lowered"),
+                                                "right_brow_height": ("right brow", "raised", "lowered"),
+                                                "brow_distance": ("brows", "drawn apart", "drawn together")}
+
+
+def _looks_neutral(p: np.ndarray, m: dict[str, np.ndarray], mouth_tol: float, brow_tol: float) -> np.ndarray:
+    """(F,) frames whose mouth is within ``mouth_tol`` of the take's closed mouth (20th percentile of the
+    inner-lip gap) and whose brows are within ``brow_tol`` of the take's median (``BROW_CHECKS``)."""
+    gap = mouth_gap(p)
+    with np.errstate(invalid="ignore"):
+        ok = gap <= np.nanpercentile(gap, 20) + mouth_tol
+        for k in BROW_CHECKS:
+            ok &= np.abs(m[k] - np.nanmedian(m[k])) <= brow_tol
+    return ok
+
+
+def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None, tol: float = 0.02,
+                       mouth_tol: float = 0.04, brow_tol: float = 0.03, among: np.ndarray | None = None) -> int:
+    """The neutral frame: among the frames that look neutral (mouth about as closed as the take's most
+    closed, brows near the take's median: ``neutral_problems`` has nothing to say), the shape the face
+    keeps returning to (``baseline.recurrence``, ``tol`` per measure: the most separate visits, then the
+    most frames near it); then, twice, the frame nearest the median of the frames near it (so a frame at
+    the edge of the rest is not kept). ``among``: an (F,) mask of the frames it may be, instead of the
+    brows' check (say, where a clip's one action is weakest). The median-shape frame where none
+    qualifies; never a NaN frame.
+    """
+    from .baseline import candidate_frames, measure_matrix, recurrence, tolerances
+
+    p = check_points(points)
+    first = median_shape_frame(p)
+    m = geometric_measures(p, scheme, first)
+    x = measure_matrix(m)
+    if among is None:
+        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, m, mouth_tol, brow_tol)
+    else:
+        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, m, mouth_tol, np.inf) & np.asarray(among, dtype=bool)
+    tols = tolerances(x, tol)
+    frames = np.arange(len(p))
+    best, visits, near = recurrence(x, tols, frames, candidate_frames(frames, ok))
+    if best < 0 or visits < 1:
+        return first
+    for _ in range(2):
+        d = np.max(np.abs(x - np.nanmedian(x[near], axis=0)) / tols, axis=1)
+        d[~(ok & near)] = np.inf
+        best = int(np.argmin(d))
+        with np.errstate(invalid="ignore"):
+            near = np.all(np.abs(x - x[best]) <= tols, axis=1)
+    return best
+
+
+def neutral_problems(points: np.ndarray, frame: int, mouth_tol: float = 0.04, brow_tol: float = 0.03,
+                     scheme: Scheme | str | None = None) -> list[str]:
+    """What is not neutral about ``frame``, one phrase each: its mouth open beyond the take's closed mouth
+    (the 20th percentile of the inner-lip gap) by more than ``mouth_tol`` inter-ocular distances, or a
+    brow's height or the brows' spacing more than ``brow_tol`` from the take's rest (their median over
+    the take). Empty when it looks neutral."""
+    p = check_points(points)
+    out = []
+    gap = mouth_gap(p)
+    closed = float(np.nanpercentile(gap, 20))
+    if gap[frame] > closed + mouth_tol:
+        out.append(f"mouth open (inner lips {gap[frame]:.3f} inter-ocular distances apart; the take's closed "
+                   f"mouth is {closed:.3f})")
+    m = geometric_measures(p, scheme, int(frame))
+    for k, (what, above, below) in BROW_CHECKS.items():
+        d = -float(np.nanmedian(m[k]))  # measures are 0 at ``frame``: the rest at -d puts it d above the rest
+        if abs(d) > brow_tol:
+            out.append(f"{what} {above if d > 0 else below} by {abs(d):.3f} inter-ocular distances from the "
+                       "take's rest")
+    return out
 
 
 def _neutral_shape(p: np.ndarray, neutral: int | np.ndarray) -> np.ndarray:
@@ -170,10 +254,12 @@ def _raw_measures(al: np.ndarray, origin: np.ndarray, ex: np.ndarray, up: np.nda
         "mouth_corner_spread": np.hypot(u[:, 54] - u[:, 48], v[:, 54] - v[:, 48]),
         "mouth_corner_height": mv((48, 54)) - mv((51, 57, 62, 66)),
         "mouth_open": v[:, 62] - v[:, 66],
-        "nose_lip_distance": v[:, 33] - v[:, 51],
+        "nose_lip_distance": v[:, 33] - v[:, [50, 51, 52]].max(axis=1),
         "nostril_height": mv((31, 35)) - eye_line,
+        "mouth_corner_asymmetry": v[:, 54] - v[:, 48],
+        "mouth_corner_lift": mv((48, 54)) - v[:, 33],
     }
 
 
-__all__ = ["MEASURES", "RIGID_POINTS", "check_points", "geometric_measures", "pick_neutral_frame",
-           "similarity_align"]
+__all__ = ["MEASURES", "RIGID_POINTS", "check_points", "geometric_measures", "median_shape_frame", "mouth_gap",
+           "neutral_problems", "pick_neutral_frame", "similarity_align"]

@@ -86,7 +86,7 @@ def _thumbnail(frame: np.ndarray | None, pts: np.ndarray | None, centre: np.ndar
 
 
 def _render_sheet(frames: Mapping[int, np.ndarray], points: np.ndarray, rows: Sequence[tuple[str, list[int]]],
-                  neutral_frame: int | None, title: str) -> np.ndarray:
+                  neutral_frame: int | None, title: str, offset: int = 0) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     shown = [f for _, fs in rows for f in fs] + ([neutral_frame] if neutral_frame is not None else [])
     ok = [f for f in shown if 0 <= f < len(p) and np.isfinite(p[f]).all()]
@@ -107,7 +107,7 @@ def _render_sheet(frames: Mapping[int, np.ndarray], points: np.ndarray, rows: Se
             pts = p[f] if 0 <= f < len(p) else None
             if pts is not None and np.isfinite(pts).all():
                 last_centre = 0.5 * (np.nanmax(pts, axis=0) + np.nanmin(pts, axis=0))
-            label = f"neutral {f}" if kind == "neutral" else f"{name[:12]} {f}"
+            label = f"neutral {f + offset}" if kind == "neutral" else f"{name[:12]} {f + offset}"
             tile = _thumbnail(frames.get(f), pts, last_centre, side, label,
                               () if kind == "neutral" else ACTION_POINTS.get(name, ()))
             y0, x0 = header + r * (THUMB + 4), c * (THUMB + 4)
@@ -147,12 +147,24 @@ def contact_sheet_png(video_path: str | Path, points: np.ndarray,
     return Path(out_png)
 
 
+def nearest_frame(frames: Sequence[int], a: int, b: int) -> int | None:
+    """The frame of ``frames`` nearest in time to the range a..b (inside it if one is), or None."""
+    if not frames:
+        return None
+    return min(frames, key=lambda f: (max(a - f, 0, f - b), f))
+
+
 def write_contact_sheets(video_path: str | Path, points: np.ndarray, labels: Mapping[str, Sequence[tuple[int, int]]],
-                         out_dir: str | Path, neutral_frame: int | None = None, per_segment: int = 5,
-                         max_neutral_rows: int = 8) -> list[Path]:
-    """One contact sheet PNG per action segment, ``out_dir/<action>_<start>-<end>.png``, and
-    ``out_dir/neutral.png`` with a row for each of the first ``max_neutral_rows`` neutral
-    segments. Reads the video once."""
+                         out_dir: str | Path, neutral_frame: int | Sequence[int] | None = None, per_segment: int = 5,
+                         max_neutral_rows: int = 8, frame_offset: int = 0, prefix: str = "") -> list[Path]:
+    """One contact sheet PNG per action segment, ``out_dir/<prefix><action>_<start>-<end>.png``, and
+    ``out_dir/<prefix>neutral.png`` with a row for each of the first ``max_neutral_rows`` neutral
+    segments. Reads the video once.
+
+    ``neutral_frame``: the frame shown first in every row, or several local neutral frames (each sheet
+    shows the one nearest its segment). ``frame_offset``: the video's frame 0 is frame ``frame_offset``
+    of ``labels`` and ``neutral_frame`` (a clip joined after others); ``points`` are the video's own.
+    """
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
         raise FaceMapError("cannot write contact sheets here: it is a file, not a folder", d)
@@ -160,23 +172,32 @@ def write_contact_sheets(video_path: str | Path, points: np.ndarray, labels: Map
     if not parent.is_dir():
         raise FaceMapError("cannot write here: the folder does not exist", parent)
     d.mkdir(exist_ok=True)
-    segs = [(name, (int(a), int(b))) for name, rs in labels.items() if name != "neutral" for a, b in rs]
-    plans = [(name, r, _sheet_frames([r], per_segment)[0]) for name, r in segs]
-    neutral_ranges = [(int(a), int(b)) for a, b in labels.get("neutral", [])][:max_neutral_rows]
+    off = int(frame_offset)
+    rest = [] if neutral_frame is None else [int(neutral_frame)] if isinstance(neutral_frame, int | np.integer) \
+        else [int(f) for f in neutral_frame]
+    rest = [f - off for f in rest if 0 <= f - off < len(points)]
+
+    def local(rs: Sequence[tuple[int, int]]) -> list[tuple[int, int]]:
+        return [(int(a) - off, int(b) - off) for a, b in rs if 0 <= int(a) - off and int(b) - off < len(points)]
+
+    segs = [(name, r) for name, rs in labels.items() if name != "neutral" for r in local(rs)]
+    plans = [(name, r, _sheet_frames([r], per_segment)[0], nearest_frame(rest, *r)) for name, r in segs]
+    neutral_ranges = local(labels.get("neutral", []))[:max_neutral_rows]
     neutral_rows = [("neutral", fs) for fs in _sheet_frames(neutral_ranges, per_segment)]
-    wanted = {f for _, _, fs in plans for f in fs} | {f for _, fs in neutral_rows for f in fs}
-    if neutral_frame is not None:
-        wanted.add(int(neutral_frame))
+    first = nearest_frame(rest, 0, 0)
+    wanted = {f for _, _, fs, _ in plans for f in fs} | {f for _, fs in neutral_rows for f in fs}
+    wanted |= {n for *_, n in plans if n is not None} | ({first} if first is not None else set())
     frames = _read_frames(video_path, wanted)
     out = []
-    for name, (a, b), fs in plans:
-        path = d / f"{name}_{a:06d}-{b:06d}.png"
-        _write_png(path, _render_sheet(frames, points, [(name, fs)], neutral_frame, f"{name}: frames {a}-{b}"))
+    for name, (a, b), fs, n in plans:
+        path = d / f"{prefix}{name}_{a + off:06d}-{b + off:06d}.png"
+        _write_png(path, _render_sheet(frames, points, [(name, fs)], n,
+                                       f"{name}: frames {a + off}-{b + off}", off))
         out.append(path)
     if neutral_rows:
-        path = d / "neutral.png"
-        title = "neutral: " + ", ".join(f"{a}-{b}" for a, b in neutral_ranges)
-        _write_png(path, _render_sheet(frames, points, neutral_rows, neutral_frame, title))
+        path = d / f"{prefix}neutral.png"
+        title = "neutral: " + ", ".join(f"{a + off}-{b + off}" for a, b in neutral_ranges)
+        _write_png(path, _render_sheet(frames, points, neutral_rows, first, title, off))
         out.append(path)
     return out
 

@@ -29,11 +29,22 @@ Licence: dlib's 68-point model is for research use only (trained on iBUG 300-W).
 
 LABEL_HELP = """\
 Propose which frames of VIDEO show which action of Table 1, from the geometry
-of its landmarks relative to a neutral frame (brow height over the eyes, brow
-obliqueness and spacing, mouth-corner spread and height, nose-to-lip distance),
-and write them as a labels file for review. Landmarks may be in any format
-FaceMap reads (.csv, OpenFace .csv, .json, .pts or a folder of .pts files).
-With --sheets DIR, writes a contact sheet PNG for each proposed segment.
+of its landmarks (brow height over the eyes, brow obliqueness and spacing,
+mouth-corner spread, height and asymmetry, nose-to-lip distance), and write
+them as a labels file for review. Landmarks may be in any format FaceMap reads
+(.csv, OpenFace .csv, .json, .pts or a folder of .pts files).
+
+Each clip gets its own neutral frame (the shape the face keeps returning to,
+with the mouth closed), and every measure is taken from its local rest level:
+the neutral stretches nearest in time. Several clips (VIDEO... with one
+--landmarks file each) are labelled as one take, clip after clip, numbered as
+facemap build numbers several clips. A take is also split where the face
+jumps (clips joined into one video). Frames proposed for two opposing actions
+(a brow raised and lowered, smile and frown) go to one of them and are listed
+as flags in the labels file; a neutral frame that does not look neutral
+(mouth open, brows away from the take's rest) is warned about.
+With --sheets DIR, writes a contact sheet PNG for each proposed segment, each
+beside its nearest neutral frame.
 """
 
 
@@ -50,12 +61,15 @@ def register(subparsers: Any) -> None:
 
     q = subparsers.add_parser("label", help="propose action labels from landmark geometry",
                               description=LABEL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("video", metavar="VIDEO", help="the video the landmarks belong to")
-    q.add_argument("--landmarks", required=True, metavar="L.csv", help="its landmarks (68 or 77 points, "
-                                                                         "iBUG 68 order)")
+    q.add_argument("video", metavar="VIDEO", nargs="+", help="the video (or clips) the landmarks belong to")
+    q.add_argument("--landmarks", required=True, nargs="+", metavar="L.csv",
+                   help="its landmarks (68 or 77 points, iBUG 68 order), one file per VIDEO")
     q.add_argument("-o", "--output", required=True, metavar="labels.json", help="labels file to write")
-    q.add_argument("--neutral", type=int, default=None, metavar="FRAME",
-                   help="the neutral frame (default: the frame nearest the take's median shape)")
+    q.add_argument("--neutral", type=int, nargs="+", default=None, metavar="FRAME",
+                   help="the neutral frame, one per VIDEO, in its own frame numbers (default: picked per clip)")
+    q.add_argument("--single-neutral", action="store_true",
+                   help="measure every frame from its clip's neutral frame alone (no local rest levels, no split "
+                        "at jumps)")
     q.add_argument("--sheets", default=None, metavar="DIR", help="write a contact sheet PNG per segment here")
     q.add_argument("--measures", default=None, metavar="M.csv",
                    help="also write the per-frame geometric measures and action scores as CSV")
@@ -109,8 +123,41 @@ def _load_for_video(landmarks_path: str | Path, video_path: str | Path) -> tuple
     return full, size
 
 
-#: the contact sheets ``--sheets`` writes: ``<action>_<start>-<end>.png`` and ``neutral.png``
-SHEET_FILES = ["*_??????-??????.png", "neutral.png"]
+#: the contact sheets ``--sheets`` writes: ``<action>_<start>-<end>.png`` and ``neutral.png`` (``clip<k>_``
+#: before each name when there are several clips)
+SHEET_FILES = ["*_??????-??????.png", "neutral.png", "clip*_neutral.png"]
+
+
+def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
+    """(video, landmarks, landmarks reindexed to the video's frames) per clip, checked."""
+    videos, marks = list(args.video), list(args.landmarks)
+    if len(videos) != len(marks):
+        raise FaceMapError(f"{len(videos)} video(s) but {len(marks)} landmarks file(s): give one --landmarks "
+                           "file per VIDEO, in the same order")
+    if args.neutral is not None and len(args.neutral) != len(videos):
+        raise FaceMapError(f"--neutral: give one frame per VIDEO ({len(videos)}), got {len(args.neutral)}")
+    out = []
+    for k, (v, lm) in enumerate(zip(videos, marks)):
+        ls, _ = _load_for_video(lm, v)
+        if args.neutral is not None:
+            f = args.neutral[k]
+            where = f" (clip {k + 1}, {Path(v).name})" if len(videos) > 1 else ""
+            if not 0 <= f < ls.n_frames:
+                raise FaceMapError(f"--neutral {f}{where} is outside the video's frames 0..{ls.n_frames - 1}")
+            if ls.missing[f]:
+                path, line = ls.location(f)
+                raise FaceMapError(f"--neutral {f}{where}: that frame has no landmarks", path, line)
+        out.append((v, lm, ls))
+    return out
+
+
+def _clip_length(ls: LandmarkSet, several: bool) -> int:
+    """Frames a clip takes in the joined numbering: up to its last frame with landmarks, as facemap build
+    numbers several clips (one clip keeps all its video's frames)."""
+    if not several:
+        return ls.n_frames
+    has = np.flatnonzero(~ls.missing)
+    return int(has[-1]) + 1 if len(has) else ls.n_frames
 
 
 def cmd_label(args: argparse.Namespace) -> int:
@@ -125,24 +172,38 @@ def cmd_label(args: argparse.Namespace) -> int:
                          folders={args.sheets: SHEET_FILES} if args.sheets else None)
     if not args.low < args.high:
         raise FaceMapError(f"--low ({args.low}) must be below --high ({args.high})")
-    ls, _ = _load_for_video(args.landmarks, args.video)
-    scheme = resolve_scheme(args.scheme, ls.n_points, args.landmarks) if args.scheme else None
-    if args.neutral is not None:
-        if not 0 <= args.neutral < ls.n_frames:
-            raise FaceMapError(f"--neutral {args.neutral} is outside the video's frames 0..{ls.n_frames - 1}")
-        if ls.missing[args.neutral]:
-            path, line = ls.location(args.neutral)
-            raise FaceMapError(f"--neutral {args.neutral}: that frame has no landmarks", path, line)
-    prop: LabelProposal = propose_labels(ls.points, scheme, args.neutral, high=args.high, low=args.low,
-                                         min_length=args.min_length)
+    clips = _clips(args)
+    several = len(clips) > 1
+    if len({ls.n_points for *_, ls in clips}) > 1:
+        raise FaceMapError("every clip's landmarks need the same number of points", args.landmarks[-1])
+    scheme = resolve_scheme(args.scheme, clips[0][2].n_points, args.landmarks[0]) if args.scheme else None
+    lengths = [_clip_length(ls, several) for *_, ls in clips]
+    offsets = [int(x) for x in np.cumsum([0] + lengths[:-1])]
+    points = np.concatenate([ls.points[:n] for (*_, ls), n in zip(clips, lengths)])
+    neutral = None if args.neutral is None else [f + o for f, o in zip(args.neutral, offsets)]
+    prop: LabelProposal = propose_labels(points, scheme, neutral, high=args.high, low=args.low,
+                                         min_length=args.min_length, clips=offsets[1:],
+                                         local=not args.single_neutral, cuts=not args.single_neutral)
     n_segments = sum(len(v) for k, v in prop.labels.items() if k != "neutral")
     if n_segments == 0:
         raise FaceMapError(f"no action segments found (scores never reach --high {args.high} inter-ocular "
                            f"distances for {args.min_length} frames); try a lower --high or another --neutral",
-                           args.landmarks)
-    meta = {"proposed_by": "facemap label", "video": str(args.video), "landmarks": str(args.landmarks),
-            "neutral_frame": prop.neutral_frame, "note": "automatic proposals: review before building a model"}
+                           args.landmarks[0])
     labels = {k: [(int(a), int(b)) for a, b in v] for k, v in prop.labels.items()}
+    meta: dict[str, Any] = {"proposed_by": "facemap label", "video": str(args.video[0]),
+                            "landmarks": str(args.landmarks[0]), "neutral_frame": prop.neutral_frame,
+                            "note": "automatic proposals: review before building a model"}
+    if several:
+        first = [next(n for n, (a, b) in zip(prop.neutral_frames, prop.pieces) if a <= o <= b) for o in offsets]
+        meta["clips"] = [{"video": str(v), "landmarks": str(lm), "first_frame": o, "frames": n, "neutral_frame": f}
+                         for (v, lm, _), o, n, f in zip(clips, offsets, lengths, first)]
+    if len(prop.neutral_frames) > 1:
+        meta["neutral_frames"] = [{"frames": [a, b], "neutral_frame": n}
+                                  for n, (a, b) in zip(prop.neutral_frames, prop.pieces)]
+    if prop.flags:
+        meta["flags"] = prop.flags
+    if prop.warnings:
+        meta["warnings"] = prop.warnings
     validate_labels({"format": "facemap-labels", "version": 1,
                      "actions": {k: [list(r) for r in v] for k, v in labels.items()}}, args.output)
     write_labels(args.output, labels, **meta)
@@ -150,10 +211,20 @@ def cmd_label(args: argparse.Namespace) -> int:
         write_measures_csv(args.measures, prop)
     print(prop.summary())
     print(f"-> {args.output}")
+    for w in prop.warnings:
+        print(f"warning: {w}; pass --neutral FRAME to choose one")
+    for f in prop.flags:
+        a, b = f["frames"]
+        other = [x for x in f["actions"] if x != f["kept"]][0]
+        print(f"warning: frames {a}-{b} were proposed for both {f['actions'][0]} and {f['actions'][1]} "
+              f"(opposing actions): kept as {f['kept']}, not {other}; check them (flags in {args.output})")
     if args.sheets:
-        sheets = write_contact_sheets(args.video, ls.points, prop.labels, args.sheets, prop.neutral_frame)
-        print(f"{len(sheets)} contact sheet(s) -> {args.sheets}")
-    missing = int(np.sum(ls.missing))
+        n_sheets = 0
+        for k, ((v, _, ls), o) in enumerate(zip(clips, offsets)):
+            n_sheets += len(write_contact_sheets(v, ls.points, prop.labels, args.sheets, prop.rest_frames,
+                                                 frame_offset=o, prefix=f"clip{k + 1}_" if several else ""))
+        print(f"{n_sheets} contact sheet(s) -> {args.sheets}")
+    missing = int(np.sum(~np.isfinite(points).all(axis=(1, 2))))
     if missing:
         print(f"note: {missing} frame(s) have no landmarks and are in no segment")
     return 0
