@@ -433,7 +433,7 @@ def test_local_baseline_follows_a_drifting_rest_level() -> None:
     for f in range(360):
         pts[f, list(BROWS)] += 60.0 * IOD_UNITS * 0.035 * f / 359 * UP
     pts = _moved(pts, slice(280, 311), BROWS, -0.05)
-    prop = propose_labels(pts, neutral_frame=20)
+    prop = propose_labels(pts, neutral_frame=20, local=True)
     assert overlaps(prop.labels["annoyed_forehead"], 280, 310), prop.labels["annoyed_forehead"]
     assert prop.labels["surprised_forehead"] == []  # nor is the drifted rest a raise
     assert np.nanmax(prop.baseline["brow_height"]) > 0.025  # the baseline followed the drift

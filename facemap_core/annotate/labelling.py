@@ -1,6 +1,8 @@
-"""Proposing action labels (§2, Table 1) from landmark geometry, for a person to review: one score per action
-from the geometric measures, taken from each clip's local rest level, smoothed and cut into segments by
-hysteresis, opposing actions flagged; and whole-clip labels for a clip of one action (docs/notes/annotation.md)."""
+"""Proposing action labels (§2, Table 1) from landmark geometry, for a person to review.
+
+One score per action from the geometric measures, taken from each clip's neutral frame (or, with
+``local``, its local rest level), smoothed and cut into segments by hysteresis, opposing actions
+flagged; and whole-clip labels for a clip of one action (docs/notes/annotation.md)."""
 
 from __future__ import annotations
 
@@ -262,7 +264,7 @@ def resolve_opposites(labels: dict[str, list[tuple[int, int]]], scores: Mapping[
 def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
                    neutral_frame: int | Sequence[int | None] | None = None, high: float = 0.04, low: float = 0.02,
                    min_length: int = 6, max_gap: int = 2, smooth: int = 5, noise_factor: float = 3.0,
-                   clips: Sequence[int] | None = None, local: bool = True, cuts: bool = True) -> LabelProposal:
+                   clips: Sequence[int] | None = None, local: bool = False, cuts: bool = True) -> LabelProposal:
     """Propose action segments from landmark geometry (docs/notes/annotation.md).
 
     ``points``: (F, 68 or 77, 2), row i being frame i (NaN rows for missing

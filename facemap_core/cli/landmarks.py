@@ -35,8 +35,8 @@ them as a labels file for review. Landmarks may be in any format FaceMap reads
 (.csv, OpenFace .csv, .json, .pts or a folder of .pts files).
 
 Each clip gets its own neutral frame (the shape the face keeps returning to,
-with the mouth closed), and every measure is taken from its local rest level:
-the neutral stretches nearest in time. Several clips (VIDEO... with one
+with the mouth closed), and every measure is taken from it (with --local-rest,
+from its local rest level: the neutral stretches nearest in time). Several clips (VIDEO... with one
 --landmarks file each) are labelled as one take, clip after clip, numbered as
 facemap build numbers several clips. A take is also split where the face
 jumps (clips joined into one video). Frames proposed for two opposing actions
@@ -68,8 +68,11 @@ def register(subparsers: Any) -> None:
     q.add_argument("--neutral", type=int, nargs="+", default=None, metavar="FRAME",
                    help="the neutral frame, one per VIDEO, in its own frame numbers (default: picked per clip)")
     q.add_argument("--single-neutral", action="store_true",
-                   help="measure every frame from its clip's neutral frame alone (no local rest levels, no split "
-                        "at jumps)")
+                   help="one neutral frame per clip and no split at jumps (clips joined into one video)")
+    q.add_argument("--local-rest", action="store_true",
+                   help="measure every frame from its local rest level (the neutral stretches nearest in time), "
+                        "for a take whose rest drifts; off by default: a long, subtle expression becomes part of "
+                        "the rest (on person_c_take1 it cut the smile trajectory's r from 0.63 to 0.40)")
     q.add_argument("--sheets", default=None, metavar="DIR", help="write a contact sheet PNG per segment here")
     q.add_argument("--measures", default=None, metavar="M.csv",
                    help="also write the per-frame geometric measures and action scores as CSV")
@@ -183,7 +186,7 @@ def cmd_label(args: argparse.Namespace) -> int:
     neutral = None if args.neutral is None else [f + o for f, o in zip(args.neutral, offsets)]
     prop: LabelProposal = propose_labels(points, scheme, neutral, high=args.high, low=args.low,
                                          min_length=args.min_length, clips=offsets[1:],
-                                         local=not args.single_neutral, cuts=not args.single_neutral)
+                                         local=args.local_rest, cuts=not args.single_neutral)
     n_segments = sum(len(v) for k, v in prop.labels.items() if k != "neutral")
     if n_segments == 0:
         raise FaceMapError(f"no action segments found (scores never reach --high {args.high} inter-ocular "
