@@ -243,14 +243,15 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     """Generator: fit each frame in turn (see docs/notes/fitting.md). ``stats`` (a dict) receives counters.
 
     ``refine`` (default on) refines c in the combined model after the fit (``refine.py``), so that
-    actions that show mostly as texture move the shape with them before the actions are read off.
+    actions that show mostly as texture move the shape with them before the actions are read off;
+    a model with no action modes skips it (nothing is read off: c stays the projection).
     """
     if lost not in LOST_CHOICES:
         raise FaceMapError(f"lost must be one of {LOST_CHOICES}, got {lost!r}")
     tracking_model = model.tracker if model.tracker is not None else model  # a standard model tracks for it
     fitter = get_fitter(tracking_model, **(fitter_options or {}))
     reader = fitter if tracking_model is model else get_fitter(model)  # reads c in the model at the fit
-    refiner = get_refiner(model) if refine else None
+    refiner = get_refiner(model) if refine and model.actions and model.actions.get("actions") else None
     tracker = _Tracker(tracking_model, fitter, detector or FaceDetector(),
                        calibration or model_calibration(tracking_model),
                        lost_residual, lost_factor, max_residual)
