@@ -10,12 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+import numpy as np
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from . import bake as _bake
 from . import headless
 from ._core import FaceMapError
+from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from .properties import mapping_from_settings, settings_from_mapping, timing_from_settings
 
@@ -36,8 +38,15 @@ def _target(op: bpy.types.Operator, context: bpy.types.Context) -> bpy.types.Obj
         return None
 
 
+def _is_livelinkface(traj: object) -> bool:
+    return hasattr(traj, "shapes") and not hasattr(traj, "actions")
+
+
 def _traj_summary(traj: object) -> str:
     """One line on a take: frames, rate, actions with values, lost frames (NaN rows)."""
+    if _is_livelinkface(traj):  # a Live Link Face CSV: ARKit curves, baked by name (no mapping table)
+        moving = sum(1 for v in traj.shapes.values() if np.nanmax(np.abs(v), initial=0.0) > 0)
+        return f"{len(traj)} frames at {traj.fps:g} fps, Live Link Face: {moving} of {len(traj.shapes)} shapes move"
     empty = core_mapping.empty_actions(traj.values, traj.actions)
     have = [j for j, a in enumerate(traj.actions) if a not in empty]
     lost = int(core_mapping.lost_rows(traj.values[:, have]).sum()) if have else len(traj)
@@ -76,7 +85,9 @@ class FACEMAP_OT_load_trajectories(bpy.types.Operator, ImportHelper):
         s.traj_info = _traj_summary(traj)
         s.take_name = Path(path).stem
         msg = f"Loaded {Path(path).name}: {s.traj_info}."
-        if len(s.mapping) == 0 and obj.data.shape_keys is not None:
+        if _is_livelinkface(traj):
+            msg += " Its ARKit curves drive the shape keys of the same names (no mapping table)."
+        elif len(s.mapping) == 0 and obj.data.shape_keys is not None:
             m = core_mapping.auto_match(_bake.shape_key_names(obj), s.sign_mode)
             if m.entries:
                 settings_from_mapping(s, m, with_timing=False)
@@ -219,10 +230,10 @@ class FACEMAP_OT_bake(bpy.types.Operator):
         if not s.filepath:
             self.report({"ERROR"}, "no trajectories file: load one first")
             return {"CANCELLED"}
-        if len(s.mapping) == 0:
+        path = bpy.path.abspath(s.filepath)
+        if len(s.mapping) == 0 and not core_llf.is_livelinkface(path):
             self.report({"ERROR"}, "the mapping table is empty: Auto-Map or load a preset")
             return {"CANCELLED"}
-        path = bpy.path.abspath(s.filepath)
         wm = context.window_manager
         started = False
         try:

@@ -660,3 +660,23 @@ def test_load_and_bake_a_fit_output_with_lost_frames_and_absent_actions(tmp_path
         assert bpy.ops.facemap.bake() == {"FINISHED"}
         frames, weights = fm.read_baked_weights(obj)
         assert len(frames) == 40 and np.allclose(weights["mouthSmile_L"][20:36], 0.0)
+
+
+def test_load_and_bake_a_live_link_face_capture(tmp_path: Path) -> None:
+    """An iPhone capture (Live Link Face CSV) loads in the panel and bakes onto ARKit-named keys by name."""
+    from facemap_core.io.livelinkface import write_livelinkface
+
+    obj = fm.make_default_head(arkit=True)
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
+    t = np.arange(60) / 30.0
+    smile = np.clip(np.sin(t * 2), 0, 1)
+    p = tmp_path / "capture.csv"
+    write_livelinkface(p, t, {"MouthSmileLeft": smile, "MouthSmileRight": smile}, fps=30)
+    with bpy.context.temp_override(object=obj, active_object=obj):
+        assert bpy.ops.facemap.load_trajectories(filepath=str(p)) == {"FINISHED"}
+        s = obj.facemap
+        assert "Live Link Face: 2 of 52 shapes move" in s.traj_info, s.traj_info
+        s.mapping.clear()  # no mapping table is needed for a capture: its columns name the keys
+        assert bpy.ops.facemap.bake() == {"FINISHED"}
+        frames, weights = fm.read_baked_weights(obj)
+        assert len(frames) == 60 and np.allclose(weights["mouthSmile_L"], smile, atol=1e-4)
