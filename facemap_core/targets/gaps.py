@@ -46,8 +46,8 @@ def apply_lost_policy(times: np.ndarray, values: np.ndarray, policy: str = "auto
                       long_gap_s: float = LONG_GAP_S) -> tuple[np.ndarray, np.ndarray, list[tuple[float, float]]]:
     """Apply a lost-frame policy to samples ``values`` (N, A) at ``times`` (s).
 
-    Returns the kept ``(times, values)`` (all finite) and the open time intervals in which the
-    bake writes no key (each between two kept samples).
+    Returns the mask of rows to key, the values (finite on those rows: holds and zeros filled in)
+    and the open time intervals in which the bake writes no key (each between two keyed rows).
     """
     if policy not in POLICIES:
         raise FaceMapError(f"unknown lost-frame policy {policy!r}; use one of {list(POLICIES)}")
@@ -56,29 +56,23 @@ def apply_lost_policy(times: np.ndarray, values: np.ndarray, policy: str = "auto
     lost = lost_rows(values)
     if lost.all():
         raise FaceMapError("every frame of the take is lost (no tracked frame): there is nothing to bake")
+    keep = np.ones(len(lost), dtype=bool)
     if not lost.any():
-        return times, values, []
-    good = np.nonzero(~lost)[0]
+        return keep, values, []
     if policy == "neutral":
         values[lost] = 0.0
-        return times, values, []
+        return keep, values, []
     if policy == "hold":
         last = np.maximum.accumulate(np.where(~lost, np.arange(len(lost)), -1))
-        src = np.where(last >= 0, last, good[0])
-        return times, values[src], []
+        return keep, values[np.where(last >= 0, last, np.nonzero(~lost)[0][0])], []
     keep = ~lost
     for a, b in _runs(lost):
-        inner = a > 0 and b < len(lost) - 1
-        if policy == "auto" and inner and times[b + 1] - times[a - 1] > long_gap_s:
+        if policy == "auto" and 0 < a and b < len(lost) - 1 and times[b + 1] - times[a - 1] > long_gap_s:
             keep[b] = True  # hold: the last tracked value, keyed at the gap's last frame
             values[b] = values[a - 1]
-    kt = times[keep]
-    gaps: list[tuple[float, float]] = []
     idx = np.nonzero(keep)[0]
-    for i in range(len(idx) - 1):
-        if idx[i + 1] - idx[i] > 1:
-            gaps.append((float(kt[i]), float(kt[i + 1])))
-    return kt, values[keep], gaps
+    gaps = [(float(times[i]), float(times[j])) for i, j in zip(idx[:-1], idx[1:], strict=True) if j - i > 1]
+    return keep, values, gaps
 
 
 def drop_in_gaps(times: np.ndarray, gaps: list[tuple[float, float]], eps: float = 1e-9) -> np.ndarray:

@@ -24,7 +24,6 @@ from .table import (
 )
 from .weights import (
     WeightPlan,
-    check_finite,
     check_shape_keys,
     compute_weights,
     entry_weights,
@@ -40,7 +39,7 @@ from .weights import (
 
 __all__ = [
     "FORMAT", "LONG_GAP_S", "LOST_POLICIES", "MATCH_CANDIDATES", "NEUTRAL_MODES", "SIDES", "SIGN_MODES", "VERSION",
-    "Mapping", "MappingEntry", "Timing", "WeightPlan", "apply_lost_policy", "auto_match", "check_finite",
+    "Mapping", "MappingEntry", "Timing", "WeightPlan", "apply_lost_policy", "auto_match",
     "check_shape_keys", "compute_weights", "empty_actions", "entry_weights", "eq1_blend", "load_mapping",
     "lost_rows", "mapping_from_json", "mapping_to_json", "missing_actions", "neutral_values", "normalize_name",
     "plan_weights", "retime", "save_mapping", "signed_input", "trajectory_times", "unmatched_actions", "weights_csv",

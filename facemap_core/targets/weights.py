@@ -64,36 +64,19 @@ def trajectory_times(traj: Trajectories) -> np.ndarray:
 
 
 def retime(times: np.ndarray, values: np.ndarray, dst_fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Resample ``values`` (N, A) sampled at ``times`` (s from 0) onto a ``dst_fps`` grid, linearly.
+    """Resample ``values`` (N, A) sampled at ``times`` (s from the take's start) onto a ``dst_fps`` grid, linearly.
 
-    Returns (frame offsets 0..M-1 as float, values (M, A)); the grid covers the
-    whole take, its last sample at or before the last input time.
+    Returns (grid frame offsets from the take's start, as float; values (M, A)): every multiple of
+    ``1 / dst_fps`` from the first sample's time to the last's (0..M-1 when the first sample is at 0).
     """
     if dst_fps <= 0 or not math.isfinite(dst_fps):
         raise FaceMapError(f"scene frame rate must be positive, not {dst_fps}")
     times = np.asarray(times, dtype=np.float64)
     values = np.asarray(values, dtype=np.float64)
-    dur = float(times[-1] - times[0]) if len(times) else 0.0
-    m = int(math.floor(dur * dst_fps + 1e-6)) + 1
-    t_out = times[0] + np.arange(m) / dst_fps
-    out = np.empty((m, values.shape[1]))
-    for j in range(values.shape[1]):
-        out[:, j] = np.interp(t_out, times, values[:, j])
-    return np.arange(m, dtype=np.float64), out
-
-
-def check_finite(traj: Trajectories, actions: Iterable[str] | None = None) -> None:
-    """Raise :class:`FaceMapError` naming the first NaN/inf among ``actions`` (default: all)."""
-    names = list(traj.actions if actions is None else actions)
-    cols = [traj.actions.index(a) for a in names if a in traj.actions]
-    if not cols:
-        return
-    sub = traj.values[:, cols]
-    bad = ~np.isfinite(sub)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise FaceMapError(f"the trajectory has a NaN/missing value for {traj.actions[cols[c]]} "
-                           f"at frame {int(traj.frames[r])}")
+    grid = np.arange(math.ceil(times[0] * dst_fps - 1e-6), math.floor(times[-1] * dst_fps + 1e-6) + 1,
+                     dtype=np.float64)
+    out = np.stack([np.interp(grid / dst_fps, times, values[:, j]) for j in range(values.shape[1])], axis=1)
+    return grid, out.reshape(len(grid), values.shape[1])
 
 
 @dataclass
@@ -134,25 +117,19 @@ def plan_weights(traj: Trajectories, mapping: Mapping, timing: Timing | None = N
     sub = values_all[:, cols]
     lost = lost_rows(sub)
     times = trajectory_times(traj)
-    offs_src = (traj.frames - traj.frames[0]).astype(np.float64)
-    kept_t, kept_v, gaps = apply_lost_policy(times, sub, timing.lost)
-    keep_rows = np.isin(times, kept_t)
-    values = np.full_like(values_all, np.nan)
-    values[:, cols] = sub
-    neutral = neutral_values(Trajectories(traj.frames[~lost], traj.time_s[~lost], values[~lost], traj.actions,
+    keep, filled, gaps = apply_lost_policy(times, sub, timing.lost)
+    neutral = neutral_values(Trajectories(traj.frames[~lost], traj.time_s[~lost], values_all[~lost], traj.actions,
                                           traj.fps), timing)
-    full = np.zeros((len(kept_t), values_all.shape[1]))
-    full[:, cols] = kept_v - neutral[None, cols]
+    full = np.zeros((int(keep.sum()), values_all.shape[1]))
+    full[:, cols] = filled[keep] - neutral[None, cols]
     plan = WeightPlan(np.zeros(0), {}, empty_actions=empty, lost_frames=int(lost.sum()), gaps=len(gaps))
     if scene_fps is not None and timing.retime and abs(float(scene_fps) - float(traj.fps)) > 1e-6:
-        fps = float(scene_fps)
-        grid = np.arange(math.ceil(kept_t[0] * fps - 1e-6), math.floor(kept_t[-1] * fps + 1e-6) + 1, dtype=np.float64)
-        grid = grid[drop_in_gaps(grid / fps, gaps)]
-        offs = grid
-        vals = np.stack([np.interp(grid / fps, kept_t, full[:, j]) for j in range(full.shape[1])], axis=1)
+        offs, vals = retime(times[keep], full, float(scene_fps))
+        inside = drop_in_gaps(offs / float(scene_fps), gaps)
+        offs, vals = offs[inside], vals[inside]
         plan.retimed = (float(traj.fps), float(scene_fps))
     else:
-        offs, vals = offs_src[keep_rows], full
+        offs, vals = (traj.frames - traj.frames[0]).astype(np.float64)[keep], full
     plan.frames = float(timing.start_frame) + offs
     limits: dict[str, tuple[float, float]] = {}
     for e in used:
