@@ -112,6 +112,7 @@ class _Tracker:
         self.lost_residual, self.lost_factor, self.max_residual = lost_residual, lost_factor, max_residual
         self.refit_factor = refit_factor
         self.prev: FitResult | None = None
+        self.pyramid: list[np.ndarray] = []  # the last frame's image pyramid
         self.prev_q: np.ndarray | None = None
         self.velocity = np.zeros(4)
         self.recent: deque[float] = deque(maxlen=250)
@@ -145,7 +146,7 @@ class _Tracker:
 
     def step(self, image: np.ndarray) -> tuple[FitResult | None, bool]:
         """Fit one frame; returns (fit or None if lost, whether a detection was run)."""
-        pyr = self.fitter.prepare(image)
+        self.pyramid = pyr = self.fitter.prepare(image)  # kept: the frame's polish uses it too
         fit = None
         if self.prev is not None and self.prev_q is not None:
             q = self.prev_q + 0.5 * self.velocity
@@ -212,21 +213,24 @@ POLISH_MAX_RESIDUAL = 0.15  # a polished fit above this residual is not trusted
 POLISH_MAX_MOVE = 0.05  # nor one that moves the points by more than this (mean, in inter-ocular distances)
 
 
-def _polish(reader: Fitter, tracker: Fitter, image: np.ndarray, fit: FitResult, scheme) -> np.ndarray:
+def _polish(reader: Fitter, tracker: Fitter, image: np.ndarray, pyr: list[np.ndarray], fit: FitResult,
+            scheme) -> np.ndarray:
     """The model's own fit at its finest level, started from the tracker's; kept where both models agree.
 
-    Kept only if it stays close (``POLISH_MAX_MOVE``), fits (``POLISH_MAX_RESIDUAL``) and does not fit the
-    tracker's own appearance model worse than the tracker's points do.
+    ``pyr`` is the tracker's pyramid of ``image``. Kept only if it stays close (``POLISH_MAX_MOVE``), fits
+    (``POLISH_MAX_RESIDUAL``) and does not fit the tracker's own appearance model worse than the tracker's
+    points do.
     """
     points = fit.points
     pose, p = reader.project_points(points)
-    polished = reader.fit(None, pose, p, pyramid=reader.prepare(image), levels=reader.track_levels[-1:])
+    same = reader.fit_channels == tracker.fit_channels and len(reader.levels) == len(tracker.levels)
+    polished = reader.fit(None, pose, p, pyramid=pyr if same else reader.prepare(image),
+                          levels=reader.track_levels[-1:])
     i, j = scheme.inter_ocular
     iod = float(np.linalg.norm(points[i] - points[j])) or 1.0
     move = float(np.linalg.norm(polished.points - points, axis=1).mean()) / iod
     if polished.residual > POLISH_MAX_RESIDUAL or move > POLISH_MAX_MOVE:
         return points
-    pyr = tracker.prepare(image)
     q = Fitter._q(fit.pose)
     level = tracker.levels[tracker.track_levels[-1]]
     before = tracker._evaluate(pyr, q, points, level)[1]
@@ -287,7 +291,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         stats["tracked"] += 1
         pts = fit.points[:n_stored]
         if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
-            pts = _polish(reader, fitter, image, fit, tracking_model.scheme)[:n_stored]
+            pts = _polish(reader, fitter, image, tracker.pyramid, fit, tracking_model.scheme)[:n_stored]
         c = reader.project(image, fit.points)
         if refiner is not None:
             c = refiner.refine(image, fit.points, c)[0]
