@@ -39,7 +39,7 @@ def _target(op: bpy.types.Operator, context: bpy.types.Context) -> bpy.types.Obj
 
 
 def _is_livelinkface(traj: object) -> bool:
-    return hasattr(traj, "shapes") and not hasattr(traj, "actions")
+    return isinstance(traj, core_llf.LiveLinkFaceTake)
 
 
 def _traj_summary(traj: object) -> str:

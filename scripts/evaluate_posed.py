@@ -18,7 +18,6 @@ import tempfile
 import warnings
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -28,6 +27,7 @@ from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
 from facemap_core.io.landmark_formats import read_landmarks  # noqa: E402
+from facemap_core.io.video import VideoReader  # noqa: E402
 from facemap_core.model.build import load_training_data  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -56,14 +56,9 @@ def evaluate(clip: str, mode: str) -> list[str]:
     else:
         labels = hand
     model = build_tracked_model(data, labels=labels)
-    cap = cv2.VideoCapture(str(video))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    track = fit_video(model, frames[end:], fps=cap.get(cv2.CAP_PROP_FPS) or 30.0)
+    reader = VideoReader(video)
+    frames = list(reader)
+    track = fit_video(model, frames[end:], fps=reader.fps)
     v = track.values
     out = []
     base = np.nanmean(v[na - end:nb - end], axis=0)

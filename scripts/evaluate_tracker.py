@@ -16,7 +16,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -25,6 +24,7 @@ from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
 from facemap_core.io.landmark_formats import read_landmarks  # noqa: E402
+from facemap_core.io.video import VideoReader  # noqa: E402
 from facemap_core.model.build import build_model, load_training_data  # noqa: E402
 from facemap_core.model.schemes import inter_ocular_distance  # noqa: E402
 
@@ -48,13 +48,7 @@ def main() -> None:
         data = load_training_data(args.video, first, "ibug68", every=args.every)
     prop = propose_labels(ls.points[:cut], "ibug68")
     labels = {a: [tuple(r) for r in rs] for a, rs in prop.labels.items()}
-    cap = cv2.VideoCapture(args.video)
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
+    frames = list(VideoReader(args.video))
     test, ref = frames[cut:], ls.points[cut:len(frames)]
     print(f"{Path(args.video).name}: models of frames 0-{cut - 1} (every {args.every}), "
           f"tracking frames {cut}-{len(frames) - 1}")
