@@ -115,3 +115,72 @@ def test_a_killed_worker_is_redone_and_leaves_nothing_half_written(takes_dir: Pa
     assert is_complete(out, "perf2")
     _no_leftovers(out)
     assert _files(out)["perf2/trajectories.csv"].decode().count("\n") == 17
+
+
+def _blend_without_shape_keys(path: Path) -> None:
+    """A .blend whose object 'Plain' is a mesh with no shape keys (written by a separate bpy process)."""
+    import subprocess
+
+    code = ("import bpy\nbpy.ops.wm.read_factory_settings(use_empty=True)\n"
+            "me = bpy.data.meshes.new('plain'); me.from_pydata([(0,0,0),(1,0,0),(0,1,0)], [], [(0,1,2)])\n"
+            "ob = bpy.data.objects.new('Plain', me); bpy.context.scene.collection.objects.link(ob)\n"
+            f"bpy.ops.wm.save_as_mainfile(filepath={str(path)!r})\n")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_a_rig_object_without_shape_keys_fails_its_row_only(takes_dir: Path, tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture) -> None:
+    _blend_without_shape_keys(tmp_path / "plain.blend")
+    (tmp_path / "takes.csv").write_text(
+        "video,model,blend,object,take\n"
+        f"{takes_dir}/perf1/video.mp4,{takes_dir}/model.npz,plain.blend,Plain,rigless\n"
+        f"{takes_dir}/perf2/video.mp4,{takes_dir}/model.npz,,,fine\n")
+    out = tmp_path / "out"
+    assert main(["--quiet", "batch", str(tmp_path / "takes.csv"), "-o", str(out), "--workers", "1"]) == 1
+    cap = capsys.readouterr()
+    line = next(x for x in cap.out.splitlines() if x.startswith(f"{tmp_path / 'takes.csv'}:2: rigless: FAILED"))
+    assert "shape key" in line
+    assert is_complete(out, "fine") and not (out / "rigless").exists()
+    _no_leftovers(out)
+
+
+def test_runs_on_an_existing_scheduler(takes_dir: Path, tmp_path: Path) -> None:
+    """``--scheduler tcp://...``: a real ``dask scheduler`` and ``dask worker`` in their own processes."""
+    import shutil
+    import socket
+    import subprocess
+    import time
+
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        dask = Path(shutil.which("dask") or "dask")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        time.sleep(2)
+        procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                       "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+        out = tmp_path / "out"
+        assert main(["--quiet", "batch", str(takes_dir / "takes.csv"), "-o", str(out), "--scheduler", address]) == 0
+        for s in SEEDS:
+            assert is_complete(out, f"perf{s}_video")
+        serial = tmp_path / "serial"
+        assert main(["--quiet", "batch", str(takes_dir / "takes.csv"), "-o", str(serial), "--workers", "1"]) == 0
+        assert _files(out) == _files(serial)
+        _no_leftovers(out)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
