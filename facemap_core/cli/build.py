@@ -57,6 +57,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"({', '.join(ACTIONS[:2])}, ...): its apex and neutral frames are found from the "
                         "landmarks. Required unless --standard")
     b.add_argument("--scheme", default=None, help="landmark scheme name or JSON (default: from the point count)")
+    b.add_argument("--actions", default=None, metavar="FILE",
+                   help="an actions file (JSON, format facemap-actions) adding your own actions to FaceMap's: each "
+                        "a name, a region (a named region of the scheme or landmark indices) and optionally an "
+                        "expression; each labelled one gets its region's samples and a mode (§3.1). See "
+                        "docs/formats.md")
     b.add_argument("--standard", action="store_true", help="the standard model of §2 (no region construction)")
     b.add_argument("--every", type=int, default=1, help="use every Nth frame (default 1)")
     b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
@@ -125,7 +130,7 @@ def _labels_for(group: dict, landmarks: str, args: argparse.Namespace) -> dict |
         raise FaceMapError("a whole-clip label must be an action; a neutral clip needs a labels JSON", lab)
     if not Path(lab).exists() and not lab.endswith(".json"):
         raise FaceMapError(f"not a labels file or an action name (actions: {', '.join(ACTIONS)})", lab)
-    return read_labels(lab)
+    return read_labels(lab, known=args.user_actions)
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -140,6 +145,11 @@ def cmd_build(args: argparse.Namespace) -> int:
         missing = next(g["video"] for g in takes if not g.get("labels"))
         raise FaceMapError("an action-specific model needs --labels for every clip (or pass --standard for a "
                            "tracking model)", missing)
+    from ..actions import DEFAULT_SET, read_actions_file
+
+    user = read_actions_file(args.actions) if args.actions else None
+    action_set = DEFAULT_SET.plus(user) if user else DEFAULT_SET
+    args.user_actions = list(user.names) if user else []
     out = Path(args.output)
     common.check_outputs(args.force, out)
     t0 = time.perf_counter()
@@ -151,12 +161,16 @@ def cmd_build(args: argparse.Namespace) -> int:
     parts = [_labels_for(g, lm, args) for g, (_, lm) in zip(takes, pairs, strict=True)]
     data = load_training_takes(pairs, args.scheme, every=args.every, texture_width=args.texture_width,
                                channels=1 if args.gray else 3, skip_missing=skip)
+    from ..model.regions import resolve_action_regions
+
+    resolve_action_regions(action_set, data.scheme)  # a bad region or landmark fails before the build
     labels = None
     if any(p is not None for p in parts):
         offsets = [o for _, o in data.takes] if data.takes else [0]
         labels = merge_labels([shift_labels(p, o) for p, o in zip(parts, offsets, strict=True) if p is not None])
     model = build_tracked_model(data, labels=labels, standard=args.standard, variance=args.variance,
-                                signed=args.signed, tracker=not args.no_tracker, note=common.note)
+                                signed=args.signed, tracker=not args.no_tracker, note=common.note,
+                                actions=action_set)
     save_model(out, model)
     kind = model.kind.replace("_", "-")
     clips = f" from {len(takes)} clips" if len(takes) > 1 else ""
@@ -171,6 +185,10 @@ def cmd_build(args: argparse.Namespace) -> int:
         if missing:
             print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",
                   file=sys.stderr)
+        left_user = [a for a in model.actions.get("left_out", []) if a in args.user_actions]
+        if left_user:
+            print(f"warning: no labelled frames for {', '.join(left_user)} (from {args.actions}): left out of the "
+                  "model's actions", file=sys.stderr)
         from ..model.action_modes import readout_noise
 
         counts = model.actions.get("frames", {})

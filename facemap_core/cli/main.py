@@ -81,6 +81,7 @@ def cmd_project(args: argparse.Namespace) -> int:
 
 # --- report ------------------------------------------------------------------
 def cmd_report(args: argparse.Namespace) -> int:
+    from ..actions import model_action_names
     from ..evaluate import report as rp
     from ..evaluate.metrics import mean_off_diagonal, trajectory_correlations
     from ..fit.projection import check_model_has_actions
@@ -105,7 +106,8 @@ def cmd_report(args: argparse.Namespace) -> int:
                            f"{model.scheme.name}", args.landmarks)
     shapes, textures = samples_for_model(model, args.video, frames, points, args.landmarks)
     ortho = rp.orthogonality_for(model, shapes, textures, frames, labels)
-    result: dict = {"actions": list(rp.ACTIONS), "model_kind": model.kind, "orthogonality": ortho,
+    names = list(model_action_names(model.actions))
+    result: dict = {"actions": names, "model_kind": model.kind, "orthogonality": ortho,
                     "mean_off_diagonal": mean_off_diagonal(ortho), "action_modes": model.actions}
     matrices = {f"{model.kind.replace('_', '-')} model": ortho}
     other = None
@@ -126,8 +128,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         rp.plot_modes(other, out / "modes_standard.png", title="Fig. 3: first modes, standard model")
     if given is not None:
         traj = given
-        values = np.full((len(traj), len(rp.ACTIONS)), np.nan)
-        for i, a in enumerate(rp.ACTIONS):
+        values = np.full((len(traj), len(names)), np.nan)
+        for i, a in enumerate(names):
             if a in traj.actions:
                 values[:, i] = traj.column(a)
         times = traj.time_s
@@ -142,8 +144,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         truth = truth_file.values
         if len(truth) != len(values):
             raise FaceMapError(f"truth has {len(truth)} frames but the trajectories have {len(values)}", args.truth)
-        result["correlations"] = trajectory_correlations(values, truth)
-    rp.plot_trajectories(values, times, out / "trajectories.png", truth, title)
+        result["correlations"] = trajectory_correlations(values, truth, names, list(truth_file.actions))
+    rp.plot_trajectories(values, times, out / "trajectories.png", truth, title, actions=names,
+                         truth_actions=list(truth_file.actions) if truth_file is not None else None)
     rp.write_report_json(out / "report.json", result)
     print(f"orthogonality (Eq. 2), mean off-diagonal: {result['mean_off_diagonal']:.3f} ({model.kind})"
           + (f", {result['mean_off_diagonal_standard']:.3f} (standard)" if other is not None else ""))

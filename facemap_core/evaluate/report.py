@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..actions import ACTIONS  # noqa: E402
+from ..actions import ACTIONS, DEFAULT_ACTIONS, model_action_names  # noqa: E402
 from ..io.files import atomic_path, write_text_atomic  # noqa: E402
 from ..model.action_modes import action_directions  # noqa: E402
 from ..model.appearance import AppearanceModel  # noqa: E402
@@ -20,14 +20,31 @@ from .metrics import isolation, mean_off_diagonal, orthogonality_matrix, region_
 
 SHORT = ["1 surp. fh", "2 smile", "3 sad fh", "4 frown", "5 ann. fh", "6 nose wr.", "7 L raise", "8 L lower",
          "9 R raise", "10 R lower"]
+#: Short labels of the extended actions (L and R are the subject's own).
+SHORT_EXTENDED = {"jaw_open": "jaw open", "left_eye_blink": "L blink", "right_eye_blink": "R blink"}
+
+
+def short_label(action: str) -> str:
+    """A figure label: Table 1's number and abbreviation, else the action's name."""
+    if action in ACTIONS:
+        return SHORT[ACTIONS.index(action)]
+    return SHORT_EXTENDED.get(action, action.replace("_", " "))
+
+
+def _names(n: int, names: tuple[str, ...] | list[str] | None, m: object = None) -> list[str]:
+    """Row names of a figure: given, carried by an ``ActionMatrix``, else the built-in actions in order."""
+    got = names or getattr(m, "names", None) or DEFAULT_ACTIONS[:n]
+    if len(got) != n:
+        raise ValueError(f"{n} rows but {len(got)} action names")
+    return list(got)
 #: The abbreviations' legend (Table 1's actions; L and R are the subject's own left and right).
 LEGEND = ("fh = forehead (surprised, sad, annoyed), nose wr. = nose wrinkle, L/R raise, lower = the subject's own "
           "left/right brow raised or lowered")
 
 
-def _missing_note(present: int) -> str:
-    return "" if present >= len(ACTIONS) else (f" — {len(ACTIONS) - present} of {len(ACTIONS)} actions are not in "
-                                              "this model (no labelled frames): blank")
+def _missing_note(present: int, total: int = len(ACTIONS)) -> str:
+    return "" if present >= total else (f" — {total - present} of {total} actions are not in "
+                                       "this model (no labelled frames): blank")
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
@@ -38,15 +55,22 @@ def _save(fig: plt.Figure, path: Path) -> None:
 
 def orthogonality_for(model: AppearanceModel, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
                       labels: dict) -> np.ndarray:
-    """Table 2 for a model: Eq. 2 between the c of the 10 action-specific images (§4)."""
+    """Table 2 for a model: Eq. 2 between the c of its action-specific images (§4), over all its actions.
+
+    Rows: the model's actions (Table 1's ten first; ``.names``), NaN where unlabelled.
+    """
     dirs, _ = action_directions(model, shapes, textures, frames, labels, region_specific=True)
-    return orthogonality_matrix(dirs)
+    cols = model_action_names(model.actions)
+    return orthogonality_matrix(dirs, cols + tuple(a for a in dirs if a not in cols))
 
 
-def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
-    fig, axes = plt.subplots(1, len(matrices), figsize=(6.2 * len(matrices), 5.4))
+def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path, names: list[str] | None = None) -> None:
+    size = max(len(m) for m in matrices.values())
+    grow = max(1.0, size / 10)
+    fig, axes = plt.subplots(1, len(matrices), figsize=(6.2 * grow * len(matrices), 5.4 * grow))
     axes = np.atleast_1d(axes)
     for ax, (title, m) in zip(axes, matrices.items()):
+        labels = [short_label(a) for a in _names(len(m), names, m)]
         present = int(np.isfinite(np.diag(m)).sum())
         ax.set_facecolor("0.88")
         im = ax.imshow(m, vmin=0, vmax=1, cmap="magma_r")
@@ -57,8 +81,8 @@ def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
                 if np.isfinite(m[i, j]):
                     ax.text(j, i, f"{m[i, j]:.2f}", ha="center", va="center", fontsize=6.5,
                             color="white" if m[i, j] > 0.55 else "black")
-        ax.set_xticks(range(10), SHORT, rotation=60, ha="right", fontsize=7)
-        ax.set_yticks(range(10), SHORT, fontsize=7)
+        ax.set_xticks(range(len(m)), labels, rotation=60, ha="right", fontsize=7)
+        ax.set_yticks(range(len(m)), labels, fontsize=7)
         note = "" if present == len(m) else f"\n{len(m) - present} of {len(m)} actions not in this model (grey, n/a)"
         ax.set_title(f"{title}\nmean off-diagonal {mean_off_diagonal(m):.3f}{note}", fontsize=10)
     fig.colorbar(im, ax=axes.tolist(), shrink=0.8, label="M(c_i, c_j), Eq. 2")
@@ -67,15 +91,20 @@ def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path) -> None:
 
 
 def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
-    """Fig. 10: texture change (heat) and shape offsets (arrows) per action mode at its limit."""
-    fig, axes = plt.subplots(2, 5, figsize=(13, 6.4))
+    """Fig. 10: texture change (heat) and shape offsets (arrows) per action mode at its limit, for every action."""
+    names = model_action_names(model.actions)
+    rows = int(np.ceil(len(names) / 5))
+    fig, axes = plt.subplots(rows, 5, figsize=(13, 3.2 * rows))
+    for ax in axes.ravel()[len(names):]:
+        ax.set_axis_off()
     shares = {}
     mean_pts = model.to_frame_points(model.shape_from_params(np.zeros(model.n_modes)))
     scale = model.frame.shape_to_frame[0]
-    texs = {a: isolation(model, a) for a in ACTIONS if a in model.actions.get("actions", {})}
+    texs = {a: isolation(model, a) for a in names if a in model.actions.get("actions", {})}
     vmax = max((t.max() for _, t in texs.values()), default=1.0)
     im = None
-    for ax, a, label in zip(axes.ravel(), ACTIONS, SHORT):
+    for ax, a in zip(axes.ravel(), names):
+        label = short_label(a)
         ax.set_axis_off()
         ax.set_title(label, fontsize=9)
         if a not in texs:
@@ -92,7 +121,7 @@ def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.7, label="|texture change| from the mean face")
     fig.suptitle("Fig. 10: change from the mean with each action mode at its limit (texture heat, shape arrows "
-                 "in cyan)" + _missing_note(len(texs)), fontsize=10)
+                 "in cyan)" + _missing_note(len(texs), len(names)), fontsize=10)
     fig.text(0.01, 0.01, LEGEND, fontsize=7, color="0.3")
     _save(fig, path)
     return shares
@@ -121,13 +150,22 @@ def plot_modes(model: AppearanceModel, path: Path, n_modes: int = 4, sds: float 
 
 
 def plot_trajectories(values: np.ndarray, time_s: np.ndarray, path: Path, truth: np.ndarray | None = None,
-                      title: str = "Fig. 7: action trajectories") -> None:
-    fig, axes = plt.subplots(len(ACTIONS), 1, figsize=(9, 11), sharex=True)
+                      title: str = "Fig. 7: action trajectories", actions: list[str] | None = None,
+                      truth_actions: list[str] | None = None) -> None:
+    """Fig. 7: one row per action column (``actions``: their names, default the built-in ones in order).
+
+    ``truth`` is matched by name (``truth_actions``, default the built-in ones in order).
+    """
+    names = _names(values.shape[1], actions)
+    t_names = _names(truth.shape[1], truth_actions) if truth is not None else []
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 11 * max(1.0, len(names) / 10)), sharex=True)
+    axes = np.atleast_1d(axes)
     present = np.isfinite(values).any(axis=0)
     lost = ~np.isfinite(values[:, present]).all(axis=1) if present.any() else np.ones(len(values), dtype=bool)
-    for i, (ax, label) in enumerate(zip(axes, SHORT)):
-        if truth is not None:
-            ax.plot(time_s, truth[:, i], color="0.6", lw=2.2, label="truth")
+    for i, (ax, a) in enumerate(zip(axes, names)):
+        label = short_label(a)
+        if truth is not None and a in t_names:
+            ax.plot(time_s, truth[:, t_names.index(a)], color="0.6", lw=2.2, label="truth")
         if not present[i]:
             ax.text(0.5, 0.5, "not in this model (no labelled frames)", ha="center", va="center", fontsize=7,
                     color="0.45", transform=ax.transAxes)

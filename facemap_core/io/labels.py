@@ -3,6 +3,8 @@
 JSON, ``{"format": "facemap-labels", "version": 1, "actions": {"smile": [[120, 160], ...], ...}}``.
 Ranges are inclusive frame numbers. ``"neutral"`` may list neutral ranges too.
 An action may be absent or have no ranges (partial labels); the builder reports it.
+Known actions: the built-in ones (``actions.DEFAULT_ACTIONS``) and any a user's actions file
+or a model defines (``known=``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ACTIONS
+from ..actions import known_actions
 from ..errors import FaceMapError
 from .files import read_text, write_text_atomic
 
@@ -55,12 +57,15 @@ def _range_line(text: str | None, name: str, r: object) -> int | None:
     return _line_at(text, span[0])
 
 
-def validate_labels(d: object, source: str | Path = "<labels>", text: str | None = None) -> dict[str, list[tuple[int, int]]]:
+def validate_labels(d: object, source: str | Path = "<labels>", text: str | None = None,
+                    known: tuple[str, ...] | list[str] = ()) -> dict[str, list[tuple[int, int]]]:
     """Check a parsed labels document; return ``{name: [(start, end), ...]}`` (neutral included).
 
     ``text``: the JSON text ``d`` was parsed from; when given, errors name the line
-    (of the unknown action's key, or of the offending range).
+    (of the unknown action's key, or of the offending range). ``known``: actions beyond the
+    built-in ones that are accepted (a user's actions file, a model's actions).
     """
+    names = known_actions(tuple(known))
     if not isinstance(d, dict) or d.get("format") != FORMAT:
         raise FaceMapError(f"not a labels file (needs \"format\": \"{FORMAT}\")", source, _key_line(text, "format"))
     if d.get("version") != VERSION:
@@ -69,9 +74,10 @@ def validate_labels(d: object, source: str | Path = "<labels>", text: str | None
     if not isinstance(acts, dict) or not acts:
         raise FaceMapError("labels are empty: no actions are labelled", source, _key_line(text, "actions"))
     out: dict[str, list[tuple[int, int]]] = {}
-    unknown = [a for a in acts if a not in ACTIONS and a != "neutral"]
+    unknown = [a for a in acts if a not in names and a != "neutral"]
     if unknown:
-        raise FaceMapError(f"unknown action(s) {unknown}; known actions are {list(ACTIONS)} and 'neutral'", source,
+        hint = " (define other actions in an actions file: facemap build --actions FILE)"
+        raise FaceMapError(f"unknown action(s) {unknown}; known actions are {list(names)} and 'neutral'{hint}", source,
                            _range_line(text, unknown[0], None))
     for name, ranges in acts.items():
         if not isinstance(ranges, list):
@@ -92,19 +98,20 @@ def validate_labels(d: object, source: str | Path = "<labels>", text: str | None
                 raise FaceMapError(f"{name}: ranges {list(a)} and {list(b)} overlap", source,
                                    _range_line(text, name, list(b)))
         out[name] = clean
-    if not any(out.get(a) for a in ACTIONS):
+    if not any(v for a, v in out.items() if a != "neutral"):
         raise FaceMapError("labels are empty: no action has any frames", source, _key_line(text, "actions"))
     return out
 
 
-def read_labels(path: str | Path) -> dict[str, list[tuple[int, int]]]:
+def read_labels(path: str | Path, known: tuple[str, ...] | list[str] = ()) -> dict[str, list[tuple[int, int]]]:
+    """A labels JSON file, validated (``known``: actions beyond the built-in ones to accept)."""
     p = Path(path)
     text = read_text(p, "labels", allow_empty=True)
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
         raise FaceMapError(f"invalid JSON: {e.msg}", p, e.lineno) from None
-    return validate_labels(d, p, text)
+    return validate_labels(d, p, text, known)
 
 
 def write_labels(path: str | Path, labels: dict[str, list[tuple[int, int]]], **meta: object) -> None:

@@ -43,6 +43,7 @@ def save_model(path: str | Path, model: AppearanceModel) -> None:
 def _parts(model: AppearanceModel) -> tuple[dict, dict[str, np.ndarray]]:
     from ..actions import REGIONS
 
+    regions = list(model.region_masks) if model.region_masks else list(REGIONS)  # R1-R4, then any others
     meta = {
         "format": FORMAT, "version": VERSION, "kind": model.kind, "channels": model.channels,
         "scheme": model.scheme.to_json(), "frame_size": list(model.frame.size),
@@ -51,7 +52,7 @@ def _parts(model: AppearanceModel) -> tuple[dict, dict[str, np.ndarray]]:
         "shape_weight": model.shape_weight, "actions": model.actions, "info": model.info,
         "totals": {"shape": model.shape_pca.total_variance, "texture": model.texture_pca.total_variance,
                    "combined": model.combined_pca.total_variance},
-        "regions": list(REGIONS),
+        "regions": regions,
     }
     arrays = {
         "mean_shape": model.mean_shape, "frame_points": model.frame.points, "triangles": model.frame.triangles,
@@ -61,7 +62,7 @@ def _parts(model: AppearanceModel) -> tuple[dict, dict[str, np.ndarray]]:
         "texture_components": model.texture_pca.components.astype(np.float32),
         "texture_variances": model.texture_pca.variances,
         "combined_components": model.combined_pca.components, "combined_variances": model.combined_pca.variances,
-        "region_masks": np.stack([model.region_masks[r] for r in REGIONS]) if model.region_masks else np.zeros((0, 0)),
+        "region_masks": np.stack([model.region_masks[r] for r in regions]) if model.region_masks else np.zeros((0, 0)),
     }
     return meta, arrays
 
@@ -138,5 +139,29 @@ def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, what: str = ""
                          tot.get("combined", 1.0)),
         actions=meta.get("actions", {}), info=meta.get("info", {}))
     if "region_masks" in data and data["region_masks"].size:
-        model.region_masks = {r: data["region_masks"][i] for i, r in enumerate(meta["regions"])}
+        names = meta.get("regions", [])
+        if len(names) != len(data["region_masks"]):
+            raise FaceMapError(f"{what}model has {len(data['region_masks'])} region masks but names {len(names)} "
+                               "regions", p)
+        model.region_masks = {r: data["region_masks"][i] for i, r in enumerate(names)}
+    _check_actions(model, p, what)
     return model
+
+
+def _check_actions(model: AppearanceModel, p: Path, what: str) -> None:
+    """A model's stored action definitions must name its columns and regions it has masks for."""
+    from ..actions import is_well_formed, model_action_names, model_action_regions
+
+    table = model.actions or {}
+    if not table.get("definitions"):
+        return  # written before actions became data: Table 1's ten on R1-R4
+    names = model_action_names(table)
+    bad = [a for a in names if not is_well_formed(a)]
+    if bad or [d.get("name") for d in table["definitions"]] != list(names):
+        raise FaceMapError(f"{what}model's action definitions are inconsistent with its columns {list(names)}", p)
+    lacking = sorted({r for r in model_action_regions(table).values() if r not in model.region_masks})
+    if lacking and model.region_masks:
+        raise FaceMapError(f"{what}model lacks the texture masks of region(s) {lacking}", p)
+    from ..actions import register_user_actions
+
+    register_user_actions(names)  # a model's own actions are known by name from now on

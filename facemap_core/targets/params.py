@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ACTION_REGION, ACTIONS
+from ..actions import model_action_names, model_action_regions
 from ..errors import FaceMapError
 from ..io.trajectories import Trajectories
 from ..model.appearance import AppearanceModel
@@ -34,7 +34,8 @@ def check_schemes(source: AppearanceModel, target: AppearanceModel, source_path:
                   target_path: str | Path = "target model") -> None:
     """Source and target must share a landmark scheme (the same points and regions, so the same actions)."""
     s, t = source.scheme, target.scheme
-    if s.name != t.name or s.n_points != t.n_points or s.regions != t.regions:
+    shared = set(s.regions) & set(t.regions)  # a model from before the extended regions has only R1-R4
+    if s.name != t.name or s.n_points != t.n_points or any(s.regions[r] != t.regions[r] for r in shared):
         raise FaceMapError(f"the target model uses landmark scheme {t.name} ({t.n_points} points) but the source "
                            f"model {source_path} uses {s.name} ({s.n_points} points): build both models with "
                            f"the same scheme", target_path)
@@ -67,11 +68,15 @@ def resolve_readout(model: AppearanceModel, readout: str | None) -> str:
 
 
 # ----------------------------------------------------------------------------- values -> c
-def action_matrix(traj: Trajectories) -> tuple[np.ndarray, int]:
-    """(F, 10) values in ACTIONS order (NaN for absent columns), NaNs of present columns held; and their count."""
-    out = np.full((len(traj), len(ACTIONS)), np.nan)
+def action_matrix(traj: Trajectories, names: tuple[str, ...] | None = None) -> tuple[np.ndarray, int]:
+    """(F, A) values by name in ``names`` order (default: the trajectories' own; NaN for absent columns),
+    NaNs of present columns held; and their count. Columns not in ``names`` are left out."""
+    names = tuple(traj.actions) if names is None else tuple(names)
+    out = np.full((len(traj), len(names)), np.nan)
     n_nan = 0
     for j, a in enumerate(traj.actions):
+        if a not in names:
+            continue
         v = np.array(traj.values[:, j], dtype=np.float64)
         bad = ~np.isfinite(v)
         if bad.all():  # an action the performer's model lacks: absent, like a missing column
@@ -81,19 +86,22 @@ def action_matrix(traj: Trajectories) -> tuple[np.ndarray, int]:
             idx = np.where(~bad, np.arange(len(v)), -1)
             np.maximum.accumulate(idx, out=idx)
             v = np.where(idx >= 0, v[np.maximum(idx, 0)], 0.0)
-        out[:, ACTIONS.index(a)] = v
+        out[:, names.index(a)] = v
     return out, n_nan
 
 
-def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str) -> tuple[np.ndarray, int]:
+def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str,
+                       names: tuple[str, ...] | None = None) -> tuple[np.ndarray, int]:
+    """c (F, k) from values (F, A) whose columns are ``names`` (default: the model's actions)."""
     table = model.actions
+    names = model_action_names(table) if names is None else tuple(names)
     k = model.n_modes
     c = np.zeros((len(values), k))
     clipped = 0
     if readout == "directions":
         if table.get("neutral_c") is not None:  # no action = the target's neutral face, not its mean sample
             c += np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
-        for j, a in enumerate(ACTIONS):
+        for j, a in enumerate(names):
             v = values[:, j]
             if a not in table["directions"] or np.isnan(v).all():
                 continue
@@ -102,7 +110,7 @@ def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str)
             d = np.asarray(table["directions"][a], dtype=np.float64)
             c += np.outer(lo_hi * float(table["direction_max"][a]), d)
         return c, clipped
-    for j, a in enumerate(ACTIONS):
+    for j, a in enumerate(names):
         e = table["actions"].get(a)
         v = values[:, j]
         if e is None or np.isnan(v).all():
@@ -134,10 +142,11 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
     dirs = table.get("directions") or {}
     if dirs:
         dmax = table.get("direction_max") or {}
+        region_of = model_action_regions(table)
 
         def reach(region: str) -> tuple[np.ndarray, np.ndarray]:
             peaks = [float(dmax.get(a, 0.0)) * np.asarray(d, dtype=np.float64)
-                     for a, d in dirs.items() if ACTION_REGION.get(a) == region]
+                     for a, d in dirs.items() if region_of.get(a) == region]
             if not peaks:
                 return np.zeros_like(sd), np.zeros_like(sd)
             return np.minimum(np.min(peaks, axis=0), 0.0), np.maximum(np.max(peaks, axis=0), 0.0)
@@ -163,15 +172,16 @@ def trajectories_to_params(traj: Trajectories, target_model: AppearanceModel, re
     check_target_model(target_model)
     r = resolve_readout(target_model, readout)
     check_actions(traj, target_model, r)
-    values, n_nan = action_matrix(traj)
-    c, clipped = params_from_values(values, target_model, r)
+    names = model_action_names(target_model.actions)
+    values, n_nan = action_matrix(traj, names)
+    c, clipped = params_from_values(values, target_model, r, names)
     lim = param_limits(target_model)
     c_clipped = np.clip(c, lim[:, 0], lim[:, 1])
     if stats is not None:
         have = target_model.actions["actions"]
         stats.update(nan_values=n_nan, clipped_values=clipped,
                      clipped_params=int(np.sum(np.abs(c_clipped - c) > 1e-12)), readout=r,
-                     actions=[a for a in ACTIONS if a in traj.actions],
-                     absent=[a for a in ACTIONS if a in have and a not in traj.actions])
+                     actions=[a for a in names if a in traj.actions],
+                     absent=[a for a in names if a in have and a not in traj.actions])
     return c_clipped
 

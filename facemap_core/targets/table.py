@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..actions import ACTIONS
+from ..actions import known_actions
 from ..errors import FaceMapError
 
 FORMAT = "facemap-mapping"
@@ -70,8 +70,9 @@ class Mapping:
             raise FaceMapError(f"sign_mode must be one of {list(SIGN_MODES)}, not {self.sign_mode!r}", source)
         for i, e in enumerate(self.entries):
             where = f"mapping entry {i + 1}"
-            if e.action not in ACTIONS:
-                raise FaceMapError(f"{where}: unknown action {e.action!r}; known actions are {list(ACTIONS)}", source)
+            if e.action not in known_actions():  # built in, or a user action met this session (by name)
+                raise FaceMapError(f"{where}: unknown action {e.action!r}; known actions are {list(known_actions())}",
+                                   source)
             if not isinstance(e.shape_key, str) or not e.shape_key.strip():
                 raise FaceMapError(f"{where}: shape_key must be a non-empty string", source)
             if e.side not in SIDES:
