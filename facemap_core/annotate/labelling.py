@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ACTIONS
+from ..actions import DEFAULT_ACTIONS
 from ..errors import FaceMapError
 from ..io.files import write_text_atomic
 from ..model.schemes import Scheme
@@ -26,7 +26,15 @@ from .baseline import (
     split_pieces,
     tolerances,
 )
-from .measures import MEASURES, check_points, geometric_measures, neutral_problems, pick_neutral_frame
+from .measures import (
+    MEASURES,
+    REST_MEASURES,
+    check_points,
+    eye_openings,
+    geometric_measures,
+    neutral_problems,
+    pick_neutral_frame,
+)
 
 #: How far the mouth corners' heights may differ (inter-ocular distances) before a smile counts as lopsided.
 ASYMMETRY_SLACK = 0.02
@@ -37,6 +45,14 @@ JAW_DROP = 0.75
 #: How far the mouth opens in speech (inter-ocular distances): a neutral frame may be this open (talking is
 #: no action of Table 1, and the model's neutral frames should cover it), not more (a jaw drop, a yawn).
 SPEECH_OPEN = 0.1
+
+#: A blink is proposed where an eye's lids close by this fraction of its neutral opening (``low``: where the
+#: segment ends), not less: a smile's or a frown's squint narrows the eye by a third at most.
+BLINK_CLOSED = (0.45, 0.3)
+
+#: Actions that last a few frames (a blink: 4-8 frames at 25 fps): (smoothing width, shortest segment), at
+#: most the caller's.
+BRIEF: dict[str, tuple[int, int]] = {"left_eye_blink": (3, 2), "right_eye_blink": (3, 2)}
 
 #: How each action's score is made from the measures (positive = action present).
 SCORES: dict[str, str] = {
@@ -60,16 +76,24 @@ SCORES: dict[str, str] = {
     "left_brow_lower": "-left_brow_height - max(-right_brow_height, 0)",
     "right_brow_raise": "right_brow_height - max(left_brow_height, 0)",
     "right_brow_lower": "-right_brow_height - max(-left_brow_height, 0)",
+    "jaw_open": "inner_lip_gap: the inner lips apart (a jaw drop, and speech)",
+    "left_eye_blink": "-left_eye_opening - max(-brow_distance, 0) - max(min(-left_brow_height, "
+                      "-right_brow_height), 0): the subject's left eye's lids closing (thresholds: BLINK_CLOSED of "
+                      "its neutral opening), beyond what brows drawn together or both lowered push the lids down "
+                      "(a frown's squint)",
+    "right_eye_blink": "-right_eye_opening - the same squint",
 }
 
 
 def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """One score per action of Table 1 from ``geometric_measures`` (see ``SCORES``); positive = present."""
+    """One score per action of ``DEFAULT_ACTIONS`` that has one (``SCORES``), from ``geometric_measures``; positive =
+    present."""
     m = measures
     lb, rb = m["left_brow_height"], m["right_brow_height"]
     spread, corner = m["mouth_corner_spread"], m["mouth_corner_height"]
     with np.errstate(invalid="ignore"):
         lopsided = np.maximum(np.abs(m["mouth_corner_asymmetry"]) - ASYMMETRY_SLACK, 0.0)
+        squint = np.maximum(-m["brow_distance"], 0.0) + np.maximum(np.minimum(-lb, -rb), 0.0)
         s = {
             "surprised_forehead": np.minimum(lb, rb),
             "smile": 1.5 * np.minimum(spread, 2.0 * corner) - lopsided,
@@ -83,8 +107,11 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             "left_brow_lower": -lb - np.maximum(-rb, 0.0),
             "right_brow_raise": rb - np.maximum(lb, 0.0),
             "right_brow_lower": -rb - np.maximum(-lb, 0.0),
+            "jaw_open": m["inner_lip_gap"],
+            "left_eye_blink": -m["left_eye_opening"] - squint,
+            "right_eye_blink": -m["right_eye_opening"] - squint,
         }
-    return {a: s[a] for a in ACTIONS}
+    return {a: s[a] for a in DEFAULT_ACTIONS if a in s}
 
 
 #: Pairs of actions that cannot show at once: frames proposed for both are flagged and given to one.
@@ -97,7 +124,7 @@ OPPOSITES: tuple[tuple[str, str], ...] = (("smile", "frown"), ("surprised_forehe
 class LabelProposal:
     """What ``propose_labels`` found.
 
-    ``labels``: ``{action: [(start, end), ...]}`` for every action of ``ACTIONS``
+    ``labels``: ``{action: [(start, end), ...]}`` for every action of ``DEFAULT_ACTIONS``
     (possibly empty) plus ``"neutral"``, inclusive frame numbers, ready for
     ``labels.write_labels``. ``measures``: ``geometric_measures`` of each piece
     (0 at its neutral frame); ``baseline``: each measure's local rest level, which
@@ -187,7 +214,22 @@ def _quiet(scores: Mapping[str, np.ndarray], thresholds: Mapping[str, tuple[floa
 def _local_scores(measures: Mapping[str, np.ndarray], base: np.ndarray, smooth: int
                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     local = {k: v - base[:, i] for i, (k, v) in enumerate(measures.items())}
-    return {a: smooth_series(v, smooth) for a, v in action_scores(local).items()}, local
+    return {a: smooth_series(v, _brief(a, smooth, 0)[0]) for a, v in action_scores(local).items()}, local
+
+
+def _brief(action: str, smooth: int, min_length: int) -> tuple[int, int]:
+    """(smoothing width, shortest segment) for ``action``: ``BRIEF``'s for a brief one, at most the caller's."""
+    w, n = BRIEF.get(action, (smooth, min_length))
+    return min(w, smooth), min(n, min_length)
+
+
+def _blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, tuple[float, float]]) -> None:
+    """Raise the blinks' thresholds to ``BLINK_CLOSED`` of the eye's opening at the pieces' neutral frames."""
+    for action, eye in zip(("left_eye_blink", "right_eye_blink"), eye_openings(p[list(refs)])):
+        if action in thresholds and np.isfinite(eye).any():
+            rest = float(np.nanmedian(eye))
+            hi, lo = thresholds[action]
+            thresholds[action] = (max(hi, BLINK_CLOSED[0] * rest), max(lo, BLINK_CLOSED[1] * rest))
 
 
 def _rest(measures: dict[str, np.ndarray], pieces: list[tuple[int, int]], refs: list[int],
@@ -204,17 +246,18 @@ def _rest(measures: dict[str, np.ndarray], pieces: list[tuple[int, int]], refs: 
     (``baseline.local_baseline``); it is found ``rounds`` times, each from the last. Without ``local``:
     zero (every frame measured from its neutral frame), no stretches."""
     x = measure_matrix(measures, smooth)
+    shape = [k in REST_MEASURES for k in measures]  # the rest is found on the face's shape
     tols = tolerances(x, low)
     level = np.zeros_like(x)
     for ref, (a, b) in zip(refs, pieces):
         part = x[a:b + 1]
         with np.errstate(invalid="ignore"):
-            near = np.all(np.abs(part - x[ref]) <= tols, axis=1)
+            near = np.all((np.abs(part - x[ref]) <= tols)[:, shape], axis=1)
         level[a:b + 1] = np.nanmedian(part[near], axis=0) if near.any() else 0.0
     if not local:
         return np.zeros_like(x), []
     with np.errstate(invalid="ignore"):
-        near_ref = np.all(np.abs(x - level) <= high, axis=1)
+        near_ref = np.all((np.abs(x - level) <= high)[:, shape], axis=1)
     base = level
     stretches: list[tuple[int, int]] = []
     for _ in range(rounds):
@@ -294,15 +337,16 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     for a, v in raw.items():
         j = jitter(v)
         thresholds[a] = (max(high, noise_factor * j), max(low, 0.5 * noise_factor * j))
+    _blink_thresholds(p, refs, thresholds)
     base, rest = _rest(measures, pieces, refs, thresholds, low, high, min_length, smooth, local)
     scores, loc = _local_scores(measures, base, smooth)
     labels: dict[str, list[tuple[int, int]]] = {}
     for a, s in scores.items():
-        labels[a] = hysteresis_segments(s, *thresholds[a], min_length, max_gap)
+        labels[a] = hysteresis_segments(s, *thresholds[a], _brief(a, smooth, min_length)[1], max_gap)
     flags = resolve_opposites(labels, scores, thresholds, min_length)
     quiet = _quiet(scores, thresholds, smooth_series(loc["mouth_open"], smooth))
     labels["neutral"] = hysteresis_segments(np.where(quiet, 1.0, 0.0), 0.5, 0.5, min_length, 0)
-    peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in ACTIONS}
+    peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}
     peaks["neutral"] = [next((r for r in refs if a <= r <= b), (a + b) // 2) for a, b in labels["neutral"]]
     warnings = []
     for ref, (a, b) in zip(refs, pieces):
@@ -328,8 +372,8 @@ def labels_for_clip(points: np.ndarray, action: str, scheme: Scheme | str | None
     (every action score below ``low`` for ``min_length`` frames). A FaceMapError if the score never
     reaches ``high``: the clip does not show the action (or its neutral frame is wrong).
     """
-    if action not in ACTIONS:
-        raise FaceMapError(f"unknown action {action!r}; known actions are {list(ACTIONS)}")
+    if action not in DEFAULT_ACTIONS:
+        raise FaceMapError(f"unknown action {action!r}; known actions are {list(DEFAULT_ACTIONS)}")
     kw = {"high": high, "low": low, "min_length": min_length, "smooth": smooth, "cuts": False}
     if neutral_frame is None:
         first = propose_labels(points, scheme, **kw).scores[action]
@@ -351,8 +395,9 @@ def labels_for_clip(points: np.ndarray, action: str, scheme: Scheme | str | None
 def format_measures_csv(proposal: LabelProposal, decimals: int = 5) -> str:
     """``frame``, every measure, then ``score_<action>`` for every action; empty where NaN."""
     names = list(proposal.measures)
-    cols = [proposal.measures[k] for k in names] + [proposal.scores[a] for a in ACTIONS]
-    header = ["frame"] + names + [f"score_{a}" for a in ACTIONS]
+    scored = [a for a in DEFAULT_ACTIONS if a in proposal.scores]
+    cols = [proposal.measures[k] for k in names] + [proposal.scores[a] for a in scored]
+    header = ["frame"] + names + [f"score_{a}" for a in scored]
     lines = [",".join(header)]
     for i in range(len(cols[0])):
         vals = [("" if not np.isfinite(c[i]) else f"{c[i]:.{decimals}f}") for c in cols]
@@ -364,6 +409,6 @@ def write_measures_csv(path: str | Path, proposal: LabelProposal) -> None:
     write_text_atomic(path, format_measures_csv(proposal))
 
 
-__all__ = ["ASYMMETRY_SLACK", "JAW_DROP", "SPEECH_OPEN", "OPPOSITES", "SCORES", "LabelProposal", "action_scores", "format_measures_csv",
+__all__ = ["ASYMMETRY_SLACK", "BLINK_CLOSED", "BRIEF", "JAW_DROP", "SPEECH_OPEN", "OPPOSITES", "SCORES", "LabelProposal", "action_scores", "format_measures_csv",
            "hysteresis_segments", "jitter", "labels_for_clip", "propose_labels", "resolve_opposites",
            "write_measures_csv"]

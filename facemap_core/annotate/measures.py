@@ -22,6 +22,12 @@ RIGHT_BROW = (17, 18, 19, 20, 21)
 LEFT_BROW = (22, 23, 24, 25, 26)
 RIGHT_EYE_CORNERS = (36, 39)
 LEFT_EYE_CORNERS = (42, 45)
+RIGHT_EYE = (36, 37, 38, 39, 40, 41)
+LEFT_EYE = (42, 43, 44, 45, 46, 47)
+#: Upper-lower lid point pairs of each eye (the eye aspect ratio's two heights).
+RIGHT_LIDS = ((37, 41), (38, 40))
+LEFT_LIDS = ((43, 47), (44, 46))
+INNER_LIPS = ((61, 67), (62, 66), (63, 65))
 INNER_BROW = (20, 21, 22, 23)
 OUTER_BROW = (17, 18, 25, 26)
 
@@ -49,7 +55,18 @@ MEASURES: dict[str, str] = {
                               "one raised more (a one-sided lip pull)",
     "mouth_corner_lift": "height of the mouth corners (48, 54) over the nose bottom (33); positive = raised, "
                          "negative = lowered (a frown that lowers the whole mouth, or a jaw drop)",
+    "inner_lip_gap": "mean distance between the inner lips (61-67, 62-66, 63-65); positive = more open "
+                     "(a jaw drop, speech)",
+    "left_eye_opening": "mean lid gap of the subject's left eye (43-47, 44-46): its eye aspect ratio times its "
+                        "width; negative = closing (a blink)",
+    "right_eye_opening": "mean lid gap of the subject's right eye (37-41, 38-40); negative = closing",
 }
+
+
+#: The measures a neutral frame and a rest level are found on: the face's shape, not how open its eyes and mouth
+#: are (``_looks_neutral`` checks those: a blink or speech does not move the rest).
+REST_MEASURES: tuple[str, ...] = tuple(k for k in MEASURES if k not in ("inner_lip_gap", "left_eye_opening",
+                                                                        "right_eye_opening"))
 
 
 def _as_scheme(scheme: Scheme | str | None, n_points: int) -> Scheme:
@@ -103,12 +120,33 @@ def median_shape_frame(points: np.ndarray) -> int:
     return best
 
 
+def _pair_gap(p: np.ndarray, pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+    a, b = [i for i, _ in pairs], [j for _, j in pairs]
+    return np.linalg.norm(p[:, a] - p[:, b], axis=2).mean(axis=1)
+
+
 def mouth_gap(points: np.ndarray) -> np.ndarray:
     """(F,) gap between the inner lips (61-67, 62-66, 63-65) in each frame's own inter-ocular distances."""
     p = check_points(points)
-    gap = np.linalg.norm(p[:, [61, 62, 63]] - p[:, [67, 66, 65]], axis=2).mean(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return gap / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
+        return _pair_gap(p, INNER_LIPS) / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
+
+
+def eye_openings(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(left, right), each (F,): the subject's eye's mean lid gap in each frame's own inter-ocular distances
+    (the eye aspect ratio times the eye's width over the inter-ocular distance)."""
+    p = check_points(points)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        iod = np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
+        return _pair_gap(p, LEFT_LIDS) / iod, _pair_gap(p, RIGHT_LIDS) / iod
+
+
+def eye_aspect_ratio(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(left, right), each (F,): the eye aspect ratio, the lids' mean gap over the eye's corner-to-corner width."""
+    p = check_points(points)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (_pair_gap(p, LEFT_LIDS) / np.linalg.norm(p[:, 45] - p[:, 42], axis=1),
+                _pair_gap(p, RIGHT_LIDS) / np.linalg.norm(p[:, 39] - p[:, 36], axis=1))
 
 
 #: Measures a neutral frame's brows are checked on, and the words for being above / below the take's rest.
@@ -117,12 +155,19 @@ BROW_CHECKS: dict[str, tuple[str, str, str]] = {"left_brow_height": ("left brow"
                                                 "brow_distance": ("brows", "drawn apart", "drawn together")}
 
 
+#: A neutral frame's eyes are open: each at least this fraction of the take's median opening.
+EYE_OPEN_FRACTION = 0.5
+
+
 def _looks_neutral(p: np.ndarray, m: dict[str, np.ndarray], mouth_tol: float, brow_tol: float) -> np.ndarray:
     """(F,) frames whose mouth is within ``mouth_tol`` of the take's closed mouth (20th percentile of the
-    inner-lip gap) and whose brows are within ``brow_tol`` of the take's median (``BROW_CHECKS``)."""
+    inner-lip gap), whose eyes are open (``EYE_OPEN_FRACTION``) and whose brows are within ``brow_tol`` of
+    the take's median (``BROW_CHECKS``)."""
     gap = mouth_gap(p)
     with np.errstate(invalid="ignore"):
         ok = gap <= np.nanpercentile(gap, 20) + mouth_tol
+        for eye in eye_openings(p):
+            ok &= eye >= EYE_OPEN_FRACTION * np.nanmedian(eye)
         for k in BROW_CHECKS:
             ok &= np.abs(m[k] - np.nanmedian(m[k])) <= brow_tol
     return ok
@@ -143,7 +188,7 @@ def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None, t
     p = check_points(points)
     first = median_shape_frame(p)
     m = geometric_measures(p, scheme, first)
-    x = measure_matrix(m)
+    x = measure_matrix({k: m[k] for k in REST_MEASURES})
     if among is None:
         ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, m, mouth_tol, brow_tol)
     else:
@@ -175,6 +220,11 @@ def neutral_problems(points: np.ndarray, frame: int, mouth_tol: float = 0.04, br
     if gap[frame] > closed + mouth_tol:
         out.append(f"mouth open (inner lips {gap[frame]:.3f} inter-ocular distances apart; the take's closed "
                    f"mouth is {closed:.3f})")
+    for name, eye in zip(("left", "right"), eye_openings(p)):
+        rest = float(np.nanmedian(eye))
+        if eye[frame] < EYE_OPEN_FRACTION * rest:
+            out.append(f"{name} eye closing (lids {eye[frame]:.3f} inter-ocular distances apart; the take's median "
+                       f"is {rest:.3f})")
     m = geometric_measures(p, scheme, int(frame))
     for k, (what, above, below) in BROW_CHECKS.items():
         d = -float(np.nanmedian(m[k]))  # measures are 0 at ``frame``: the rest at -d puts it d above the rest
@@ -244,6 +294,10 @@ def _raw_measures(al: np.ndarray, origin: np.ndarray, ex: np.ndarray, up: np.nda
     def mv(idx: Sequence[int]) -> np.ndarray:
         return v[:, list(idx)].mean(axis=1)
 
+    def gap(pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+        a, b = [i for i, _ in pairs], [j for _, j in pairs]
+        return np.hypot(u[:, a] - u[:, b], v[:, a] - v[:, b]).mean(axis=1)
+
     eye_line = mv(RIGHT_EYE_CORNERS + LEFT_EYE_CORNERS)
     return {
         "left_brow_height": mv(LEFT_BROW) - mv(LEFT_EYE_CORNERS),
@@ -258,8 +312,12 @@ def _raw_measures(al: np.ndarray, origin: np.ndarray, ex: np.ndarray, up: np.nda
         "nostril_height": mv((31, 35)) - eye_line,
         "mouth_corner_asymmetry": v[:, 54] - v[:, 48],
         "mouth_corner_lift": mv((48, 54)) - v[:, 33],
+        "inner_lip_gap": gap(INNER_LIPS),
+        "left_eye_opening": gap(LEFT_LIDS),
+        "right_eye_opening": gap(RIGHT_LIDS),
     }
 
 
-__all__ = ["MEASURES", "RIGID_POINTS", "check_points", "geometric_measures", "median_shape_frame", "mouth_gap",
+__all__ = ["EYE_OPEN_FRACTION", "LEFT_EYE", "MEASURES", "REST_MEASURES", "RIGHT_EYE", "RIGID_POINTS", "check_points",
+           "eye_aspect_ratio", "eye_openings", "geometric_measures", "median_shape_frame", "mouth_gap",
            "neutral_problems", "pick_neutral_frame", "similarity_align"]

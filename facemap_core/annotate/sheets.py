@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import FaceMapError
 from ..io.files import write_bytes_atomic
 from ..progress import Progress
-from .measures import LEFT_BROW, RIGHT_BROW
+from .measures import LEFT_BROW, LEFT_EYE, RIGHT_BROW, RIGHT_EYE
 
 #: Points drawn in the highlight colour for each action's sheets.
 ACTION_POINTS: dict[str, tuple[int, ...]] = {
@@ -26,6 +26,9 @@ ACTION_POINTS: dict[str, tuple[int, ...]] = {
     "smile": tuple(range(48, 68)),
     "frown": tuple(range(48, 68)),
     "nose_wrinkle": (31, 32, 33, 34, 35, 48, 49, 50, 51, 52, 53, 54),
+    "jaw_open": tuple(range(5, 12)) + tuple(range(48, 68)),
+    "left_eye_blink": LEFT_EYE,
+    "right_eye_blink": RIGHT_EYE,
 }
 
 THUMB = 200  # thumbnail side, pixels

@@ -1,9 +1,11 @@
 """The synthetic actor's landmark geometry, in pixels of a 256 x 256 image.
 
 The 77 neutral landmarks of an identity, the head ring and border points that
-complete the warp mesh, and each Table 1 action's landmark displacement at
+complete the warp mesh, and each action's landmark displacement at
 intensity 1, confined to its region (§3.1: 1, 3, 5 forehead with both brows;
-2, 4, 6 lower face; 7, 8 the subject's left brow; 9, 10 the right brow).
+2, 4, 6 lower face; 7, 8 the subject's left brow; 9, 10 the right brow), keyed by
+name. Beyond Table 1 (``EXTRA_ACTIONS``): the jaw dropping (lower lip, inner lower
+lip and chin down) and each eye's upper lid closing onto its lower lid.
 """
 
 from __future__ import annotations
@@ -13,14 +15,27 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..actions import ACTIONS
+from ..actions import DEFAULT_ACTIONS
 from .identity import Identity
 
-__all__ = ["BASE", "MIRROR", "N_POINTS", "action_displacements", "border_points", "midline_points",
-           "neutral_points", "ring_points"]
+__all__ = ["BASE", "EXTRA_ACTIONS", "MIRROR", "N_POINTS", "PAPER_ACTIONS", "action_displacements",
+           "actor_actions", "border_points", "midline_points", "neutral_points", "ring_displacements", "ring_points"]
 
 N_POINTS = 77
 BASE = 256.0  # all geometry is specified in pixels of a 256 x 256 image, then scaled
+
+#: Table 1's actions, in its order: what the actor always performs.
+PAPER_ACTIONS: tuple[str, ...] = ("surprised_forehead", "smile", "sad_forehead", "frown", "annoyed_forehead",
+                                  "nose_wrinkle", "left_brow_raise", "left_brow_lower", "right_brow_raise",
+                                  "right_brow_lower")
+#: What else the actor can do (issue 12); takes use these where ``actions.DEFAULT_ACTIONS`` names them.
+EXTRA_ACTIONS: tuple[str, ...] = ("jaw_open", "left_eye_blink", "right_eye_blink")
+
+
+def actor_actions() -> tuple[str, ...]:
+    """Everything the actor renders: ``DEFAULT_ACTIONS`` first (its order, the takes' truth columns), then any
+    of Table 1's or ``EXTRA_ACTIONS`` it lacks."""
+    return tuple(DEFAULT_ACTIONS) + tuple(a for a in PAPER_ACTIONS + EXTRA_ACTIONS if a not in DEFAULT_ACTIONS)
 
 
 def _mirror_index() -> np.ndarray:
@@ -104,22 +119,27 @@ def neutral_points(idn: Identity) -> np.ndarray:
     return p
 
 
-def midline_points(pts: np.ndarray, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def midline_points(pts: np.ndarray, disp: np.ndarray, names: Sequence[str] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Warp vertices on the face's centre line between the brows (not landmarks).
 
     They split the mesh at the midline so that a single brow's action cannot
     drag pixels on the other side of the face; the symmetric forehead actions
-    move them with the inner brow ends. Returns points (H, 2) and their
-    displacements (10, H, 2), base pixels.
+    move them with the inner brow ends. ``disp`` is ``action_displacements`` of
+    ``names`` (default ``actor_actions()``). Returns points (H, 2) and their
+    displacements (len(names), H, 2), base pixels.
     """
+    names = tuple(actor_actions() if names is None else names)
     cx = BASE / 2
     g_y = 0.5 * (pts[21, 1] + pts[22, 1]) + 2.0
     top = pts[72, 1]
     ys = [g_y - f * (g_y - top) for f in (0.0, 0.25, 0.5, 0.75)] + [0.5 * (g_y + pts[27, 1])]
     hidden = np.array([(cx, y) for y in ys])
-    hd = np.zeros((len(ACTIONS), len(hidden), 2))
+    hd = np.zeros((len(names), len(hidden), 2))
     for a in ("surprised_forehead", "sad_forehead", "annoyed_forehead"):
-        j = ACTIONS.index(a)
+        if a not in names:
+            continue
+        j = names.index(a)
         inner = 0.5 * (disp[j, 21, 1] + disp[j, 22, 1])
         for h, f in enumerate((0.0, 0.25, 0.5, 0.75)):
             hd[j, h, 1] = (1 - f) * 0.8 * inner + f * disp[j, 72, 1]
@@ -156,6 +176,16 @@ def ring_points(idn: Identity, pts: np.ndarray) -> tuple[np.ndarray, int]:
             (cx - a - 40.0, BASE + 12.0), (cx + a + 40.0, BASE + 12.0)]
     ring = np.concatenate([hair, np.array(outline), np.array(neck)])
     return ring, len(hair)
+
+
+def ring_displacements(n_ring: int, n_hair: int, disp: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """(len(names), n_ring, 2) motion of the head ring: rigid, except that the outline just outside the
+    lower jaw (``ring_points``' 9 points after the hair, beside jaw points 4-12) follows the jaw's drop."""
+    out = np.zeros((len(names), n_ring, 2))
+    for j, a in enumerate(names):
+        if a == "jaw_open":
+            out[j, n_hair:n_hair + 9] = disp[j, 4:13]
+    return out
 
 
 def border_points(size: tuple[int, int], scale: float) -> np.ndarray:
@@ -225,19 +255,44 @@ def _one_side(table: dict[int, tuple[float, float]], pts: np.ndarray, to_right: 
     return out
 
 
-def action_displacements(pts: np.ndarray) -> np.ndarray:
-    """(10, 77, 2) landmark displacement of each action at intensity 1 (base pixels)."""
-    fields = {
-        "surprised_forehead": _table_to_field(_SURPRISED, pts, True),
-        "smile": _table_to_field(_SMILE, pts, True),
-        "sad_forehead": _table_to_field(_SAD, pts, True),
-        "frown": _table_to_field(_FROWN, pts, True),
-        "annoyed_forehead": _table_to_field(_ANNOYED, pts, True),
-        "nose_wrinkle": _table_to_field(_NOSE, pts, True),
-        "left_brow_raise": _one_side(_BROW_RAISE, pts, False),
-        "left_brow_lower": _one_side(_BROW_LOWER, pts, False),
-        "right_brow_raise": _one_side(_BROW_RAISE, pts, True),
-        "right_brow_lower": _one_side(_BROW_LOWER, pts, True),
-    }
-    return np.stack([fields[a] for a in ACTIONS])
+#: Jaw drop at intensity 1 (base pixels, image-right / centre-line points): the lower lip and the chin go down
+#: with the mandible, the corners a little down and in, the upper lip barely moves (the inner-lip gap opens by
+#: about a quarter of the inter-ocular distance). The jaw line moves from 5 to 11 only (the mouth region).
+_JAW = {57: (0, 21.0), 56: (0, 20.0), 55: (-0.5, 16.0), 66: (0, 20.5), 65: (-0.5, 18.5), 54: (-2.0, 7.0),
+        64: (-2.0, 6.5), 53: (0, -0.3), 52: (0, -0.5), 51: (0, -0.5), 63: (0, -0.8), 62: (0, -1.0),
+        8: (0, 22.0), 9: (-0.3, 21.0), 10: (-0.8, 17.5), 11: (-1.5, 11.0)}
 
+
+def _blink(pts: np.ndarray, to_right: bool) -> np.ndarray:
+    """The subject's left eye (or, ``to_right``, the right) closing: the upper lid (43, 44 / 38, 37) comes down
+    to just above the lower lid (47, 46 / 40, 41), which rises a little to meet it; the corners stay."""
+    d = np.zeros((N_POINTS, 2))
+    pairs = ((38, 40), (37, 41)) if to_right else ((43, 47), (44, 46))
+    for up, lo in pairs:
+        gap = pts[lo, 1] - pts[up, 1]
+        d[up, 1] = 0.86 * gap
+        d[lo, 1] = -0.10 * gap
+    return d
+
+
+def action_displacements(pts: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
+    """(len(names), 77, 2) landmark displacement of each action at intensity 1 (base pixels), by name
+    (default ``actor_actions()``); an action the actor cannot perform does not move."""
+    fields = {
+        "surprised_forehead": lambda: _table_to_field(_SURPRISED, pts, True),
+        "smile": lambda: _table_to_field(_SMILE, pts, True),
+        "sad_forehead": lambda: _table_to_field(_SAD, pts, True),
+        "frown": lambda: _table_to_field(_FROWN, pts, True),
+        "annoyed_forehead": lambda: _table_to_field(_ANNOYED, pts, True),
+        "nose_wrinkle": lambda: _table_to_field(_NOSE, pts, True),
+        "left_brow_raise": lambda: _one_side(_BROW_RAISE, pts, False),
+        "left_brow_lower": lambda: _one_side(_BROW_LOWER, pts, False),
+        "right_brow_raise": lambda: _one_side(_BROW_RAISE, pts, True),
+        "right_brow_lower": lambda: _one_side(_BROW_LOWER, pts, True),
+        "jaw_open": lambda: _table_to_field(_JAW, pts, True),
+        "left_eye_blink": lambda: _blink(pts, False),
+        "right_eye_blink": lambda: _blink(pts, True),
+    }
+    names = actor_actions() if names is None else names
+    zero = np.zeros((N_POINTS, 2))
+    return np.stack([fields[a]() if a in fields else zero for a in names]).reshape(len(names), N_POINTS, 2)

@@ -3,8 +3,9 @@
 Each frame adds the action texture overlays, weighted by their intensities, to
 the neutral canonical texture, then piecewise-affine warps it (§2) from the
 canonical points to the posed points: expression displacements, then a small
-rigid head motion. Lighting drift and Gaussian sensor noise are applied in the
-image. The landmarks returned are exactly the posed points.
+rigid head motion. An open jaw's inner mouth (dark, with teeth) is drawn in the
+image between the posed inner lips. Lighting drift and Gaussian sensor noise are
+applied in the image. The landmarks returned are exactly the posed points.
 """
 
 from __future__ import annotations
@@ -18,8 +19,18 @@ import numpy as np
 from ..actions import ACTIONS
 from ..model.warp import triangulate
 from .drawing import fast_warp
-from .geometry import BASE, action_displacements, border_points, midline_points, neutral_points, ring_points
+from .geometry import (
+    BASE,
+    action_displacements,
+    actor_actions,
+    border_points,
+    midline_points,
+    neutral_points,
+    ring_displacements,
+    ring_points,
+)
 from .identity import synth_identity
+from .mouth import inner_mouth
 from .texture import action_overlay, crop_overlay, neutral_texture
 
 __all__ = ["NOISE_SIGMA", "SynthActor", "get_actor", "render_expression"]
@@ -30,8 +41,11 @@ NOISE_SIGMA = 2.0
 class SynthActor:
     """One identity rendered at one image size.
 
+    ``names`` are the actions it performs (``geometry.actor_actions``: ``DEFAULT_ACTIONS``,
+    Table 1's ten then the jaw and the blinks). Intensities are given for all ``names``,
+    or for Table 1's ten alone (``ACTIONS``; the others are then 0).
     ``points`` are the neutral landmarks (77, 2) in output pixels; ``displacements``
-    (10, 77, 2) the landmark motion of each action at intensity 1; ``base`` the
+    (len(names), 77, 2) the landmark motion of each action at intensity 1; ``base`` the
     neutral canonical texture and ``overlays`` each action's texture change at
     intensity 1, both in the canonical frame.
     """
@@ -49,16 +63,20 @@ class SynthActor:
         self.points = self._to_image(neutral)
         self.ring = self._to_image(ring)
         self.border = border_points(self.size, self.scale)
-        self.displacements = action_displacements(neutral) * self.scale
-        hidden, hidden_disp = midline_points(neutral, self.displacements / self.scale)
+        self.names = actor_actions()
+        self.displacements = action_displacements(neutral, self.names) * self.scale
+        hidden, hidden_disp = midline_points(neutral, self.displacements / self.scale, self.names)
         self.hidden = self._to_image(hidden)
         self.hidden_displacements = hidden_disp * self.scale
+        self.ring_displacements = ring_displacements(len(ring), n_hair, self.displacements, self.names)
+        self._jaw = self.names.index("jaw_open")
         self.all_points = np.concatenate([self.points, self.hidden, self.ring, self.border])
         self.triangles = triangulate(self.all_points)
         self.centre = 0.5 * (self.points[[36, 45]].mean(axis=0) + self.points[[48, 54]].mean(axis=0))
         self.base, face_mask = neutral_texture(idn, self.points, self.ring[:n_hair], self.size, self.scale)
-        self.overlays = [crop_overlay(action_overlay(a, idn, self.points, self.size, self.scale, face_mask))
-                         for a in ACTIONS]
+        self.overlays = [crop_overlay(action_overlay(a, idn, self.points, self.size, self.scale, face_mask,
+                                                         self.base))
+                         for a in self.names]
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         self._grid = (xx, yy)
         self._gx = (xx - w / 2) / (w / 2)
@@ -69,9 +87,18 @@ class SynthActor:
         w, h = self.size
         return (np.asarray(p, np.float64) - BASE / 2) * self.scale + np.array([w / 2, h / 2])
 
+    def weights(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Intensities in ``ACTIONS`` order (or for all ``names``) as a vector over ``names``."""
+        wv = np.asarray(intensities, np.float64).ravel()
+        if len(wv) == len(self.names):
+            return wv
+        if len(wv) != len(ACTIONS):
+            raise ValueError(f"expected {len(ACTIONS)} intensities (ACTIONS) or {len(self.names)}, got {len(wv)}")
+        return np.concatenate([wv, np.zeros(len(self.names) - len(wv))])
+
     def shape(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
-        """Landmarks (77, 2) with these action intensities (ACTIONS order), no head motion."""
-        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        """Landmarks (77, 2) with these action intensities (see ``weights``), no head motion."""
+        wv = self.weights(intensities)
         return self.points + np.tensordot(wv, self.displacements, axes=1)
 
     def rigid(self, pts: np.ndarray, pose: Sequence[float] | np.ndarray | None) -> np.ndarray:
@@ -92,15 +119,16 @@ class SynthActor:
     def mesh_points(self, intensities: np.ndarray | Sequence[float], pose: Sequence[float] | np.ndarray | None = None
                     ) -> np.ndarray:
         """Every warp vertex (landmarks, hidden midline points, head ring, border) for this pose."""
-        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        wv = self.weights(intensities)
         hidden = self.hidden + np.tensordot(wv, self.hidden_displacements, axes=1)
-        return np.concatenate([self.rigid(self.shape(wv), pose), self.rigid(hidden, pose), self.rigid(self.ring, pose),
+        ring = self.ring + np.tensordot(wv, self.ring_displacements, axes=1)
+        return np.concatenate([self.rigid(self.shape(wv), pose), self.rigid(hidden, pose), self.rigid(ring, pose),
                                self.border])
 
     # -- rendering --------------------------------------------------------------------------
     def texture(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
         """The canonical texture (h, w, 3) float32 with the action overlays added."""
-        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
+        wv = self.weights(intensities)
         tex = self.base.copy()
         for wgt, ov in zip(wv, self.overlays):
             if abs(wgt) > 1e-4:
@@ -115,9 +143,12 @@ class SynthActor:
         ``lighting`` is (gain, offset, x-gradient, y-gradient); ``noise_seed`` seeds the
         sensor noise (no noise when None).
         """
-        lm = self.posed(intensities, pose)
-        dst = self.mesh_points(intensities, pose)
-        out = fast_warp(self.texture(intensities), self.all_points, dst, self.triangles, self.size, self._grid)
+        wv = self.weights(intensities)
+        lm = self.posed(wv, pose)
+        dst = self.mesh_points(wv, pose)
+        out = fast_warp(self.texture(wv), self.all_points, dst, self.triangles, self.size, self._grid)
+        if wv[self._jaw] > 1e-4:
+            inner_mouth(out, lm, self.identity, self.scale, float(wv[self._jaw]))
         if lighting is not None:
             gain, offset, gx, gy = (np.float32(v) for v in lighting)
             out *= (gain * (1.0 + gx * self._gx + gy * self._gy))[..., None]
@@ -140,13 +171,14 @@ def render_expression(identity: int, intensities: dict[str, float] | Sequence[fl
                       ) -> tuple[np.ndarray, np.ndarray]:
     """One clean frame (no lighting drift, no noise) and its landmarks, for docs and tests.
 
-    ``intensities`` is a dict ``{action: w}`` or 10 values in ACTIONS order.
+    ``intensities`` is a dict ``{action: w}`` (any of the actor's ``names``) or values in ACTIONS order.
     """
+    actor = get_actor(identity, tuple(size))
     if isinstance(intensities, dict):
-        unknown = [a for a in intensities if a not in ACTIONS]
+        unknown = [a for a in intensities if a not in actor.names]
         if unknown:
             raise ValueError(f"unknown action(s) {unknown}")
-        wv = np.array([float(intensities.get(a, 0.0)) for a in ACTIONS])
+        wv = np.array([float(intensities.get(a, 0.0)) for a in actor.names])
     else:
-        wv = np.asarray(intensities, np.float64).reshape(len(ACTIONS))
-    return get_actor(identity, tuple(size)).render(wv, pose)
+        wv = actor.weights(intensities)
+    return actor.render(wv, pose)

@@ -2,9 +2,11 @@
 
 A *training* take follows §2: the three expressions of Table 1 (each a forehead
 action with a lower-face action), then the four eyebrow actions one at a time,
-each ramping up, holding and ramping down between neutral frames. A
+each ramping up, holding and ramping down between neutral frames; then, where
+``TRUTH_ACTIONS`` names them, the jaw dropping and the eyes closing (issue 12). A
 *performance* take has smooth, random, overlapping trajectories of all 10
-actions. ``write_take`` writes the video, landmarks, truth and labels.
+actions, and talking (the jaw) and blinks of a few frames where ``TRUTH_ACTIONS``
+names them. ``write_take`` writes the video, landmarks, truth and labels.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..actions import ACTIONS, EXPRESSIONS
+from ..actions import DEFAULT_ACTIONS, EXPRESSIONS
 from ..errors import FaceMapError
 from ..io.files import check_writable, write_text_atomic
 from ..io.landmarks import format_landmarks_csv
@@ -28,8 +30,11 @@ from ..progress import progress
 from .identity import seed_words
 from .render import NOISE_SIGMA, SynthActor, get_actor
 
-__all__ = ["LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "SynthTake",
-           "contact_sheet", "make_take", "write_take"]
+__all__ = ["LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "TRUTH_ACTIONS",
+           "SynthTake", "contact_sheet", "make_take", "write_take"]
+
+#: The truth's columns (and the labels' actions): Table 1's ten, then the jaw and the blinks (issue 12).
+TRUTH_ACTIONS: tuple[str, ...] = DEFAULT_ACTIONS
 
 #: The training schedule of §2: each entry is performed together (ramp up, hold, ramp down).
 TRAINING_SEGMENTS: tuple[tuple[str, ...], ...] = (
@@ -38,6 +43,9 @@ TRAINING_SEGMENTS: tuple[tuple[str, ...], ...] = (
     ("left_brow_lower",),
     ("right_brow_raise",),
     ("right_brow_lower",),
+    # beyond Table 1 (issue 12), where TRUTH_ACTIONS names them: the jaw alone, then both eyes closed
+    *(seg for seg in (tuple(a for a in extra if a in TRUTH_ACTIONS)
+                      for extra in (("jaw_open",), ("left_eye_blink", "right_eye_blink"))) if seg),
 )
 # Base training timing in frames (scaled to fit ``n_frames``).
 _T_LEAD, _T_UP, _T_HOLD, _T_DOWN, _T_GAP = 16.0, 10.0, 30.0, 10.0, 14.0
@@ -56,7 +64,7 @@ class SynthTake:
     fps: float
     size: tuple[int, int]
     landmarks: np.ndarray  # (F, 77, 2) true image positions
-    truth: np.ndarray  # (F, 10) intensities in [0, 1], ACTIONS order
+    truth: np.ndarray  # (F, len(TRUTH_ACTIONS)) intensities in [0, 1], TRUTH_ACTIONS order
     labels: dict[str, list[tuple[int, int]]] | None = None  # training only
     seed: int = 0
     pose: np.ndarray | None = field(default=None, repr=False)  # (F, 4) tx, ty, log-scale, rotation
@@ -91,7 +99,9 @@ class SynthTake:
 
     def trajectories(self) -> Trajectories:
         frames = np.arange(self.n_frames)
-        return Trajectories(frames, frames / self.fps, self.truth.copy(), ACTIONS, self.fps)
+        # the true in-plane head roll, degrees, FaceMap's sign (fit.headpose): clockwise in the image
+        extra = {} if self.pose is None else {"head_roll": np.degrees(self.pose[:, 3])}
+        return Trajectories(frames, frames / self.fps, self.truth.copy(), TRUTH_ACTIONS, self.fps, extra)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -111,14 +121,14 @@ def _training_truth(n: int, rng: np.random.Generator) -> np.ndarray:
     cycles = max(1, int(round(n / base_len)))
     scale = n / (_T_LEAD + cycles * len(TRAINING_SEGMENTS) * _T_SEGMENT)
     tau = np.arange(n) / scale  # frames on the base timeline
-    truth = np.zeros((n, len(ACTIONS)))
+    truth = np.zeros((n, len(TRUTH_ACTIONS)))
     seg_len = _T_UP + _T_HOLD + _T_DOWN
     for c in range(cycles):
         for s, acts in enumerate(TRAINING_SEGMENTS):
             start = _T_LEAD + (c * len(TRAINING_SEGMENTS) + s) * _T_SEGMENT
             peak = 1.0 if c == 0 else float(rng.uniform(0.6, 1.0))  # an expression's two actions share it
             for a in acts:
-                truth[:, ACTIONS.index(a)] += _bump(tau, start, seg_len, peak, _T_UP / seg_len)
+                truth[:, TRUTH_ACTIONS.index(a)] += _bump(tau, start, seg_len, peak, _T_UP / seg_len)
     return truth
 
 
@@ -131,7 +141,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _labels_from_truth(truth: np.ndarray) -> dict[str, list[tuple[int, int]]]:
-    labels = {a: _runs(truth[:, j] >= LABEL_THRESHOLD) for j, a in enumerate(ACTIONS)}
+    labels = {a: _runs(truth[:, j] >= LABEL_THRESHOLD) for j, a in enumerate(TRUTH_ACTIONS)}
     labels["neutral"] = _runs(np.all(truth <= 1e-6, axis=1))
     return labels
 
@@ -159,8 +169,8 @@ def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
     """
     count = max(1, int(round(n / 150)))
     t = np.arange(n, dtype=np.float64)
-    truth = np.zeros((n, len(ACTIONS)))
-    col = ACTIONS.index
+    truth = np.zeros((n, len(TRUTH_ACTIONS)))
+    col = TRUTH_ACTIONS.index
     lead = 0.03 * n
     span = n - 2 * lead
 
@@ -200,6 +210,56 @@ def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(truth, 0.0, 1.0)
 
 
+def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator) -> None:
+    """Add the jaw and the blinks to a performance's ``truth`` in place, for whichever ``TRUTH_ACTIONS`` names.
+
+    The jaw talks: bursts of syllables, each opening it by 0.15-0.6 for 0.16-0.32 s, and now and then
+    opens wide (0.75-1) for about a second. A blink closes the lids fully for 0.16-0.32 s (4-8 frames at
+    25 fps), both eyes mostly, one eye in a wink. Their own ``rng``, so the ten actions' truth, the head
+    motion and the lighting of a take do not depend on them. A take under two seconds has neither.
+    """
+    n = len(truth)
+    if n < 2 * fps:
+        return
+    t = np.arange(n, dtype=np.float64)
+    lead, span = 0.03 * n, 0.94 * n
+    if "jaw_open" in TRUTH_ACTIONS:
+        jaw = np.zeros(n)
+        events = ["talk"] * max(1, int(round(n / 120))) + ["wide"] * max(1, int(round(n / 300)))
+        events = [str(e) for e in rng.permutation(events)]
+        edges = lead + np.linspace(0.0, span, len(events) + 1)
+        for (s0, s1), kind in zip(zip(edges[:-1], edges[1:]), events):
+            ls = s1 - s0
+            if kind == "wide":
+                length = min(ls * 0.9, fps * rng.uniform(0.8, 1.4))
+                start = s0 + rng.uniform(0, ls - length)
+                jaw = np.maximum(jaw, _bump(t, start, length, float(rng.uniform(0.75, 1.0)), 0.35))
+                continue
+            length = ls * rng.uniform(0.55, 0.85)
+            pos = s0 + rng.uniform(0, ls - length)
+            end = pos + length
+            while pos < end:
+                syl = fps * rng.uniform(0.16, 0.32)
+                jaw = np.maximum(jaw, _bump(t, pos, syl, float(rng.uniform(0.15, 0.6)), 0.45))
+                pos += syl + rng.uniform(0.0, 0.08) * fps
+        truth[:, TRUTH_ACTIONS.index("jaw_open")] = jaw
+    eyes = [a for a in ("left_eye_blink", "right_eye_blink") if a in TRUTH_ACTIONS]
+    if eyes:
+        kinds = [("left_eye_blink", "right_eye_blink")] * 2 + [("left_eye_blink",), ("right_eye_blink",)]
+        kinds += [kinds[int(rng.integers(len(kinds)))] for _ in range(max(0, int(round(n / 75)) - 4))]
+        kinds = [kinds[i] for i in rng.permutation(len(kinds))]
+        edges = lead + np.linspace(0.0, span, len(kinds) + 1)
+        for (s0, s1), which in zip(zip(edges[:-1], edges[1:]), kinds):
+            length = min(fps * rng.uniform(0.16, 0.32), 0.8 * (s1 - s0))
+            start = s0 + rng.uniform(0.1, 0.9) * (s1 - s0 - length)
+            peak = float(rng.uniform(0.85, 1.0))
+            for a in which:
+                if a in TRUTH_ACTIONS:
+                    j = TRUTH_ACTIONS.index(a)
+                    truth[:, j] = np.maximum(truth[:, j], _bump(t, start, length, peak, 0.4))
+    np.clip(truth, 0.0, 1.0, out=truth)
+
+
 def _smooth_signal(rng: np.random.Generator, n: int, fps: float, max_abs: float, f_lo: float = 0.04,
                    f_hi: float = 0.35, comps: int = 3) -> np.ndarray:
     t = np.arange(n) / fps
@@ -230,7 +290,7 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
 
     ``seed`` picks the random trajectories, head motion, lighting and noise (default:
     derived from identity and take). ``n_frames`` overrides the default length
-    (training 464: a longer take repeats the schedule, the first pass at full
+    (training ``TRAINING_FRAMES``, 464 for Table 1's actions alone: a longer take repeats the schedule, the first pass at full
     intensity and later passes with peaks in [0.6, 1]; the schedule is stretched
     or squeezed to fit exactly. Performance: 300, each action at least
     round(n/150) times, at least once). Very short takes are allowed, but a
@@ -249,9 +309,11 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
     size = (int(size[0]), int(size[1]))
     rng = np.random.default_rng(seed_words(seed, take))
     truth = _training_truth(n, rng) if take == "training" else _performance_truth(n, rng)
+    if take == "performance":
+        _talking_and_blinks(truth, fps, np.random.default_rng(seed_words(seed, take, "jaw and blinks")))
     actor = get_actor(int(identity), size)
     pose, light = _nuisances(rng, n, fps, actor.scale)
-    shapes = actor.points[None] + np.einsum("fa,apd->fpd", truth, actor.displacements)
+    shapes = actor.points[None] + np.einsum("fa,apd->fpd", truth, actor.displacements[:truth.shape[1]])
     landmarks = np.stack([actor.rigid(shapes[i], pose[i]) for i in range(n)])
     labels = _labels_from_truth(truth) if take == "training" else None
     return SynthTake(identity=int(identity), take=take, fps=float(fps), size=size, landmarks=landmarks,
@@ -310,11 +372,15 @@ def contact_sheet(take: SynthTake, frame_indices: Sequence[int], cols: int | Non
     rows = math.ceil(len(idx) / cols)
     w, h = take.size
     sheet = np.full((rows * h, cols * w, 3), 255, np.uint8)
-    short = dict(zip(ACTIONS, ("surp", "smile", "sad", "frown", "annoy", "nose", "LB+", "LB-", "RB+", "RB-")))
+    short = {"surprised_forehead": "surp", "smile": "smile", "sad_forehead": "sad", "frown": "frown",
+             "annoyed_forehead": "annoy", "nose_wrinkle": "nose", "left_brow_raise": "LB+", "left_brow_lower": "LB-",
+             "right_brow_raise": "RB+", "right_brow_lower": "RB-", "jaw_open": "jaw", "left_eye_blink": "Lblink",
+             "right_eye_blink": "Rblink"}
     for n, i in enumerate(idx):
         tile = take.render_frame(i).copy()
         if captions:
-            active = [f"{short[a]} {take.truth[i, j]:.1f}" for j, a in enumerate(ACTIONS) if take.truth[i, j] >= 0.2]
+            active = [f"{short.get(a, a[:6])} {take.truth[i, j]:.1f}" for j, a in enumerate(TRUTH_ACTIONS)
+                      if take.truth[i, j] >= 0.2]
             fs = 0.35 * w / 256
             for text, y in ((f"#{i}", int(12 * h / 256)), (" ".join(active) or "neutral", h - int(6 * h / 256))):
                 cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)

@@ -1,9 +1,10 @@
 """The synthetic actor's textures, drawn once per identity in the canonical frame.
 
 The neutral texture (background, neck, hair, ears, skin shading, eyes, brows,
-nose, lips) and, for each action of Table 1, the texture change it makes at
-intensity 1 inside its own region (§3.1): forehead lines, smile folds, chin
-dimpling, nose wrinkles, brow creases.
+nose, lips) and, for each action, the texture change it makes at intensity 1
+inside its own region (§3.1): forehead lines, smile folds, chin dimpling, nose
+wrinkles, brow creases; beyond Table 1, a closed eyelid over the eye and a
+stretched chin under an open jaw (its inner mouth is ``mouth.inner_mouth``).
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..actions import ACTIONS
 from .drawing import SUB, bezier, blend, blob, line_mask, poly_mask, shade, smooth_noise, spline, stroke_polygon
+from .geometry import EXTRA_ACTIONS, PAPER_ACTIONS
 from .identity import Identity
+
+_SEED_INDEX = {a: i for i, a in enumerate(PAPER_ACTIONS + EXTRA_ACTIONS)}
 
 __all__ = ["Overlay", "action_overlay", "crop_overlay", "neutral_texture", "skin_tint"]
 
@@ -196,14 +199,17 @@ def neutral_texture(idn: Identity, points: np.ndarray, hair_outline: np.ndarray,
 
 
 def action_overlay(action: str, idn: Identity, points: np.ndarray, size: tuple[int, int], scale: float,
-                   face_mask: np.ndarray) -> np.ndarray:
-    """The texture change (h, w, 3) of ``action`` at intensity 1, in the canonical frame."""
+                   face_mask: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+    """The texture change (h, w, 3) of ``action`` at intensity 1, in the canonical frame (zero for an action
+    the actor cannot perform). A blink turns the eye to eyelid, so it needs the neutral texture ``base``."""
     k, p = scale, points
     w, h = size
     hw = (h, w)
     d = np.zeros((h, w, 3), np.float32)
     tint = skin_tint(idn)
-    rng = np.random.default_rng([idn.detail_seed, 2, ACTIONS.index(action)])
+    if action not in _SEED_INDEX:  # an action the actor cannot perform changes nothing
+        return d
+    rng = np.random.default_rng([idn.detail_seed, 2, _SEED_INDEX[action]])
     cx = p[27, 0]
 
     def wrinkles(curves: list[np.ndarray], amp: float, thick: float = 1.2, blur: float = 0.7,
@@ -326,6 +332,28 @@ def action_overlay(action: str, idn: Identity, points: np.ndarray, size: tuple[i
                            (inner[0] - side * 1.5 * k, inner[1] - 11.0 * k)])
         crease[:, 0] = np.where(side * (crease[:, 0] - cx) < 2 * k, cx + side * 2 * k, crease[:, 0])
         shade(d, line_mask(hw, [crease], 1.3 * k, 0.7 * k), -30.0, tint)
-    else:  # pragma: no cover - ACTIONS is fixed
-        raise ValueError(action)
+    elif action in ("left_eye_blink", "right_eye_blink"):
+        idx = (42, 43, 44, 45, 46, 47) if action.startswith("left") else (36, 37, 38, 39, 40, 41)
+        e = p[list(idx)]
+        if base is None:
+            raise ValueError("a blink's texture change needs the neutral texture (base)")
+        em = poly_mask(hw, [spline(e, 40, closed=True)])
+
+        def grow(m: np.ndarray, r: float) -> np.ndarray:
+            n = 2 * max(1, int(round(r))) + 1
+            return cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n)))
+
+        cover = cv2.GaussianBlur(grow(em, 2.2 * k), (0, 0), 0.7 * k)  # the eye and its lash lines
+        ring = (grow(em, 6.0 * k) > 0.5) & ~(grow(em, 3.5 * k) > 0.5)
+        lid = np.median(base[ring], axis=0).astype(np.float32) * np.float32(0.97)  # the skin around the eye
+        d += cover[..., None] * (lid - base)  # the eye itself (white, iris, lashes) turns to eyelid
+        lower = e[[3, 4, 5, 0]] if action.startswith("right") else e[[0, 5, 4, 3]]
+        meet = spline(lower, 20) + np.array([0.0, -0.6 * k])
+        lash = (0.8 * line_mask(hw, [meet], 1.4 * k, 0.6 * k))[..., None]
+        d += lash * (np.array([30.0, 28.0, 32.0], np.float32) - (base + d))  # the lashes where the lids meet
+        return d
+    elif action == "jaw_open":
+        chin = (cx, 0.5 * (p[57, 1] + p[8, 1]))
+        shade(d, blob(hw, chin, 0.5 * idn.mouth_half_width * k, 0.22 * (p[8, 1] - p[57, 1])), 8.0, tint)
+        shade(d, blob(hw, (cx, p[57, 1] + 3.5 * k), 0.55 * idn.mouth_half_width * k, 2.0 * k), -10.0, tint)
     return d * face_mask[..., None]
