@@ -1,4 +1,7 @@
-"""Action modes and the read-out (§3.2): which mode of c carries each action of Table 1, and its value.
+"""Action modes and the read-out (§3.2): which mode of c carries each action, and its value.
+
+The actions are the model's own (``table["columns"]``: Table 1's ten, then any extended or user
+actions it was built with; ``actions.model_action_names``); values come in that column order.
 
 Identification finds each action's direction d_a (mean offset of its region samples, §3.1, from the
 neutral frames) and its mode; the default read-out is the non-negative mix of the directions that best
@@ -12,41 +15,64 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ..actions import ACTION_REGION, ACTIONS, OPPOSITE_ACTION, REGIONS
+from ..actions import ACTIONS, OPPOSITE_ACTION, REGIONS, model_action_names, model_opposites
 from ..io.labels import frames_mask
+
+#: Regions whose actions' directions are measured over further regions too (docs/method.md, "Extended
+#: actions"): R1's forehead actions move both brows and stretch the lids below them, which the eye regions'
+#: blinks would otherwise read; the effect is measured where the lids are, not guessed.
+SPANS: dict[str, tuple[str, ...]] = {"forehead": ("left_eye", "right_eye")}
 
 
 def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
                       labels: dict[str, list[tuple[int, int]]], region_specific: bool = True,
-                      ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+                      action_region: dict[str, str] | None = None, regions: dict[str, list[int]] | None = None,
+                      realign: bool = True) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """Mean c offset of each labelled action from neutral, from region samples (§4's action-specific images).
 
-    Returns ({action: d_a (k,)}, {action: number of frames}). Unlabelled actions are absent.
-    """
-    from .regions import expand_mask, point_masks, region_sample
+    ``action_region``: {action: region key}, in column order (default: the model's actions);
+    ``regions``: {region key: point indices} (default: the model's). Returns ({action: d_a (k,)},
+    {action: number of frames}). Unlabelled actions are absent.
 
-    p_masks = point_masks(model.scheme)
+    ``realign``: each artificial shape is aligned to the model's mean by a similarity, as a tracked
+    face is: an action that moves only its region's points (brows up) shifts the whole aligned shape
+    (the eyes down), and d_a then carries that shift, which the actions of other regions (a blink)
+    would otherwise absorb (docs/method.md, "Extended actions"). The training shapes are aligned over
+    all their points already, so each is first anchored on the points outside the region
+    (``anchor_shapes``): else a large action (the jaw) carries that shift twice, and d_a leaks into
+    the actions of the rest of the face (the nose wrinkle read low while the jaw is open).
+    """
+    from .regions import anchor_shapes, expand_mask, point_masks, realign_shapes, region_sample
+
+    if action_region is None:
+        from ..actions import model_action_regions
+
+        action_region = model_action_regions(model.actions)
+    p_masks = point_masks(model.scheme, regions if regions is not None else model_regions(model))
     mean_shape = model.shape_pca.mean.reshape(-1, 2)
     mean_tex = model.texture_pca.mean
     neutral = frames_mask(labels, "neutral", frames)
     any_action = np.zeros(len(frames), dtype=bool)
-    for a in ACTIONS:
-        any_action |= frames_mask(labels, a, frames)
+    for a in labels:
+        if a != "neutral":
+            any_action |= frames_mask(labels, a, frames)
     if not neutral.any():
         neutral = ~any_action  # unlabelled frames stand in for neutral
     dirs: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
-    for a in ACTIONS:
+    for a, region in action_region.items():
         sel = frames_mask(labels, a, frames)
         if not sel.any():
             continue
-        region = ACTION_REGION[a]
         if region_specific:
-            tm = expand_mask(model.region_masks[region], model.channels)
+            spans = [r for r in SPANS.get(region, ()) if r in p_masks and r in model.region_masks]
+            pm = np.max([p_masks[r] for r in (region, *spans)], axis=0)
+            tm = expand_mask(np.max([model.region_masks[r] for r in (region, *spans)], axis=0), model.channels)
 
             def params(idx: np.ndarray) -> np.ndarray:
-                s, t = region_sample(shapes[idx], textures[idx], mean_shape, mean_tex, p_masks[region], tm)  # noqa: B023
-                return model.params_from_sample(s, t)
+                src = anchor_shapes(shapes[idx], mean_shape, pm) if realign else shapes[idx]  # noqa: B023
+                s, t = region_sample(src, textures[idx], mean_shape, mean_tex, pm, tm)  # noqa: B023
+                return model.params_from_sample(realign_shapes(s, mean_shape) if realign else s, t)
         else:
             def params(idx: np.ndarray) -> np.ndarray:
                 return model.params_from_sample(shapes[idx], textures[idx])
@@ -58,12 +84,23 @@ def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: n
     return dirs, counts
 
 
-def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndarray) -> dict:
+def model_regions(model) -> dict[str, list[int]]:
+    """A model's regions as point indices: R1-R4 from its scheme, plus those its action table stores."""
+    out = {r: list(model.scheme.regions[r]) for r in REGIONS}
+    out.update({k: list(v) for k, v in (model.actions or {}).get("region_points", {}).items()})
+    return out
+
+
+def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndarray,
+                          columns: tuple[str, ...] | list[str] = ACTIONS,
+                          opposite: dict[str, str] | None = None) -> dict:
     """Assign a mode and sign to each action; record the modes' training limits.
 
-    ``training_c`` (M, k) are the parameters of the model's training samples.
+    ``training_c`` (M, k) are the parameters of the model's training samples; ``columns`` the
+    model's actions, ``opposite`` its opposite pairs (default Table 1's brows).
     Returns a JSON-ready table ``{"actions": {name: {...}}, "missing": [...]}``.
     """
+    opposite = OPPOSITE_ACTION if opposite is None else opposite
     shares = {a: d**2 / max(float(d @ d), 1e-300) for a, d in directions.items()}
     pairs = sorted(((float(s[k]), a, k) for a, s in shares.items() for k in range(len(s))), reverse=True)
     assigned: dict[str, int] = {}
@@ -74,7 +111,7 @@ def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndar
         holders = owner.get(k, [])
         if holders:
             partner = holders[0]
-            ok = (len(holders) == 1 and OPPOSITE_ACTION.get(a) == partner
+            ok = (len(holders) == 1 and opposite.get(a) == partner
                   and np.sign(directions[a][k]) != np.sign(directions[partner][k]))
             if not ok:
                 continue
@@ -89,7 +126,7 @@ def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndar
         table[a] = {"mode": int(k), "sign": sign, "max": hi, "min": lo, "share": float(shares[a][k]),
                     "shared_with": next((b for b in owner[k] if b != a), None),
                     "direction_norm": float(np.linalg.norm(directions[a]))}
-    return {"actions": table, "missing": [a for a in ACTIONS if a not in table]}
+    return {"actions": table, "missing": [a for a in columns if a not in table]}
 
 
 def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0.03) -> np.ndarray:
@@ -157,34 +194,36 @@ def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, 
     return np.where(alpha > 0, alpha, negative)
 
 
-def two_sided_actions(names: list[str]) -> np.ndarray:
+def two_sided_actions(names: list[str], opposite: dict[str, str] | None = None) -> np.ndarray:
     """Which of ``names`` get a negative side: those whose opposite action is not among them."""
-    return np.array([OPPOSITE_ACTION.get(a) not in names for a in names])
+    opposite = OPPOSITE_ACTION if opposite is None else opposite
+    return np.array([opposite.get(a) not in names for a in names])
 
 
 def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) -> np.ndarray:
-    """Raw action values (F, 10); NaN for actions the model lacks.
+    """Raw action values (F, A), A = the model's actions (``model_action_names``); NaN for those it lacks.
 
     ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
     With directions, values are signed (``opposite_sides``) where the table says so
     (``"signed"``: ``facemap build --signed``), else >= 0.
     """
     c = np.atleast_2d(c)
-    out = np.full((len(c), len(ACTIONS)), np.nan)
+    columns = model_action_names(table)
+    out = np.full((len(c), len(columns)), np.nan)
     readout = readout or table.get("readout", "mode")
     if readout == "directions" and table.get("directions"):
-        names = [a for a in ACTIONS if a in table["directions"]]
+        names = [a for a in columns if a in table["directions"]]
         d = np.array([table["directions"][a] for a in names])
         whitener = np.asarray(table.get("whitener", table["mode_sd"]))
         if table.get("neutral_c") is not None:  # the directions are offsets from neutral: so is c
             c = c - np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
         alpha = unmix_directions(c, d, whitener)
         if table.get("signed", False):
-            alpha = opposite_sides(c, d, whitener, alpha, two_sided_actions(names))
+            alpha = opposite_sides(c, d, whitener, alpha, two_sided_actions(names, model_opposites(table)))
         for j, a in enumerate(names):
-            out[:, ACTIONS.index(a)] = alpha[:, j]
+            out[:, columns.index(a)] = alpha[:, j]
         return out
-    for i, a in enumerate(ACTIONS):
+    for i, a in enumerate(columns):
         e = table["actions"].get(a)
         if e is not None:
             out[:, i] = e["sign"] * c[:, e["mode"]]
@@ -204,14 +243,16 @@ def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_s
         table["whitener"] = noise_whitener(neutral_c, mode_sd).tolist()
         table["neutral_c"] = np.asarray(neutral_c).mean(axis=0).tolist()
     table["signed"] = bool(signed)
-    table.update(_direction_limits(raw_action_values(training_c, {**table, "readout": "directions"}), directions))
+    table.update(_direction_limits(raw_action_values(training_c, {**table, "readout": "directions"}), directions,
+                                   model_action_names(table)))
     table["readout"] = "directions"
 
 
-def _direction_limits(alpha: np.ndarray, names: Iterable[str], suffix: str = "") -> dict:
+def _direction_limits(alpha: np.ndarray, names: Iterable[str], columns: tuple[str, ...] = ACTIONS,
+                      suffix: str = "") -> dict:
     """``direction_max``: each action's largest value over the training frames (the §3.2 normalisation limit,
     for both sides: a signed value is normalised by it too, so the read-out stays linear along d_a)."""
-    return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, ACTIONS.index(a)]), 1e-9)) for a in names}}
+    return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, columns.index(a)]), 1e-9)) for a in names}}
 
 
 #: Weight of the tracker's own errors (measured on the training take) in the tracked read-out's metric.
@@ -236,7 +277,7 @@ def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
     whitener = np.linalg.cholesky(np.linalg.inv(cov)).T
     alpha = raw_action_values(true_c, {**table, "whitener": whitener.tolist()})
     table["whitener_tracking"] = whitener.tolist()
-    table.update(_direction_limits(alpha, table["directions"], "_tracking"))
+    table.update(_direction_limits(alpha, table["directions"], model_action_names(table), "_tracking"))
     table["tracking_frames"] = int(ok.sum())
     if neutral is not None and "neutral_c" in table:
         sel = ok & np.asarray(neutral, dtype=bool)
@@ -264,7 +305,7 @@ def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", rea
     """
     out = np.full_like(raw, np.nan)
     by_directions = (readout or table.get("readout", "mode")) == "directions" and table.get("directions")
-    for i, a in enumerate(ACTIONS):
+    for i, a in enumerate(model_action_names(table)):
         e = table["actions"].get(a)
         if e is None:
             continue
@@ -294,7 +335,7 @@ def nonnegative_weights(values: np.ndarray) -> np.ndarray:
 
 def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None,
                   tracked: bool = False) -> np.ndarray:
-    """The 10 normalised action values for parameters c (F, k) -> (F, 10).
+    """The model's normalised action values for parameters c (F, k) -> (F, A), in its column order.
 
     ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
     metric that also allows for the tracker's errors (``add_tracking_noise``), if the model has it.
@@ -320,7 +361,7 @@ def readout_noise(table: dict, tracked: bool = True) -> dict[str, float]:
     return {a: float(np.sqrt(max(cov[i, i], 0.0))) for i, a in enumerate(acts)}
 
 
-__all__ = ["readout_noise", "REGIONS", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
+__all__ = ["readout_noise", "REGIONS", "model_regions", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
            "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
            "add_direction_readout", "opposite_sides", "two_sided_actions",
            "add_tracking_noise", "for_tracking"]

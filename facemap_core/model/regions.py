@@ -10,6 +10,10 @@ For region j, training sample i gives:
 
 Because the textures are already shape-free (warped to the mean shape), the
 "piecewise-affine warp of a region over the mean image" is the masked blend.
+
+Beyond R1-R4, a model gets the same region samples for each further region its
+actions use (the extended set's mouth and eyes, a user's actions file): one
+more block of N samples per region, built exactly as for R1-R4.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..actions import REGIONS
+from ..actions import REGIONS, ActionSet
+from ..errors import FaceMapError
 from .schemes import Scheme
 from .warp import ReferenceFrame
 
@@ -27,29 +32,57 @@ DEFAULT_DILATE = 0.04
 DEFAULT_BLEND = 0.08
 
 
-def point_masks(scheme: Scheme) -> dict[str, np.ndarray]:
-    """Per region, a float (n,) vector: 1 for the region's points, 0 elsewhere."""
+def resolve_action_regions(actions: ActionSet, scheme: Scheme) -> dict[str, list[int]]:
+    """Each action's region as model points: ``{region key: indices}``, validated against ``scheme``.
+
+    A named region must be one of the scheme's; landmark indices must lie in the
+    scheme's points (derived points included). Errors name the actions file.
+    """
+    n = scheme.n_model_points
+    out: dict[str, list[int]] = {}
+    for a in actions.actions:
+        if isinstance(a.region, str):
+            if a.region not in scheme.regions:
+                raise FaceMapError(f"action {a.name!r}: unknown region {a.region!r}; scheme {scheme.name} has "
+                                   f"regions {sorted(scheme.regions)}", a.source or actions.source or None)
+            out[a.region_key] = list(scheme.regions[a.region])
+            continue
+        bad = [k for k in a.region if not 0 <= k < n]
+        if bad:
+            raise FaceMapError(f"action {a.name!r}: landmark(s) {bad} are outside scheme {scheme.name} "
+                               f"(points 0..{n - 1})", a.source or actions.source or None)
+        out[a.region_key] = list(a.region)
+    return out
+
+
+def paper_regions(scheme: Scheme) -> dict[str, list[int]]:
+    """R1-R4 of §3.1 as the scheme defines them."""
+    return {r: list(scheme.regions[r]) for r in REGIONS}
+
+
+def point_masks(scheme: Scheme, regions: dict[str, list[int]] | None = None) -> dict[str, np.ndarray]:
+    """Per region (default R1-R4), a float (n,) vector: 1 for the region's points, 0 elsewhere."""
     n = scheme.n_model_points
     out = {}
-    for r in REGIONS:
+    for r, idx in (regions or paper_regions(scheme)).items():
         m = np.zeros(n)
-        m[scheme.regions[r]] = 1.0
+        m[idx] = 1.0
         out[r] = m
     return out
 
 
 def texture_masks(frame: ReferenceFrame, scheme: Scheme, dilate: float = DEFAULT_DILATE,
-                  blend: float = DEFAULT_BLEND) -> dict[str, np.ndarray]:
-    """Per region, a soft mask (P,) over the reference pixels, in [0, 1].
+                  blend: float = DEFAULT_BLEND, regions: dict[str, list[int]] | None = None) -> dict[str, np.ndarray]:
+    """Per region (default R1-R4), a soft mask (P,) over the reference pixels, in [0, 1].
 
     A region covers the mean-shape triangles whose three vertices all belong to
     it, grown by ``dilate`` and ramped over ``blend`` (fractions of the width).
     """
     w, h = frame.size
     out = {}
-    for r in REGIONS:
+    for r, idx in (regions or paper_regions(scheme)).items():
         members = np.zeros(scheme.n_model_points, dtype=bool)
-        members[scheme.regions[r]] = True
+        members[idx] = True
         tris = frame.triangles[members[frame.triangles].all(axis=1)]
         img = np.zeros((h, w), dtype=np.uint8)
         pts = np.round(frame.points * 16).astype(np.int32)
@@ -76,16 +109,42 @@ def region_sample(shape: np.ndarray, texture: np.ndarray, mean_shape: np.ndarray
     return art_shape, art_texture
 
 
+def realign_shapes(shapes: np.ndarray, mean_shape: np.ndarray) -> np.ndarray:
+    """Artificial shapes (N, n, 2) aligned to ``mean_shape`` by a similarity each, as a tracked face's shape is."""
+    from .shapes import fit_similarity
+
+    return np.stack([fit_similarity(s, mean_shape).apply(s) for s in shapes])
+
+
+def anchor_shapes(shapes: np.ndarray, mean_shape: np.ndarray, point_mask: np.ndarray) -> np.ndarray:
+    """Shapes (N, n, 2) aligned to ``mean_shape`` by a similarity fitted on the points outside ``point_mask``.
+
+    The training shapes come aligned over all their points, so a region's action (the jaw dropping)
+    has already shifted the rest of the face; anchored on the rest, the region's points carry the
+    action alone, and ``realign_shapes`` then applies the tracked face's shift exactly once.
+    """
+    from .shapes import fit_similarity
+
+    rest = np.asarray(point_mask) < 0.5
+    if rest.sum() < 3:
+        return np.asarray(shapes, dtype=np.float64)
+    return np.stack([fit_similarity(s[rest], mean_shape[rest]).apply(s) for s in shapes])
+
+
 def artificial_training_set(shapes: np.ndarray, textures: np.ndarray, mean_shape: np.ndarray,
                             mean_texture: np.ndarray, p_masks: dict[str, np.ndarray],
                             t_masks: dict[str, np.ndarray], channels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 4N artificial samples of §3.1: (shapes (4N, n, 2), textures (4N, D) float32, region index (4N,))."""
+    """The 4N artificial samples of §3.1: (shapes (4N, n, 2), textures (4N, D) float32, region index (4N,)).
+
+    One block of N per region of ``p_masks``, in its order (R1-R4, then any further regions).
+    """
     n = len(shapes)
-    out_s = np.empty((len(REGIONS) * n, *shapes.shape[1:]), dtype=np.float64)
-    out_t = np.empty((len(REGIONS) * n, textures.shape[1]), dtype=np.float32)
-    region_of = np.repeat(np.arange(len(REGIONS)), n)
+    names = list(p_masks)
+    out_s = np.empty((len(names) * n, *shapes.shape[1:]), dtype=np.float64)
+    out_t = np.empty((len(names) * n, textures.shape[1]), dtype=np.float32)
+    region_of = np.repeat(np.arange(len(names)), n)
     mt = mean_texture.astype(np.float32)
-    for j, r in enumerate(REGIONS):
+    for j, r in enumerate(names):
         tm = expand_mask(t_masks[r], channels).astype(np.float32)
         sl = slice(j * n, (j + 1) * n)
         out_s[sl] = mean_shape + p_masks[r][None, :, None] * (shapes - mean_shape)
