@@ -14,7 +14,8 @@ All the mathematics (mapping, sign modes, calibration, retiming) happens in
   any other action is also stashed on a muted NLA track ("[Action Stash]", as
   Blender's own Stash does). If the new action's name is taken, the old action
   is renamed ``<name>.prev``. The result's ``message`` says which happened.
-* :func:`clear_bake` removes a FaceMap bake and restores what was there before.
+* :func:`clear_bake` removes a FaceMap bake and restores what was there before (with the head
+  rotation of :mod:`.head_bake`, keyed on the object or a bone).
 """
 
 from __future__ import annotations
@@ -117,14 +118,15 @@ def check_weights(obj: bpy.types.Object, frames: np.ndarray, weights: dict[str, 
 # --------------------------------------------------------------------------- writing F-curves
 
 
-def _new_action(key: bpy.types.Key, name: str) -> tuple[bpy.types.Action, object]:
-    """A new action assigned to ``key``; returns (action, F-curve collection)."""
+def _new_action(key: bpy.types.ID, name: str, id_type: str = "KEY") -> tuple[bpy.types.Action, object]:
+    """A new action assigned to ``key`` (a Key, or an Object with ``id_type="OBJECT"``); returns (action,
+    F-curve collection)."""
     act = bpy.data.actions.new(name)
     ad = key.animation_data or key.animation_data_create()
     if hasattr(act, "slots"):  # Blender 4.4+: slotted actions
         from bpy_extras import anim_utils
 
-        slot = act.slots.new(id_type="KEY", name=key.name)
+        slot = act.slots.new(id_type=id_type, name=key.name)
         ad.action = act
         ad.action_slot = slot
         bag = anim_utils.action_ensure_channelbag_for_slot(act, slot)
@@ -332,7 +334,9 @@ def clear_bake(obj: bpy.types.Object) -> str:
                     break
         prev.use_fake_user = prev_fake
         msg += f" Restored the previous action '{prev.name}'."
-    return msg
+    from .head_bake import clear_head  # local: head_bake imports this module
+
+    return msg + clear_head(obj)
 
 
 def evaluated_vertices(obj: bpy.types.Object, frame: float | None = None,

@@ -14,6 +14,7 @@ from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from .bake import BakeResult
 from .export import check_output, export_fbx, export_gltf, export_weights_csv, save_blend
+from .head_bake import bake_take_head, head_target
 from .render import render_frames
 from .scene import DEFAULT_HEAD_NAME, find_object, open_scene, ready_to_render
 from .takes import bake_trajectories, load_trajectories, resolve_mapping
@@ -95,9 +96,13 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
     timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
     take = args.take or Path(args.traj).stem
     t0 = time.perf_counter()
+    no_head, bone = getattr(args, "no_head", False), getattr(args, "head_bone", "")
+    if not no_head:
+        head_target(obj, bone)  # a wrong --head-bone fails before anything is baked
     result = bake_trajectories(obj, traj, m, timing=timing, take_name=take)
+    head = "" if no_head else bake_take_head(obj, traj, timing, take, bone)
     dt = time.perf_counter() - t0
-    print(result.message)
+    print(result.message + (f" {head}" if head else ""))
     if m is not None and not args.map:
         print(describe_mapping(m, "auto-matched by name"))
     for n in ready_to_render(bpy.context.scene, obj):
@@ -120,7 +125,14 @@ def export_take(traj_path: str | Path, outdir: Path, stem: str, args: argparse.N
     obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
     m = None if isinstance(traj, core_llf.LiveLinkFaceTake) else resolve_mapping(obj, args.map, args.sign_mode)
     timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
+    no_head, bone = getattr(args, "no_head", False), getattr(args, "head_bone", "")
+    if not no_head:
+        head_target(obj, bone)
     result = bake_trajectories(obj, traj, m, timing=timing, take_name=stem)
+    if not no_head:
+        head = bake_take_head(obj, traj, timing, stem, bone)
+        if head:
+            result.notes.append(head)
     ready_to_render(bpy.context.scene, obj)
     files = [save_blend(outdir / f"{stem}.blend", args.force),
              export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),

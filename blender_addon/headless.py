@@ -13,7 +13,8 @@ module (``pip install bpy``)::
     fm.save_blend("take.blend")                       # atomic; refuses to overwrite without force=True
 
 Public functions: :func:`load_trajectories`, :func:`resolve_mapping`,
-:func:`plan_bake`, :func:`bake_trajectories`, :func:`clear_bake`,
+:func:`plan_bake`, :func:`bake_trajectories`, :func:`clear_bake`, :func:`bake_take_head`
+(head rotation),
 :func:`make_default_head`, :func:`render_frames`, :func:`save_blend`,
 :func:`export_gltf`, :func:`export_fbx`, :func:`export_weights_csv`,
 :func:`evaluated_vertices`, and the command handlers :func:`cmd_keyframe`,
@@ -28,6 +29,7 @@ from __future__ import annotations
 from . import bake as _bake
 from .commands import cmd_export, cmd_keyframe, describe_mapping, format_table, parse_frames, parse_resolution
 from .export import export_fbx, export_gltf, export_weights_csv, save_blend
+from .head_bake import bake_head_rotation, bake_take_head, clear_head
 from .render import ENGINES, render_frames
 from .scene import DEFAULT_HEAD_NAME, find_object, front_camera, make_default_head, quiet_blender
 from .takes import bake_trajectories, load_trajectories, plan_bake, resolve_mapping, scene_fps
@@ -44,6 +46,8 @@ __all__ = [
     # baking a take (Eq. 1)
     "load_trajectories", "resolve_mapping", "scene_fps", "plan_bake", "bake_trajectories", "clear_bake",
     "read_baked_weights", "evaluated_vertices", "key_block_coords", "shape_key_names",
+    # head rotation (head_yaw/pitch/roll) onto the object or a bone
+    "bake_take_head", "bake_head_rotation", "clear_head",
     # the scene, rendering, saving and exporting
     "quiet_blender", "make_default_head", "front_camera", "find_object", "render_frames",
     "save_blend", "export_gltf", "export_fbx", "export_weights_csv",

@@ -455,7 +455,8 @@ def test_dense_arkit_head_auto_maps_bakes_renders_and_matches_eq1(tmp_path: Path
     assert got["nose_wrinkle"] == ["noseSneerLeft", "noseSneerRight"]
     assert got["left_brow_raise"] == ["browOuterUpLeft"] and got["right_brow_lower"] == ["browDownRight"]
     assert got["sad_forehead"] == ["browInnerUp"]
-    assert not any(e.shape_key in ("jawOpen", "cheekPuff", "mouthPucker") for e in m.entries)
+    assert not any(e.shape_key in ("cheekPuff", "mouthPucker") for e in m.entries)  # no FaceMap action
+    assert [e.action for e in m.entries if e.shape_key == "jawOpen"] == ["jaw_open"]
     res = fm.bake_trajectories(obj, write_take(tmp_path / "prod.csv", 40, seed=3))
     assert res.n_frames > 0
     assert eq1_check(obj, [2, 17.25, 33]) < 1e-5

@@ -186,7 +186,8 @@ def test_auto_match_arkit_spellings(spelling: str) -> None:
     assert got["sad_forehead"] == [n[0]]
     assert got["annoyed_forehead"] == sorted([n[1], n[2]])
     assert got["surprised_forehead"] == sorted([n[0], n[3], n[4]])
-    assert not any(e.shape_key == n[11] for e in m.entries)  # jawOpen / eyeBlink are not FaceMap actions
+    extended = "left_eye_blink" if spelling == "mixed" else "jaw_open"  # n[11]: jawOpen, or eyeBlink_L
+    assert [e.action for e in m.entries if e.shape_key == n[11]] == [extended]
     assert M.unmatched_actions(m) == []
 
 
@@ -361,7 +362,8 @@ def test_head_dense_and_arkit_names() -> None:
     assert 22000 < len(h.verts) < 28000
     assert list(h.targets) == core_head.target_names("arkit", "apple")
     m = M.auto_match(list(h.targets))
-    assert {e.action for e in m.entries} == set(ACTIONS)
+    assert {e.action for e in m.entries} == set(ACTIONS) | {"jaw_open"}  # cheekPuff, mouthPucker: no action
+    assert [e.action for e in m.entries if e.shape_key == "jawOpen"] == ["jaw_open"]
     smile = h.targets["mouthSmileLeft"] - h.verts + h.targets["mouthSmileRight"] - h.verts
     fm = core_head.make_head(dense=True)
     np.testing.assert_allclose(smile, fm.targets["smile"] - fm.verts, atol=1e-12)

@@ -49,6 +49,11 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="lost frames (NaN rows of `facemap fit`): 'auto' (default) keys none of them, so short gaps "
                         "(up to 0.5 s) interpolate and longer ones hold the last tracked value; 'gap' interpolates "
                         "across every gap; 'hold' keys the last tracked value; 'neutral' keys 0")
+    p.add_argument("--head-bone", metavar="NAME", default="",
+                   help="key the head rotation (head_yaw/pitch/roll columns, or a Live Link Face CSV's HeadYaw..) "
+                        "onto this bone of the mesh's armature instead of onto the mesh object")
+    p.add_argument("--no-head", action="store_true",
+                   help="do not key the head rotation (shape keys only, as for trajectories without head columns)")
     common.add_force(p)
 
 
@@ -150,12 +155,13 @@ def _export_livelinkface(args: argparse.Namespace, outputs: list[Path]) -> int:
     failed = 0
     for traj_path, out in zip(args.trajs, outputs, strict=True):
         try:
-            curves = arkit.write_take_livelinkface(out, read_trajectories(traj_path), m, timing, args.sign_mode)
+            curves = arkit.write_take_livelinkface(out, read_trajectories(traj_path), m, timing, args.sign_mode,
+                                                   head=not getattr(args, "no_head", False))
         except FaceMapError as e:
             failed += 1
             print(f"{Path(traj_path).stem}: FAILED - {e}", flush=True)
             continue
-        notes = "".join(f"; {n}" for n in curves.plan.notes)
+        notes = "".join(f"; {n}" for n in curves.plan.notes) + ("; head rotation" if curves.head else "")
         print(f"{out.stem}: ok - {len(curves.time_s)} rows, {len(curves.mapped)} of 52 ARKit shapes driven "
               f"({', '.join(curves.mapped)}){notes}", flush=True)
     print(f"\n{len(outputs) - failed} of {len(outputs)} take(s) exported to {args.output}"

@@ -11,7 +11,9 @@ from . import common
 
 FIT_HELP = """\
 Track the face through VIDEO with the person's model and write the 10 action
-trajectories (frame, time_s, the actions of Table 1, quality, lost).
+trajectories (frame, time_s, the actions of Table 1, quality, lost, and the
+head pose: head_roll, head_yaw, head_pitch in degrees, head_x, head_y,
+head_scale in pixels; NaN on lost frames; docs/formats.md says how).
 
 The face is found with OpenCV's Haar cascade, the model's mean shape is
 placed in the box, and the model is fitted by a project-out inverse
@@ -32,6 +34,7 @@ outputs are written, then the fault is reported and the exit status is 2.
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
+    from ..fit.headpose import HeadPose
     from ..fit.threads import set_threads
     from ..fit.track import PARAMS_SUFFIXES, TrackWriter
     from ..fit.tracking import fit_video
@@ -50,7 +53,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     common.check_outputs(args.force, out, lm, pc)
     reader = VideoReader(args.video)
     no_actions = not (model.actions and model.actions.get("actions"))
-    writer = TrackWriter(out, model.scheme.n_points, model.n_modes, landmarks=lm, params=pc)
+    head = HeadPose.from_model(model, (reader.width, reader.height))
+    writer = TrackWriter(out, model.scheme.n_points, model.n_modes, landmarks=lm, params=pc, head=head)
     t0 = time.perf_counter()
     try:
         track = fit_video(model, reader, lost=args.lost, smooth=args.smooth, keep=False, sink=writer,

@@ -6,12 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..actions import model_action_names
 from ..errors import FaceMapError
 from ..io.trajectories import Trajectories
 from ..io.video import VideoReader, iter_selected
 from ..model.action_modes import action_values
 from ..model.appearance import AppearanceModel
 from ..progress import Progress
+from .headpose import HeadPose
 
 
 def check_model_has_actions(model: AppearanceModel, path: str | Path = "model") -> None:
@@ -44,4 +46,6 @@ def project_video(model: AppearanceModel, video: str | Path, frames: np.ndarray,
     stamps = np.asarray(reader.timestamps)
     # container timestamps (variable frame rate safe); frame / fps where the container gives none
     times = stamps[frames] if len(stamps) > last else np.asarray(frames, dtype=np.float64) / reader.fps
-    return Trajectories(np.asarray(frames), times, values, fps=reader.fps), c
+    head = HeadPose.from_model(model, reader.size).columns(np.asarray(points, dtype=np.float64))
+    return Trajectories(np.asarray(frames), times, values, model_action_names(model.actions), fps=reader.fps,
+                        extra=head), c

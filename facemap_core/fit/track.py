@@ -15,7 +15,7 @@ import numpy as np
 
 from ..actions import ACTIONS
 from ..io.files import check_writable
-from ..io.trajectories import Trajectories
+from ..io.trajectories import HEAD_COLUMNS, Trajectories
 
 
 @dataclass
@@ -26,7 +26,7 @@ class FrameFit:
     time_s: float
     points: np.ndarray  # (n_points, 2) stored-scheme landmarks (NaN when lost and lost="nan")
     c: np.ndarray  # (k,)
-    values: np.ndarray  # (10,)
+    values: np.ndarray  # (A,) the model's actions
     quality: float
     residual: float
     lost: bool
@@ -42,7 +42,7 @@ class Track:
     time_s: np.ndarray  # (F,)
     landmarks: np.ndarray  # (F, n_points, 2)
     params: np.ndarray  # (F, k)
-    values: np.ndarray  # (F, 10)
+    values: np.ndarray  # (F, A) in ``actions`` order
     quality: np.ndarray  # (F,)
     lost: np.ndarray  # (F,) bool
     fps: float = 25.0
@@ -50,6 +50,7 @@ class Track:
     truncated: bool = False
     detections: int = 0
     lost_mode: str = "nan"
+    actions: tuple[str, ...] = ACTIONS  # the model's actions (its trajectory columns)
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -62,9 +63,15 @@ class Track:
     def lost_fraction(self) -> float:
         return self.n_lost / max(len(self.frames), 1)
 
-    def to_trajectories(self) -> Trajectories:
-        return Trajectories(self.frames.copy(), self.time_s.copy(), self.values.copy(), ACTIONS, self.fps,
-                            {"quality": self.quality.copy(), "lost": self.lost.astype(np.int64)})
+    def to_trajectories(self, head=None) -> Trajectories:
+        """``head`` (a ``fit.headpose.HeadPose``) adds the head pose columns, NaN on lost frames."""
+        extra = {"quality": self.quality.copy(), "lost": self.lost.astype(np.int64)}
+        if head is not None:
+            pose = head.frames(self.landmarks)
+            pose[self.lost] = np.nan
+            extra.update({k: pose[:, j] for j, k in enumerate(HEAD_COLUMNS)})
+        return Trajectories(self.frames.copy(), self.time_s.copy(), self.values.copy(), tuple(self.actions), self.fps,
+                            extra)
 
 
 class _RowFile:
@@ -79,6 +86,14 @@ class _RowFile:
 
     def row(self, values: list) -> None:
         self._w.writerow(values)
+
+    def restart(self, header: list[str], preamble: list[str] | None = None) -> None:
+        """Start again with another header, after ``preamble`` comment lines (before any row)."""
+        self._fh.seek(0)
+        self._fh.truncate()
+        for line in preamble or []:
+            self._fh.write(line + "\n")
+        self._w.writerow(header)
 
     def commit(self) -> None:
         self._fh.close()
@@ -132,16 +147,23 @@ class TrackWriter:
 
     Memory stays constant. Files appear only on ``close()`` (atomically); ``abort()`` leaves none.
     ``params`` may be ``.csv`` (written as it goes) or ``.npz`` (c is spooled to a temporary
-    float32 file on disk and packed on close).
+    float32 file on disk and packed on close). ``head`` (a ``fit.headpose.HeadPose``) adds the head
+    pose columns ``HEAD_COLUMNS``, NaN on lost frames.
     """
 
     def __init__(self, trajectories: str | Path, n_points: int, k: int, landmarks: str | Path | None = None,
-                 params: str | Path | None = None):
+                 params: str | Path | None = None, head=None, actions: tuple[str, ...] | list[str] | None = None):
         from ..io.landmarks import landmarks_header
+        from ..io.trajectories import csv_preamble
 
         self.k = k
+        self._head = head
+        self._head_cols = list(HEAD_COLUMNS) if head is not None else []
         self._files: list[_RowFile] = []
-        self._traj = _RowFile(trajectories, ["frame", "time_s", *ACTIONS, "quality", "lost"])
+        self._actions = tuple(actions) if actions else ACTIONS
+        self._traj = _RowFile(trajectories, ["frame", "time_s", *self._actions, "quality", "lost", *self._head_cols])
+        if actions:
+            self._traj.restart(self._traj_header(), csv_preamble(self._actions))
         self._files.append(self._traj)
         self._lm = None
         if landmarks is not None:
@@ -160,12 +182,30 @@ class TrackWriter:
                 self._files.append(self._pc)
         self.n = 0
 
+    def set_actions(self, actions: tuple[str, ...] | list[str]) -> None:
+        """The trajectory columns: the model's actions (``fit_video`` calls this before the first frame)."""
+        if self.n:
+            raise RuntimeError("set_actions after rows were written")
+        from ..io.trajectories import csv_preamble  # user actions are declared by the file
+
+        self._actions = tuple(actions)
+        self._traj.restart(self._traj_header(), csv_preamble(self._actions))
+
+    def _traj_header(self) -> list[str]:
+        return ["frame", "time_s", *self._actions, "quality", "lost", *self._head_cols]
+
     def __call__(self, ff: FrameFit) -> None:
+        if len(ff.values) != len(self._actions):
+            raise ValueError(f"the model gives {len(ff.values)} action values but the writer's columns are "
+                             f"{len(self._actions)}: pass the model's actions (actions=model_action_names(...))")
+        pose = [] if self._head is None else [_num(float(v), 4) for v in (
+            np.full(len(HEAD_COLUMNS), np.nan) if ff.lost else self._head(ff.points))]
         self._traj.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}",
-                        int(ff.lost)])
+                        int(ff.lost), *pose])
         if self._lm is not None:
             pts = ff.points
-            self._lm.row([ff.index, *["" if not math.isfinite(v) else f"{v:.2f}" for v in np.r_[pts[:, 0], pts[:, 1]]]])
+            xy = np.concatenate([pts[:, 0], pts[:, 1]]).tolist()  # Python floats format ~3x faster than numpy's
+            self._lm.row([ff.index, *["" if not math.isfinite(v) else f"{v:.2f}" for v in xy]])
         if self._pc is not None:
             self._pc.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 6) for v in ff.c], int(ff.lost)])
         if self._npz is not None:

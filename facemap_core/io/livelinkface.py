@@ -31,6 +31,10 @@ ARKIT_SHAPES: tuple[str, ...] = (
     "CheekSquintRight", "NoseSneerLeft", "NoseSneerRight", "TongueOut",
 )
 HEAD_COLUMNS: tuple[str, ...] = ("HeadYaw", "HeadPitch", "HeadRoll")
+#: The app's angle unit: degrees / 180, so -1..1 (Unreal's ARKit face support maps -180..180 degrees to -1..1).
+ANGLE_UNIT_DEGREES = 180.0
+#: FaceMap's head pose columns (``io.trajectories.HEAD_COLUMNS``, degrees) for the app's head angles.
+HEAD_POSE: dict[str, str] = {"HeadYaw": "head_yaw", "HeadPitch": "head_pitch", "HeadRoll": "head_roll"}
 EYE_COLUMNS: tuple[str, ...] = ("LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll",
                                 "RightEyeYaw", "RightEyePitch", "RightEyeRoll")
 ANGLE_COLUMNS: tuple[str, ...] = HEAD_COLUMNS + EYE_COLUMNS
@@ -108,8 +112,8 @@ def _columns(given: Mapping[str, np.ndarray] | None, known: tuple[str, ...], n: 
 
 def format_livelinkface(frames_time_s: np.ndarray, shapes: Mapping[str, np.ndarray],
                         head: Mapping[str, np.ndarray] | None = None, eyes: Mapping[str, np.ndarray] | None = None,
-                        fps: float = 60.0, decimals: int = 6) -> str:
-    """The CSV text; see :func:`write_livelinkface`."""
+                        fps: float = 60.0, decimals: int = 10) -> str:
+    """The CSV text; see :func:`write_livelinkface` (values with ``decimals`` places, 10 as the app writes)."""
     t = np.asarray(frames_time_s, dtype=np.float64).reshape(-1)
     n = len(t)
     if n == 0:
@@ -204,6 +208,23 @@ def read_livelinkface_take(path: str | Path, fps: float | None = None) -> LiveLi
     from .files import read_text  # local: keeps this module importable alone in Blender
 
     return parse_livelinkface(read_text(path, "Live Link Face CSV file"), Path(path), fps)
+
+
+def head_pose_columns(take: LiveLinkFaceTake) -> dict[str, np.ndarray]:
+    """FaceMap's ``head_yaw``, ``head_pitch``, ``head_roll`` (degrees) of a take's head angles (degrees / 180).
+
+    Empty if the file has no head angle columns. Signs are FaceMap's (``fit.headpose``) as
+    :func:`livelinkface_head` writes them; an iPhone take's depend on the app's mirror setting.
+    """
+    cols = {k.lower(): v for k, v in take.head.items()}
+    return {ours: np.asarray(cols[app.lower()], dtype=np.float64) * ANGLE_UNIT_DEGREES
+            for app, ours in HEAD_POSE.items() if app.lower() in cols}
+
+
+def livelinkface_head(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The app's ``HeadYaw``, ``HeadPitch``, ``HeadRoll`` (degrees / 180) of FaceMap head pose columns (degrees)."""
+    return {app: np.asarray(columns[ours], dtype=np.float64) / ANGLE_UNIT_DEGREES
+            for app, ours in HEAD_POSE.items() if ours in columns}
 
 
 def read_livelinkface(path: str | Path, fps: float | None = None

@@ -1,5 +1,10 @@
 """Trajectories as ARKit's 52 blendshape curves (a Live Link Face CSV), and such curves onto a rig (§3.3).
 
+ARKit's "Left"/"Right" are the face's own sides (Apple's ``ARFaceAnchor.h``: "the ``eyeBlinkRight``
+coefficient refers to the face's right eye"), as FaceMap's ``left_eye_blink`` is the subject's own
+left eye: ``eyeBlinkLeft`` takes ``left_eye_blink``. The head angles (``HeadYaw``, ``HeadPitch``,
+``HeadRoll``) are FaceMap's head pose (``fit.headpose``) in the app's unit, degrees / 180.
+
 numpy + stdlib only (vendored into the Blender add-on).
 """
 
@@ -8,15 +13,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from collections.abc import Mapping as MappingABC
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FaceMapError
-from ..io.livelinkface import ARKIT_SHAPES, LiveLinkFaceTake, write_livelinkface
+from ..io.livelinkface import ARKIT_SHAPES, LiveLinkFaceTake, livelinkface_head, write_livelinkface
 from ..io.trajectories import Trajectories
 from .automap import auto_match, normalize_name
+from .head_rotation import ANGLE_COLUMNS, plan_head_rotation
 from .table import Mapping, Timing
 from .weights import WeightPlan, plan_weights, trajectory_times
 
@@ -32,6 +38,7 @@ class ArkitCurves:
     weights: dict[str, np.ndarray]
     mapped: list[str]
     plan: WeightPlan
+    head: dict[str, np.ndarray] = field(default_factory=dict)  # HeadYaw/HeadPitch/HeadRoll, degrees / 180
 
 
 def arkit_mapping(sign_mode: str = "signed", timing: Timing | None = None) -> Mapping:
@@ -82,15 +89,25 @@ def arkit_curves(traj: Trajectories, mapping: Mapping | None = None, timing: Tim
         weights[cols[key]] = weights[cols[key]] + np.interp(offs, keyed, w)
     for c in set(cols.values()):
         weights[c] = np.clip(weights[c], 0.0, 1.0)
-    mapped = [c for c in ARKIT_SHAPES if c in set(cols.values())]
-    return ArkitCurves(take_times(traj), weights, mapped, plan)
+    driven = {cols[k] for k in plan.weights}  # shapes whose actions the take has
+    mapped = [c for c in ARKIT_SHAPES if c in driven]
+    head: dict[str, np.ndarray] = {}
+    keys = plan_head_rotation(traj, timing, float(traj.fps))
+    if keys is not None and len(keys.frames):  # the head's curve at every take frame, as the bake shows it
+        at = keys.frames - float(timing.start_frame)
+        head = livelinkface_head({c: np.interp(offs, at, keys.angles[:, j]) for j, c in enumerate(ANGLE_COLUMNS)})
+    return ArkitCurves(take_times(traj), weights, mapped, plan, head)
 
 
 def write_take_livelinkface(path: str | Path, traj: Trajectories, mapping: Mapping | None = None,
-                            timing: Timing | None = None, sign_mode: str | None = None) -> ArkitCurves:
-    """A take as a Live Link Face CSV (atomic): ARKit weights, head and eye angles 0, at the take's rate."""
+                            timing: Timing | None = None, sign_mode: str | None = None,
+                            head: bool = True) -> ArkitCurves:
+    """A take as a Live Link Face CSV (atomic): ARKit weights and the head angles (0 without head columns
+    or with ``head=False``), eye angles 0, at the take's rate."""
     curves = arkit_curves(traj, mapping, timing, sign_mode)
-    write_livelinkface(path, curves.time_s, curves.weights, fps=float(traj.fps))
+    if not head:
+        curves.head = {}
+    write_livelinkface(path, curves.time_s, curves.weights, head=curves.head, fps=float(traj.fps))
     return curves
 
 
@@ -100,7 +117,8 @@ def plan_livelinkface(take: LiveLinkFaceTake, shape_keys: Iterable[str], scene_f
 
     Names match through :func:`normalize_name` (``EyeBlinkLeft``, ``eyeBlinkLeft``, ``eyeBlink_L``).
     With ``retime`` the curves are resampled onto whole scene frames at ``scene_fps``; without it,
-    one key per row at the row's time. Head and eye angles are not baked (notes say so).
+    one key per row at the row's time. Eye angles are not baked (a note says so); the head's rotation is
+    ``head_rotation.plan_head_rotation``'s.
     """
     keys = list(shape_keys)
     cols = match_columns(list(take.shapes), keys)
@@ -123,8 +141,9 @@ def plan_livelinkface(take: LiveLinkFaceTake, shape_keys: Iterable[str], scene_f
     if unmatched:
         plan.notes.append(f"{len(unmatched)} moving Live Link Face column(s) match no shape key: "
                           f"{', '.join(unmatched)}")
-    if any(np.any(v != 0) for v in take.head.values()):
-        plan.notes.append("head and eye angles are not baked (shape keys only)")
+    eyes = [k for k, v in take.head.items() if not k.lower().startswith("head") and np.any(v != 0)]
+    if eyes:
+        plan.notes.append("eye angles are not baked (shape keys and head rotation only)")
     if retime:
         plan.retimed = (float(take.fps), float(scene_fps))
     return plan

@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
-from ..actions import ACTIONS, OPPOSITE_ACTION
+from ..actions import ACTIONS, DEFAULT_ACTIONS, OPPOSITE_ACTION, user_actions
 from ..errors import FaceMapError
 from .table import SIGN_MODES, Mapping, MappingEntry, Timing
 
@@ -58,7 +58,8 @@ def normalize_name(name: str) -> tuple[str, str]:
 
 #: Candidate shape-key groups per action, best first. The first group with at
 #: least one name present on the mesh is used, with every name of it present.
-#: ARKit "Left"/"_L" is the character's own left, as is FaceMap's.
+#: ARKit "Left"/"_L" is the character's own left, as is FaceMap's (Apple's ARFaceAnchor.h: "the
+#: eyeBlinkRight coefficient refers to the face's right eye"), so left_eye_blink -> eyeBlinkLeft.
 MATCH_CANDIDATES: dict[str, list[list[str]]] = {
     "surprised_forehead": [["surprised_forehead"], ["browInnerUp", "browOuterUp_L", "browOuterUp_R"]],
     "smile": [["smile"], ["mouthSmile_L", "mouthSmile_R"], ["mouthSmile"]],
@@ -70,6 +71,9 @@ MATCH_CANDIDATES: dict[str, list[list[str]]] = {
     "left_brow_lower": [["left_brow_lower"], ["browDown_L"]],
     "right_brow_raise": [["right_brow_raise"], ["browOuterUp_R"]],
     "right_brow_lower": [["right_brow_lower"], ["browDown_R"]],
+    "jaw_open": [["jaw_open"], ["jawOpen"], ["mouthOpen"]],
+    "left_eye_blink": [["left_eye_blink"], ["eyeBlink_L"], ["eyeClosed_L"]],
+    "right_eye_blink": [["right_eye_blink"], ["eyeBlink_R"], ["eyeClosed_R"]],
 }
 
 
@@ -83,14 +87,15 @@ def _lookup(name: str, index: dict[tuple[str, str], str]) -> list[str]:
 
 
 def _match_groups(action: str, index: dict[tuple[str, str], str]) -> list[str]:
-    for group in MATCH_CANDIDATES[action]:
+    for group in MATCH_CANDIDATES.get(action, [[action]]):  # a user action matches a key of its own name
         found = [k for n in group for k in _lookup(n, index)]
         if found:
             return list(dict.fromkeys(found))
     return []
 
 
-def auto_match(shape_keys: Sequence[str], sign_mode: str = "signed", timing: Timing | None = None) -> Mapping:
+def auto_match(shape_keys: Sequence[str], sign_mode: str = "signed", timing: Timing | None = None,
+               actions: Sequence[str] | None = None) -> Mapping:
     """Build a mapping by matching shape-key names to actions (FaceMap names or ARKit spellings).
 
     ``shape_keys`` should not include the reference (Basis) key. Every action's
@@ -99,7 +104,8 @@ def auto_match(shape_keys: Sequence[str], sign_mode: str = "signed", timing: Tim
     both conventions work: trajectories where a shared mode is one signed
     column (the paper's Fig. 7), and FaceMap's, where raise and lowering are
     separate non-negative columns. Use :func:`unmatched_actions` to list actions
-    that found no key.
+    that found no key. ``actions``: those to match (default Table 1's and the extended ones (jaw_open, the blinks), then the session's user
+    actions, ``actions.user_actions()``, each matching a shape key of its own name).
     """
     if sign_mode not in SIGN_MODES:
         raise FaceMapError(f"sign mode must be one of {list(SIGN_MODES)}, not {sign_mode!r}")
@@ -107,7 +113,7 @@ def auto_match(shape_keys: Sequence[str], sign_mode: str = "signed", timing: Tim
     for k in shape_keys:
         index.setdefault(normalize_name(k), k)
     entries: list[MappingEntry] = []
-    for action in ACTIONS:
+    for action in (tuple(DEFAULT_ACTIONS) + user_actions()) if actions is None else actions:
         entries += [MappingEntry(action, k) for k in _match_groups(action, index)]
         if sign_mode == "signed" and action in OPPOSITE_ACTION:
             entries += [MappingEntry(action, k, side="negative")

@@ -1,0 +1,144 @@
+"""Head pose per frame from fitted landmarks: the re-inclusion of head pose the paper leaves to future work (§5).
+
+The paper's model removes the head's pose by Procrustes alignment (§2) and never gives it back;
+its conclusion names "the re-inclusion of head pose variation" as future work. FaceMap writes it
+beside the action trajectories (``io.trajectories.HEAD_COLUMNS``):
+
+* ``head_roll`` (degrees), ``head_x``, ``head_y`` (pixels) and ``head_scale`` (pixels) come from
+  the fit's 2-D similarity (§2's alignment, ``model.shapes.fit_similarity``) taking the model's
+  neutral shape onto the frame's landmarks: the angle, the image position of the shape's centre,
+  and the scale as the neutral eye-corner distance (``scheme.inter_ocular``) in pixels.
+* ``head_yaw`` and ``head_pitch`` (degrees) come from ``cv2.solvePnP`` of the nose and eye points
+  against :func:`generic_landmarks_3d`, FaceMap's own generic 3-D face, with a focal length guessed
+  from the image size (the larger side) and the principal point at the image centre.
+
+Zero is the model's rest: the neutral face of its training take (the mean shape of its neutral
+frames, ``neutral_c``; the mean shape for a model without actions). Roll is measured from that
+shape's upright eye line; yaw and pitch are the rotation of this frame's solution relative to the
+solution for the neutral shape placed by the same similarity (where this face is, at its scale and
+roll), so the generic 3-D face's mismatch with the person cancels and the angles are those of the
+head against the camera's line of sight to it: a face that moves across the image while facing the
+camera keeps yaw and pitch 0 (one that moves without turning reads the change of viewing angle,
+atan(offset / focal length)). docs/formats.md says why.
+
+Signs (the subject's own sides, as everywhere in FaceMap): yaw > 0 turns the face towards the
+subject's left, pitch > 0 lifts the chin (looks up), roll > 0 tilts the head towards the subject's
+left shoulder (clockwise in the image). Design notes: docs/formats.md and docs/blender.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..io.trajectories import HEAD_COLUMNS
+from ..model.shapes import fit_similarity
+
+#: iBUG-68 points solved for yaw and pitch: the nose (27-35) and the eyes (36-47). Rigid on the
+#: skull; the jaw line slides round the silhouette as the head turns, and the brows and the mouth
+#: move with the actions, so they are left out.
+PNP_POINTS: tuple[int, ...] = tuple(range(27, 48))
+#: The generic face's file (written by ``scripts/make_generic_face.py`` from ``targets.generic_face``).
+GENERIC_FACE_FILE = Path(__file__).resolve().parents[1] / "data" / "generic_face_3d.json"
+
+
+@lru_cache(maxsize=1)
+def generic_landmarks_3d() -> np.ndarray:
+    """The 68 iBUG points of FaceMap's generic face in 3-D, (68, 3), OpenCV object axes (x right, y down,
+    z away); FaceMap derives it from its own geometry (``targets.generic_face``), nothing downloaded."""
+    d = json.loads(GENERIC_FACE_FILE.read_text())
+    if d.get("format") != "facemap-generic-face" or d.get("version") != 1:
+        raise ValueError(f"{GENERIC_FACE_FILE}: not a version-1 FaceMap generic face")
+    return np.asarray(d["points"], dtype=np.float64).reshape(68, 3)
+
+
+def _camera(size: tuple[int, int]) -> np.ndarray:
+    w, h = float(size[0]), float(size[1])
+    f = max(w, h)
+    return np.array([[f, 0.0, w / 2], [0.0, f, h / 2], [0.0, 0.0, 1.0]])
+
+
+def camera_to_blender(r_cam: np.ndarray) -> np.ndarray:
+    """A rotation in OpenCV camera axes as the same rotation in the head's Blender axes (x left, y back, z up)."""
+    m = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # Blender -> camera
+    return m.T @ r_cam @ m
+
+
+def euler_xyz(r: np.ndarray) -> tuple[float, float, float]:
+    """Blender's ``XYZ`` Euler angles (radians) of a rotation matrix: ``R = Rz(z) @ Ry(y) @ Rx(x)``."""
+    y = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
+    x = math.atan2(float(r[2, 1]), float(r[2, 2]))
+    z = math.atan2(float(r[1, 0]), float(r[0, 0]))
+    return x, y, z
+
+
+class HeadPose:
+    """Head pose of stored-scheme landmarks against a neutral shape (module docstring); numpy + cv2."""
+
+    def __init__(self, neutral: np.ndarray, inter_ocular: tuple[int, int], size: tuple[int, int],
+                 pnp_points: tuple[int, ...] = PNP_POINTS):
+        self.neutral = np.asarray(neutral, dtype=np.float64)
+        self.n = len(self.neutral)
+        i, j = inter_ocular
+        self.iod = float(np.linalg.norm(self.neutral[i] - self.neutral[j]))
+        self.size = (int(size[0]), int(size[1]))
+        self.camera = _camera(self.size)
+        self.pnp = [k for k in pnp_points if k < self.n] if self.n >= 48 else []
+        self.object = generic_landmarks_3d()[self.pnp] if self.pnp else np.zeros((0, 3))
+        self._obj_size = float(np.linalg.norm(self.object - self.object.mean(axis=0))) if self.pnp else 1.0
+
+    @classmethod
+    def from_model(cls, model, size: tuple[int, int]) -> HeadPose:
+        """The pose against ``model``'s neutral face, for frames of ``size`` (width, height) pixels."""
+        n = model.scheme.n_points
+        table = model.actions or {}
+        nc = table.get("neutral_c")
+        shape = model.shape_from_params(np.asarray(nc, dtype=np.float64)) if nc is not None else model.mean_shape
+        return cls(np.asarray(shape)[:n], tuple(model.scheme.inter_ocular), size)
+
+    def _rotation(self, image_points: np.ndarray) -> np.ndarray | None:
+        pts = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+        spread = float(np.linalg.norm(image_points - image_points.mean(axis=0)))
+        tz = self.camera[0, 0] * self._obj_size / max(spread, 1e-9)
+        c = image_points.mean(axis=0)
+        t0 = np.array([(c[0] - self.camera[0, 2]) * tz / self.camera[0, 0],
+                       (c[1] - self.camera[1, 2]) * tz / self.camera[1, 1], tz]).reshape(3, 1)
+        ok, rvec, _ = cv2.solvePnP(self.object, pts, self.camera, None, rvec=np.zeros((3, 1)), tvec=t0,
+                                   useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        return cv2.Rodrigues(rvec)[0] if ok else None
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(roll, yaw, pitch, x, y, scale)`` of one frame's landmarks (n, 2); all NaN if any is not finite."""
+        p = np.asarray(points, dtype=np.float64)[: self.n]
+        out = np.full(len(HEAD_COLUMNS), np.nan)
+        if p.shape != self.neutral.shape or not np.isfinite(p).all():
+            return out
+        sim = fit_similarity(self.neutral, p)
+        out[0] = math.degrees(sim.angle)
+        out[3:5] = sim.apply(self.neutral.mean(axis=0)[None])[0]
+        out[5] = sim.scale * self.iod
+        if self.pnp:
+            r_now = self._rotation(p[self.pnp])
+            r_rest = self._rotation(sim.apply(self.neutral)[self.pnp])  # the rest where this face is
+            if r_now is not None and r_rest is not None:
+                ax, _, az = euler_xyz(camera_to_blender(r_now @ r_rest.T))
+                out[1], out[2] = math.degrees(az), -math.degrees(ax)
+        return out
+
+    def frames(self, points: np.ndarray) -> np.ndarray:
+        """(F, 6) for landmarks (F, n, 2): NaN rows where a frame's points are not all finite."""
+        pts = np.asarray(points, dtype=np.float64)
+        return np.stack([self(p) for p in pts]) if len(pts) else np.zeros((0, len(HEAD_COLUMNS)))
+
+    def columns(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """``{name: (F,)}`` of :func:`frames`, in ``HEAD_COLUMNS`` order (for ``Trajectories.extra``)."""
+        v = self.frames(points)
+        return {k: v[:, j] for j, k in enumerate(HEAD_COLUMNS)}
+
+
+__all__ = ["HEAD_COLUMNS", "PNP_POINTS", "HeadPose", "camera_to_blender", "euler_xyz", "generic_landmarks_3d"]
