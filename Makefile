@@ -2,6 +2,11 @@
 PY ?= python3.11
 VENV := .venv
 STAMP := $(VENV)/.installed
+WHEELS := build/wheels
+WHEELS_STAMP := $(WHEELS)/.linux-x64
+# Blender 4.2's Python module beside 5.0's, so the tests install the extension into both (numpy 1.26, as Blender 4.2 ships)
+BPY42 := build/bpy42
+BPY42_STAMP := $(BPY42)/.installed
 
 .PHONY: demo test lint bench addon clean
 
@@ -15,8 +20,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/facemap demo -o demo_out
 
-test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q -ra
+# The Blender extension's Linux wheels (scipy, OpenCV), fetched at set-up time for tests/test_addon_track.py.
+$(WHEELS_STAMP): $(STAMP) scripts/build_addon.py
+	$(VENV)/bin/python scripts/build_addon.py --wheels $(WHEELS) --fetch --fetch-only --platform linux-x64
+	@touch $(WHEELS_STAMP)
+
+$(BPY42_STAMP):
+	$(PY) -m venv $(BPY42)
+	$(BPY42)/bin/python -m pip install --quiet bpy==4.2.0 numpy==1.26.4
+	@touch $(BPY42_STAMP)
+
+test: $(STAMP) $(WHEELS_STAMP) $(BPY42_STAMP)
+	FACEMAP_BPY_PYTHONS=$(abspath $(BPY42))/bin/python $(VENV)/bin/python -m pytest -q -ra
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check facemap_core blender_addon tests scripts
@@ -26,6 +41,7 @@ bench: $(STAMP)
 
 addon: $(STAMP)
 	$(VENV)/bin/python scripts/build_addon.py
+	$(VENV)/bin/python scripts/build_addon.py --wheels $(WHEELS) --fetch
 
 clean:
 	rm -rf $(VENV) demo_out build dist *.egg-info

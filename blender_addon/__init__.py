@@ -12,9 +12,9 @@ Blender's own numpy is used either way.
 
 from __future__ import annotations
 
-from . import operators, panel, properties
+from . import capture, operators, panel, properties
 
-_MODULES = (properties, operators, panel)
+_MODULES = (properties, operators, capture, panel)
 
 
 def register() -> None:

@@ -69,6 +69,18 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         region = getattr(context, "region", None)
         width = int((region.width if region is not None else 300) / 7)
 
+        box = layout.box()  # Capture: track a video in Blender (capture.py), then bake with the mapping below
+        box.label(text="Capture", icon="CAMERA_DATA")
+        box.prop(s, "capture_video")
+        box.prop(s, "capture_model")
+        row = box.row(align=True)
+        row.prop(s, "capture_output")
+        row.prop(s, "capture_replace", text="", icon="FILE_REFRESH")
+        row = box.row(align=True)
+        row.scale_y = 1.4
+        row.operator("facemap.track", icon="TRACKER")
+        row.operator("facemap.show_fit", icon="IMAGE_DATA")
+
         box = layout.box()
         box.label(text="Take", icon="FILE")
         row = box.row(align=True)
@@ -114,6 +126,15 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         row.scale_y = 1.4
         row.operator(FACEMAP_OT_bake.bl_idname, icon="REC")
         row.operator(FACEMAP_OT_clear.bl_idname, text="Clear", icon="TRASH")
+        row = box.row(align=True)
+        row.prop(s, "head_rotation")
+        sub = row.row(align=True)
+        sub.enabled = s.head_rotation
+        arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
+        if arm is not None:
+            sub.prop_search(s, "head_bone", arm.data, "bones", text="")
+        else:
+            sub.prop(s, "head_bone", text="")
         act = _bake.facemap_action(obj)
         if act is not None:
             box.label(text=f"Baked: {act.name}", icon="CHECKMARK")

@@ -17,6 +17,18 @@ from ._core import actions as core_actions
 from ._core import mapping as core_mapping
 
 _ACTION_ITEMS = [(a, a.replace("_", " ").title(), f"FaceMap action '{a}' (Table 1)") for a in core_actions.ACTIONS]
+_ACTION_ENUM: list[tuple[str, str, str, int]] = []  # kept alive: Blender needs the strings of dynamic enum items
+
+
+def _action_items(_self: object, _context: object) -> list[tuple[str, str, str, int]]:
+    """Every known action: Table 1's, the built-in extended ones, then user actions met this session (by name).
+
+    Numbers are positions in ``known_actions()``, which only grows, so stored rows keep their action.
+    """
+    names = core_actions.known_actions()
+    if len(_ACTION_ENUM) != len(names):
+        _ACTION_ENUM[:] = [(a, a.replace("_", " ").title(), f"FaceMap action '{a}'", i) for i, a in enumerate(names)]
+    return _ACTION_ENUM
 _SIDE_ITEMS = [
     ("positive", "+", "Driven by the positive part of the action (or |value| in Positive mode)"),
     ("negative", "-", "Driven by the negative part of the action (Signed mode only)"),
@@ -40,7 +52,7 @@ _LOST_ITEMS = [
 
 
 class FaceMapMappingItem(bpy.types.PropertyGroup):
-    action: EnumProperty(name="Action", items=_ACTION_ITEMS, description="Trajectory column (FaceMap action)")
+    action: EnumProperty(name="Action", items=_action_items, description="Trajectory column (FaceMap action)")
     shape_key: StringProperty(name="Shape Key", description="Shape key this action drives")
     gain: FloatProperty(name="Gain", default=1.0, soft_min=-4.0, soft_max=4.0, description="w = gain * x + offset")
     offset: FloatProperty(name="Offset", default=0.0, soft_min=-1.0, soft_max=1.0)
@@ -70,6 +82,22 @@ class FaceMapSettings(bpy.types.PropertyGroup):
     take_name: StringProperty(name="Take", default="",
                               description="Name of the take (the action is FaceMap_<take>; default: file name)")
     status: StringProperty(name="Status", default="")
+    head_rotation: BoolProperty(name="Head Rotation", default=True,
+                                description="Also key the take's head rotation (head_yaw/pitch/roll, or a Live Link "
+                                            "Face CSV's HeadYaw..), onto this object or the Head Bone")
+    head_bone: StringProperty(name="Head Bone", default="",
+                              description="Bone of this mesh's armature that takes the head rotation (empty: the "
+                                          "mesh object itself)")
+    # Capture (capture.py): track a video inside Blender
+    capture_video: StringProperty(name="Video", subtype="FILE_PATH", description="Video of the person to track")
+    capture_model: StringProperty(name="Model", subtype="FILE_PATH",
+                                  description="The person's model (.npz, made by facemap build)")
+    capture_output: StringProperty(name="Output", subtype="FILE_PATH",
+                                   description="Trajectories CSV the track writes (default: <video>_trajectories.csv "
+                                               "beside the .blend)")
+    capture_replace: BoolProperty(name="Replace", default=False, description="Replace an existing trajectories file")
+    capture_landmarks: StringProperty(name="Fitted Landmarks", subtype="FILE_PATH",
+                                      description="Landmarks CSV written by the last track (for Show Fit)")
 
 
 CLASSES = (FaceMapMappingItem, FaceMapSettings)
