@@ -197,7 +197,7 @@ def _stage_worker(fit_argv: list[str]) -> None:
         setattr(search.Fitter, name, _timed(store, "POIC search (fit/search.py)", getattr(search.Fitter, name)))
     tracking.get_fitter = _timed(store, "POIC search (fit/search.py)", tracking.get_fitter)
     refine.CombinedRefiner.refine = _timed(store, "refinement (fit/refine.py)", refine.CombinedRefiner.refine)
-    tracking.get_refiner = _timed(store, "refinement (fit/refine.py)", tracking.get_refiner)
+    refine.get_refiner = _timed(store, "refinement (fit/refine.py)", refine.get_refiner)
     search.Fitter.project = _timed(store, "read-out (c, actions)", search.Fitter.project)
     tracking.action_values = _timed(store, "read-out (c, actions)", tracking.action_values)
     for name in ("__init__", "__call__", "close"):
@@ -353,7 +353,8 @@ def main() -> None:
     from facemap_core.fit.search import get_fitter
 
     fitter = get_fitter(model)
-    pre = sum(lv.update.nbytes + lv.basis.nbytes + lv.template.nbytes for lv in fitter.levels)
+    pre = sum(lv.update.nbytes + lv.basis.nbytes + lv.template.nbytes + lv.coord_rows.nbytes + lv.proj.nbytes
+              + lv.refine_mq.nbytes + lv.jac_xy.nbytes for lv in fitter.levels)
     pre += fitter.colour.tex_to_c.nbytes
     rows = []
     for mode, threads in (("project", 1), ("project", 2), ("track", 1), ("track", 2)):

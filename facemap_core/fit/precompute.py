@@ -10,10 +10,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from ..model.appearance import AppearanceModel
-from ..model.shapes import fit_similarity
 from ..model.warp import ReferenceFrame
 
 #: BGR -> luminance weights (OpenCV's COLOR_BGR2GRAY).
@@ -38,12 +36,56 @@ class Level:
     basis_gx: np.ndarray  # (P, m) float32 gradients of the basis images (alternating refinement)
     basis_gy: np.ndarray
     prior: np.ndarray  # (4 + k, 4 + k) prior block of the normal equations
+    # --- the per-iteration products of search.py (float32, rows laid out for one mat-vec each) ---
+    coord_rows: np.ndarray  # (3 + 2k, P): [S0x; S0y; SBx; SBy; 1], sample positions = [a, -b, a p, -b p, tx] @ rows
+    proj: np.ndarray  # (m + 4 + k, P): [basis^T; update]: subspace coefficients and POIC step of a centred sample
+    update_template: np.ndarray  # (4 + k,) float64: update @ template (~0; subtracted for exactness)
+    refine_mq: np.ndarray  # (m, m * (4 + k)): lambda @ refine_mq = basis^T SD(lambda), SD the alternating step's
+    jac_xy: np.ndarray  # (2P, 4 + k): [jac_x; jac_y]
 
+
+
+_NEAREST: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def nearest_inside(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of each pixel's nearest ``mask`` pixel (itself inside): the indices of
+    ``scipy.ndimage.distance_transform_edt(~mask, return_indices=True)``, ties to the lowest column, then row.
+
+    The nearest inside pixel of an outside one always has an outside 4-neighbour, so only those
+    boundary pixels are candidates (a few hundred); results are cached per mask. No scipy import.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    key = (mask.shape, mask.tobytes())
+    if key in _NEAREST:
+        return _NEAREST[key]
+    h, w = mask.shape
+    rows, cols = np.indices((h, w))
+    iy, ix = rows.copy(), cols.copy()
+    out_r, out_c = np.nonzero(~mask)
+    if mask.any() and len(out_r):
+        edge = np.zeros_like(mask)
+        edge[1:, :] |= ~mask[:-1, :]
+        edge[:-1, :] |= ~mask[1:, :]
+        edge[:, 1:] |= ~mask[:, :-1]
+        edge[:, :-1] |= ~mask[:, 1:]
+        cand_r, cand_c = np.nonzero(mask & edge)
+        tie = (cand_c.astype(np.int64) * h + cand_r)  # lowest column, then row, among equal distances
+        for lo in range(0, len(out_r), 2048):
+            r, c = out_r[lo:lo + 2048, None], out_c[lo:lo + 2048, None]
+            d2 = (r - cand_r[None]) ** 2 + (c - cand_c[None]) ** 2
+            best = np.argmin(d2.astype(np.int64) * (w * h) + tie[None], axis=1)
+            iy[out_r[lo:lo + 2048], out_c[lo:lo + 2048]] = cand_r[best]
+            ix[out_r[lo:lo + 2048], out_c[lo:lo + 2048]] = cand_c[best]
+    if len(_NEAREST) > 16:
+        _NEAREST.clear()
+    _NEAREST[key] = (iy, ix)
+    return iy, ix
 
 
 def _fill_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Copy each outside-mask pixel from its nearest inside pixel (for gradients at the border)."""
-    _, (iy, ix) = distance_transform_edt(~mask, return_indices=True)
+    iy, ix = nearest_inside(mask)
     return image[iy, ix]
 
 
@@ -121,7 +163,8 @@ def luminance_subspace(model: AppearanceModel, fc: int, appearance_variance: flo
 
 
 def build_levels(frame0: ReferenceFrame, stack0: np.ndarray, fc: int, shape_basis: np.ndarray,
-                 shape_precision: np.ndarray, n_levels: int, prior_weight: float, border: float) -> list[Level]:
+                 shape_precision: np.ndarray, n_levels: int, prior_weight: float, border: float,
+                 s0: np.ndarray | None = None) -> list[Level]:
     """The search levels: level 0 is the model's reference frame, level l the same mesh at 1 / 2**l the size."""
     scale0, lo0, margin0 = frame0.shape_to_frame
     frames = [frame0]
@@ -146,14 +189,17 @@ def build_levels(frame0: ReferenceFrame, stack0: np.ndarray, fc: int, shape_basi
         app = np.concatenate([np.ones((f.n_pixels * fc, 1)), template[:, None], stack[:, 1:]], axis=1)
         q_app = orthonormal(app)
         levels.append(make_level(lev, f, scales[lev], np.asarray(offsets[lev]), template, q_app, shape_basis,
-                                 shape_precision, fc, prior_weight, border / 2.0**lev))
+                                 shape_precision, fc, prior_weight, border / 2.0**lev, s0))
     return levels
 
 
 def make_level(index: int, frame: ReferenceFrame, scale: float, offset: np.ndarray, template: np.ndarray,
                q_app: np.ndarray, shape_basis: np.ndarray, shape_precision: np.ndarray, fc: int, prior_weight: float,
-               border: float = 0.0) -> Level:
-    """One search level: the pixels used, the template and basis there, the POIC update and warp composition."""
+               border: float = 0.0, s0: np.ndarray | None = None) -> Level:
+    """One search level: the pixels used, the template and basis there, the POIC update and warp composition.
+
+    ``s0`` (n, 2) is the fitter's centred mean shape (aligned frame), whose image is ``pose(s0 + basis p)``.
+    """
     n, k = shape_basis.shape[0] // 2, shape_basis.shape[1]
     pts = frame.points
     centre = pts.mean(axis=0)
@@ -166,8 +212,13 @@ def make_level(index: int, frame: ReferenceFrame, scale: float, offset: np.ndarr
     disp[3, :, 1] = 1.0
     disp[4:] = (shape_basis.T * scale).reshape(k, n, 2)
     # pixels used: all, or those further than `border` reference pixels from the mesh outline
-    inside = distance_transform_edt(frame.mask)[frame.pixel_rows, frame.pixel_cols]
-    pix = np.nonzero(inside > border)[0] if border > 0 else np.arange(frame.n_pixels)
+    if border > 0:
+        from scipy.ndimage import distance_transform_edt  # only for a border (default none)
+
+        inside = distance_transform_edt(frame.mask)[frame.pixel_rows, frame.pixel_cols]
+        pix = np.nonzero(inside > border)[0]
+    else:
+        pix = np.arange(frame.n_pixels)
     rows = (pix[:, None] * fc + np.arange(fc)).reshape(-1)
     sample_map = frame.pixel_map[pix]
     gx, gy = _gradients(frame, template, fc)
@@ -219,15 +270,52 @@ def make_level(index: int, frame: ReferenceFrame, scale: float, offset: np.ndarr
     col_u = tri_inv[:, 0, 0, None] * diff_b + tri_inv[:, 1, 0, None] * diff_c  # (T, n)
     col_v = tri_inv[:, 0, 1, None] * diff_b + tri_inv[:, 1, 1, None] * diff_c
     local = np.concatenate([inc @ col_u, inc @ col_v], axis=0)
-    return Level(frame=frame, sample_map=sample_map, scale=scale, offset=offset, template=template.astype(np.float32),
-                 basis=q_app.astype(np.float32), update=update, prior_gain=prior_gain,
+    basis32, template32 = q_app.astype(np.float32), template.astype(np.float32)
+    return Level(frame=frame, sample_map=sample_map, scale=scale, offset=offset, template=template32,
+                 basis=basis32, update=update, prior_gain=prior_gain,
                  disp_flat=disp.reshape(4 + k, -1), local_affine=local,
                  index=index, jac_x=jx.astype(np.float32), jac_y=jy.astype(np.float32),
-                 basis_gx=bgx.astype(np.float32), basis_gy=bgy.astype(np.float32), prior=prior)
+                 basis_gx=bgx.astype(np.float32), basis_gy=bgy.astype(np.float32), prior=prior,
+                 coord_rows=_coord_rows(sample_map, shape_basis, s0),
+                 proj=np.ascontiguousarray(np.concatenate([basis32.T, update], axis=0)),
+                 update_template=update.astype(np.float64) @ template32.astype(np.float64),
+                 refine_mq=_refine_mq(q_app, bgx, bgy, jx, jy),
+                 jac_xy=np.concatenate([jx, jy], axis=0).astype(np.float32))
+
+
+def _coord_rows(sample_map, shape_basis: np.ndarray, s0: np.ndarray | None) -> np.ndarray:
+    """(3 + 2k, P) float32 rows whose combination [a, -b, a p, -b p, tx] is the sample x (y: [b, a, b p, a p, ty]).
+
+    Sample positions are ``sample_map @ pose(s0 + basis p)``; the barycentric rows sum to 1, so the
+    similarity comes out of the product and the rest is precomputed (one mat-vec per coordinate).
+    """
+    n = shape_basis.shape[0] // 2
+    s0 = np.zeros((n, 2)) if s0 is None else np.asarray(s0, dtype=np.float64)
+    m0 = sample_map @ s0  # (P, 2)
+    mx, my = sample_map @ shape_basis[0::2], sample_map @ shape_basis[1::2]  # (P, k) each
+    rows = np.concatenate([m0.T, mx.T, my.T, np.ones((1, m0.shape[0]))], axis=0)
+    return np.ascontiguousarray(rows, dtype=np.float32)
+
+
+def _refine_mq(q_app: np.ndarray, bgx: np.ndarray, bgy: np.ndarray, jx: np.ndarray, jy: np.ndarray) -> np.ndarray:
+    """(m, m * (4 + k)): row j is basis^T (bgx_j * jac_x + bgy_j * jac_y), flattened.
+
+    The alternating step's steepest-descent images are linear in lambda, SD = sum_j lambda_j SD_j, so
+    basis^T SD, its costliest product, is lambda @ this matrix (exact; Papandreou & Maragos 2008).
+    """
+    m, kk = q_app.shape[1], jx.shape[1]
+    out = np.empty((m, m, kk))
+    for j in range(m):
+        out[j] = q_app.T @ (bgx[:, j, None] * jx + bgy[:, j, None] * jy)
+    return out.reshape(m, m * kk)
 
 
 class ColourProjector:
-    """``AppearanceModel.project`` with the texture PCA and combined PCA folded into one float32 matrix."""
+    """``AppearanceModel.project`` with the texture PCA and combined PCA folded into one float32 matrix.
+
+    The photometric normalisation (t / 255 - offset) / gain is applied to the k products, not to the
+    3P samples: c_tex = (t @ T - mean(t) T^T 1) / sd(t) - mean_c (the 1 / 255 cancels).
+    """
 
     def __init__(self, model: AppearanceModel):
         self.model = model
@@ -238,26 +326,44 @@ class ColourProjector:
         self.mean_c = tex.mean.astype(np.float64) @ self.tex_to_c.astype(np.float64)
         self.shape_to_c = model.shape_weight * (model.shape_pca.components @ q_x)  # (2n, k)
         self.shape_mean = model.shape_pca.mean
+        self.shape_offset_c = np.asarray(self.shape_mean, dtype=np.float64) @ self.shape_to_c
+        mean = np.asarray(model.mean_shape, dtype=np.float64)
+        self._dst_mu = mean.mean(axis=0)
+        self._dst = mean - self._dst_mu
 
-    def project(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def _aligned(self, points: np.ndarray) -> np.ndarray:
+        """``fit_similarity(points, mean_shape).apply(points)``, in closed form (a, b of the scaled rotation)."""
+        src = points - points.mean(axis=0)
+        denom = float(np.vdot(src, src))
+        if denom <= 1e-18:
+            return np.asarray(points, dtype=np.float64) - points.mean(axis=0) + self._dst_mu
+        d = self._dst
+        a = float(np.vdot(src, d)) / denom
+        b = float(np.dot(src[:, 0], d[:, 1]) - np.dot(src[:, 1], d[:, 0])) / denom
+        out = np.empty_like(src)
+        out[:, 0] = a * src[:, 0] - b * src[:, 1] + self._dst_mu[0]
+        out[:, 1] = b * src[:, 0] + a * src[:, 1] + self._dst_mu[1]
+        return out
+
+    def project(self, image: np.ndarray, points: np.ndarray,
+                coords: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """c of ``image`` with landmarks ``points``; ``coords``: the sample positions (map_x, map_y) if known."""
         m = self.model
         img = image
         if m.channels == 1 and img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         elif m.channels == 3 and img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        mx, my = m.frame.sample_coordinates(points)
-        t = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
-        t = t.astype(np.float32) * (1.0 / 255.0)
-        offset = float(t.mean())
-        gain = float(t.std())
-        gain = gain if gain > 1e-6 else 1.0
-        c_tex = (t @ self.tex_to_c - offset * self.ones_c) / gain - self.mean_c
-        sim = fit_similarity(points, m.mean_shape)
-        aligned = sim.apply(points).reshape(-1)
-        c_shape = (aligned - self.shape_mean) @ self.shape_to_c
+        points = np.asarray(points, dtype=np.float64)
+        mx, my = m.frame.sample_coordinates(points) if coords is None else coords
+        t = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(1, -1)
+        t = t.astype(np.float32)
+        mean, sd = cv2.meanStdDev(t)
+        offset, gain = float(mean[0, 0]), float(sd[0, 0])
+        gain = gain if gain > 255e-6 else 255.0
+        c_tex = ((t[0] @ self.tex_to_c).astype(np.float64) - offset * self.ones_c) / gain - self.mean_c
+        c_shape = self._aligned(points).reshape(-1) @ self.shape_to_c - self.shape_offset_c
         return c_tex + c_shape
-
 
 
 __all__ = ["Level", "ColourProjector", "build_levels", "luminance_subspace", "make_level", "orthonormal"]

@@ -9,6 +9,7 @@ matrices come from ``precompute.py``. Design notes: docs/notes/fitting.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -32,8 +33,8 @@ DEFAULT_REFINE = 1
 #: Levels run when tracking from the previous frame, and when starting from a detection.
 TRACK_LEVELS = (1, 0)
 DETECT_LEVELS = (1, 0)
-#: Stop a level when no vertex moves more than this (reference pixels of that level).
-DEFAULT_TOLERANCE = 0.02
+#: Stop a level when no vertex moves more than this (reference pixels of that level), for levels 0 and 1.
+DEFAULT_TOLERANCE = (0.2, 0.4)
 
 
 @dataclass
@@ -52,12 +53,22 @@ class FitResult:
         return float(np.clip(1.0 - self.residual, 0.0, 1.0))
 
 
+class Score(NamedTuple):
+    """One sample's photometric normalisation and projections (``Fitter._score``)."""
+
+    centred: np.ndarray  # (P,) float32: the sample minus its mean
+    sd: float  # its standard deviation (grey levels)
+    coef: np.ndarray  # (m,) basis^T centred
+    step: np.ndarray  # (4 + k,) POIC update @ the normalised residual
+    err: float  # mean squared out-of-subspace part of the normalised residual (1: a flat patch)
+
+
 class Fitter:
     """Precomputed POIC fitter for one model. Build once per model (``get_fitter``)."""
 
     def __init__(self, model: AppearanceModel, appearance_variance: float = DEFAULT_APPEARANCE_VARIANCE,
                  prior_weight: float = DEFAULT_PRIOR_WEIGHT, iterations: tuple[int, ...] = DEFAULT_ITERATIONS,
-                 tolerance: float = DEFAULT_TOLERANCE, n_levels: int = 2,
+                 tolerance: float | tuple[float, ...] = DEFAULT_TOLERANCE, n_levels: int = 2,
                  track_levels: tuple[int, ...] = TRACK_LEVELS, detect_levels: tuple[int, ...] = DETECT_LEVELS,
                  refine: int = DEFAULT_REFINE, colour: bool = False, border: float = DEFAULT_BORDER):
         self.model = model
@@ -65,7 +76,9 @@ class Fitter:
         self.refine = int(refine)
         self.track_levels = tuple(v for v in track_levels if v < n_levels)
         self.detect_levels = tuple(v for v in detect_levels if v < n_levels)
-        self.tolerance = float(tolerance)
+        tol = (tolerance,) if np.isscalar(tolerance) else tuple(tolerance)  # type: ignore[arg-type]
+        self.tolerances = tuple(float(tol[min(i, len(tol) - 1)]) for i in range(n_levels))
+        self.tolerance = self.tolerances[0]
         self.n_points = model.scheme.n_model_points
         n = self.n_points
         s0 = np.asarray(model.mean_shape, dtype=np.float64)  # aligned frame, centred, unit norm
@@ -102,7 +115,7 @@ class Fitter:
         self.fit_channels = fc = model.channels if colour else 1
         stack0, self.n_appearance = luminance_subspace(model, fc, appearance_variance)
         self.levels: list[Level] = build_levels(model.frame, stack0, fc, basis, self.shape_precision, n_levels,
-                                                prior_weight, border)
+                                                prior_weight, border, s0)
         self.colour = ColourProjector(model)
 
     # ------------------------------------------------------------------ helpers
@@ -197,70 +210,72 @@ class Fitter:
         order = levels if levels is not None else self.track_levels
         total = 0
         err = np.inf
+        score: Score | None = None
         for lev in order:
             level = self.levels[lev]
             n_iter = self.iterations[min(lev, len(self.iterations) - 1)]
-            best: tuple | None = None  # (err, q, p, points, r)
+            tol = self.tolerances[lev]
+            best: tuple | None = None  # (err, q, p, points, score)
             step, it, converged = 1.0, 0, False
             while True:
-                r, err = self._evaluate(pyramid, q, points, level)
-                if best is None or err <= best[0]:
-                    best = (err, q, p, points, r)
+                score = self._score(self._sample(pyramid, q, p, level), level)
+                if best is None or score.err <= best[0]:
+                    best = (score.err, q, p, points, score)
                     step = min(1.0, 2.0 * step)
                 else:  # the error went up: back to the best state, with half the step
                     step *= 0.5
-                    _, q, p, points, r = best
+                    _, q, p, points, score = best
                     if step < 0.2:
                         break
                 if converged or it >= n_iter:
                     break
                 it += 1
-                delta = level.update @ r + level.prior_gain @ (p - self.p_mean)
-                disp = -(step * delta @ level.disp_flat).reshape(-1, 2)  # (n, 2) level pixels
-                q, p = self._project(self._compose(points, disp, level))
+                delta = score.step + level.prior_gain @ (p - self.p_mean)
+                disp = (-step * delta) @ level.disp_flat  # (2n,) level pixels
+                q, p = self._project(self._compose(points, disp.reshape(-1, 2), level))
                 points = self._points(q, p)
-                converged = bool(np.abs(disp).max() < self.tolerance)
+                converged = bool(np.abs(disp).max() < tol)
             total += it
-            err, q, p, points, _ = best
-        if self.refine and order and order[-1] == 0:
-            err, q, p, points, n = self._refine(pyramid, err, q, p, points, self.levels[0])
+            err, q, p, points, score = best
+        if self.refine and order and order[-1] == 0 and score is not None:
+            err, q, p, points, n = self._refine(pyramid, score, q, p, points, self.levels[0])
             total += n
         if not order or order[-1] != 0:
-            _, err = self._evaluate(pyramid, q, points, self.levels[0])
+            err = self._score(self._sample(pyramid, q, p, self.levels[0]), self.levels[0]).err
         return FitResult(points, self._similarity(q), p, err, total)
 
-    def _refine(self, pyramid: list[np.ndarray], err: float, q: np.ndarray, p: np.ndarray, points: np.ndarray,
+    def _refine(self, pyramid: list[np.ndarray], score: Score, q: np.ndarray, p: np.ndarray, points: np.ndarray,
                 level: Level) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, int]:
         """Alternating inverse-compositional steps: the template is the current appearance, not the mean.
 
         The appearance is solved for (lambda = Q^T t), the steepest-descent images use the gradient of
         that appearance, and the Hessian is formed with the appearance subspace projected out
         (H = SD^T SD - (Q^T SD)^T (Q^T SD)), so the texture that POIC cannot see (e.g. a raised brow
-        that the mean template lacks) now guides the shape. ~0.5 ms per step at level 0.
+        that the mean template lacks) now guides the shape. ``score`` is the sample at (q, p); Q^T SD is
+        one product with a per-model matrix (``Level.refine_mq``), SD^T e two products with the Jacobians.
         """
-        best = (err, q, p, points)
+        best = (score.err, q, p, points)
         n = 0
+        n_rows = level.jac_x.shape[1]
         for _ in range(self.refine):
-            pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
-            r, contrast = self._residual(pyramid[pl], points * (0.5**pl), level)
-            if contrast < MIN_CONTRAST:
+            if score.sd < MIN_CONTRAST:
                 break
-            t = r + level.template
-            lam = level.basis.T @ t
-            e = t - level.basis @ lam
-            e_now = float(np.dot(e, e)) / len(e)
-            if e_now > best[0] and n > 0:
+            if score.err > best[0] and n > 0:
                 break
-            if e_now <= best[0]:
-                best = (e_now, q, p, points)
+            if score.err <= best[0]:
+                best = (score.err, q, p, points)
+            lam = (score.coef * (1.0 / score.sd)).astype(np.float32)  # appearance of the normalised sample t
+            e = score.centred * np.float32(1.0 / score.sd)
+            e -= level.basis @ lam  # t minus its appearance
             gx = level.basis_gx @ lam
             gy = level.basis_gy @ lam
-            sd = gx[:, None] * level.jac_x + gy[:, None] * level.jac_y
-            mq = level.basis.T @ sd
-            hess = (sd.T @ sd - mq.T @ mq).astype(np.float64) + level.prior
-            rhs = (sd.T @ e).astype(np.float64)
+            sd = gx[:, None] * level.jac_x
+            sd += gy[:, None] * level.jac_y
+            mq = (lam.astype(np.float64) @ level.refine_mq).reshape(-1, n_rows)
+            hess = (sd.T @ sd).astype(np.float64) - mq.T @ mq + level.prior
+            rhs = (level.jac_xy.T @ np.concatenate([gx * e, gy * e])).astype(np.float64)
             rhs[4:] += level.prior[4:, 4:] @ (p - self.p_mean)
-            hess[np.diag_indices_from(hess)] += 1e-6 * max(float(np.trace(hess)) / len(hess), 1e-9)
+            hess.flat[::len(hess) + 1] += 1e-6 * max(float(np.trace(hess)) / len(hess), 1e-9)
             try:
                 delta = np.linalg.solve(hess, rhs)
             except np.linalg.LinAlgError:  # a texture-less image: nothing to align
@@ -271,38 +286,66 @@ class Fitter:
             q, p = self._project(self._compose(points, disp, level))
             points = self._points(q, p)
             n += 1
+            score = self._score(self._sample(pyramid, q, p, level), level)
             if np.abs(disp).max() < self.tolerance:
                 break
-        if n:
-            _, e_last = self._evaluate(pyramid, q, points, level)
-            if e_last <= best[0]:
-                best = (e_last, q, p, points)
+        if n and score.err <= best[0]:
+            best = (score.err, q, p, points)
         return (*best, n)
 
-    def _evaluate(self, pyramid: list[np.ndarray], q: np.ndarray, points: np.ndarray,
-                  level: Level) -> tuple[np.ndarray, float]:
-        """Residual against the template and its mean squared out-of-subspace part."""
+    def _sample(self, pyramid: list[np.ndarray], q: np.ndarray, p: np.ndarray, level: Level) -> np.ndarray:
+        """The image sampled at the level's reference pixels for pose ``q`` and shape ``p``: float32 (P * c,).
+
+        Positions are ``Level.coord_rows`` combined with (q, p), two small mat-vecs (no per-point warp).
+        """
         pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
-        r, contrast = self._residual(pyramid[pl], points * (0.5**pl), level)
-        if contrast < MIN_CONTRAST:  # a flat patch: normalisation would make it look like a perfect fit
-            return r, 1.0
-        r_po = r - level.basis @ (level.basis.T @ r)
-        return r, float(np.dot(r_po, r_po)) / len(r_po)
+        mx, my = self._coords(q * 0.5**pl, p, level)
+        return cv2.remap(pyramid[pl], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
 
     @staticmethod
-    def _residual(image: np.ndarray, points: np.ndarray, level: Level) -> tuple[np.ndarray, float]:
-        """Normalised sample minus the template, and the sample's standard deviation (grey levels)."""
-        coords = level.sample_map @ points
+    def _coords(q: np.ndarray, p: np.ndarray, level: Level) -> tuple[np.ndarray, np.ndarray]:
+        """(map_x, map_y), each (1, P) float32: the level's reference pixels in the image of pose q, shape p."""
+        a, b, tx, ty = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+        cx = np.empty(len(level.coord_rows), dtype=np.float32)
+        cy = np.empty_like(cx)
+        k = len(p)
+        cx[0], cx[1], cy[0], cy[1] = a, -b, b, a
+        cx[2:2 + k], cx[2 + k:2 + 2 * k] = a * p, -b * p
+        cy[2:2 + k], cy[2 + k:2 + 2 * k] = b * p, a * p
+        cx[-1], cy[-1] = tx, ty
+        return (cx @ level.coord_rows).reshape(1, -1), (cy @ level.coord_rows).reshape(1, -1)
+
+    def _evaluate(self, pyramid: list[np.ndarray], q: np.ndarray, points: np.ndarray,
+                  level: Level) -> tuple[Score, float]:
+        """Score of any image ``points`` (not only the model's shapes) and its out-of-subspace residual."""
+        pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
+        coords = level.sample_map @ (points * (0.5**pl))
         mx = coords[:, 0].astype(np.float32).reshape(1, -1)
         my = coords[:, 1].astype(np.float32).reshape(1, -1)
-        t = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
+        t = cv2.remap(pyramid[pl], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
+        score = self._score(t, level)
+        return score, score.err
+
+    @staticmethod
+    def _score(t: np.ndarray, level: Level) -> Score:
+        """Photometric normalisation of a sample, its subspace coefficients, POIC step and residual.
+
+        With t_c the centred sample and sd its standard deviation, the normalised residual is
+        r = t_c / sd - template; the basis holds the constant and the template, so its out-of-subspace
+        part is that of t_c / sd: err = (|t_c|^2 - |Q^T t_c|^2) / |t_c|^2, and the update's rows are
+        orthogonal to the basis, so update @ r = update @ t_c / sd (one product with ``Level.proj``).
+        """
         n = t.shape[0]
-        mean = float(t.sum()) / n
-        t = t - mean
-        sd = np.sqrt(float(np.dot(t, t)) / n)
-        t *= 1.0 / max(sd, 1e-6)
-        t -= level.template
-        return t, sd
+        t -= np.float32(float(t.sum()) / n)
+        tt = float(np.dot(t, t))
+        sd = np.sqrt(tt / n)
+        y = (level.proj @ t).astype(np.float64)
+        m = level.basis.shape[1]
+        coef = y[:m]
+        step = y[m:] * (1.0 / max(sd, 1e-6)) - level.update_template
+        if sd < MIN_CONTRAST:  # a flat patch: normalisation would make it look like a perfect fit
+            return Score(t, sd, coef, step, 1.0)
+        return Score(t, sd, coef, step, max(tt - float(np.dot(coef, coef)), 0.0) / tt)
 
     @staticmethod
     def _compose(points: np.ndarray, disp: np.ndarray, level: Level) -> np.ndarray:
@@ -317,9 +360,16 @@ class Fitter:
         return out
 
     # ------------------------------------------------------------------ c
-    def project(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """The model's appearance parameters c for an image with landmarks (= ``model.project``, faster)."""
-        return self.colour.project(image, points)
+    def project(self, image: np.ndarray, points: np.ndarray, fit: FitResult | None = None) -> np.ndarray:
+        """The model's appearance parameters c for an image with landmarks (= ``model.project``, faster).
+
+        ``fit``: this fitter's result whose points these are; its pose and shape then give the sample
+        positions directly (``_coords``), without a per-pixel product with the points.
+        """
+        coords = None
+        if fit is not None and self.levels[0].sample_map.shape[0] == self.model.frame.n_pixels:
+            coords = self._coords(self._q(fit.pose), fit.p, self.levels[0])
+        return self.colour.project(image, points, coords)
 
 
 def get_fitter(model: AppearanceModel, **options) -> Fitter:

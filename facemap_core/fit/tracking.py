@@ -15,13 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ACTIONS
+from ..actions import model_action_names
 from ..errors import FaceMapError
 from ..io.video import VideoReader
 from ..model.action_modes import action_values
 from ..model.appearance import AppearanceModel
 from .detect import BoxCalibration, FaceDetector, model_calibration
-from .refine import get_refiner
 from .search import FitResult, Fitter, get_fitter
 from .threads import blas_threads, prefetch
 from .track import FrameFit, Track
@@ -125,7 +124,7 @@ class _Tracker:
     def _update_baseline(self, residual: float) -> None:
         self.recent.append(residual)
         if len(self.recent) >= 5 and (self._baseline is None or len(self.recent) % 10 == 0 or len(self.recent) < 50):
-            self._baseline = float(np.percentile(np.asarray(self.recent), 30))
+            self._baseline = _percentile30(self.recent)
 
     @property
     def threshold(self) -> float:
@@ -209,6 +208,16 @@ class _Tracker:
         return fit
 
 
+def _percentile30(values: Iterable[float]) -> float:
+    """``np.percentile(values, 30)`` (linear interpolation) by a partial sort: ~20x cheaper, run every frame."""
+    a = np.fromiter(values, dtype=np.float64)
+    h = 0.3 * (len(a) - 1)
+    lo = int(h)
+    hi = min(lo + 1, len(a) - 1)
+    part = np.partition(a, (lo, hi))
+    return float(part[lo] + (h - lo) * (part[hi] - part[lo]))
+
+
 POLISH_MAX_RESIDUAL = 0.15  # a polished fit above this residual is not trusted
 POLISH_MAX_MOVE = 0.05  # nor one that moves the points by more than this (mean, in inter-ocular distances)
 
@@ -255,7 +264,11 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     tracking_model = model.tracker if model.tracker is not None else model  # a standard model tracks for it
     fitter = get_fitter(tracking_model, **(fitter_options or {}))
     reader = fitter if tracking_model is model else get_fitter(model)  # reads c in the model at the fit
-    refiner = get_refiner(model) if refine and model.actions and model.actions.get("actions") else None
+    refiner = None
+    if refine and model.actions and model.actions.get("actions"):
+        from .refine import get_refiner  # imported only where c is refined (scipy.ndimage)
+
+        refiner = get_refiner(model)
     tracker = _Tracker(tracking_model, fitter, detector or FaceDetector(),
                        calibration or model_calibration(tracking_model),
                        lost_residual, lost_factor, max_residual)
@@ -264,7 +277,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     has_actions = bool(model.actions and model.actions.get("actions"))
     nan_pts = np.full((n_stored, 2), np.nan)
     nan_c = np.full(k, np.nan)
-    nan_v = np.full(len(ACTIONS), np.nan)
+    nan_v = np.full(len(model_action_names(model.actions)), np.nan)
     held: tuple[np.ndarray, np.ndarray, np.ndarray] = (nan_pts, nan_c, nan_v)
     f_c, f_pts = OneEuroFilter(), OneEuroFilter()
     stats = stats if stats is not None else {}
@@ -292,7 +305,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         pts = fit.points[:n_stored]
         if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
             pts = _polish(reader, fitter, image, tracker.pyramid, fit, tracking_model.scheme)[:n_stored]
-        c = reader.project(image, fit.points)
+        c = reader.project(image, fit.points, fit if reader is fitter else None)
         if refiner is not None:
             c = refiner.refine(image, fit.points, c)[0]
         if smooth:
@@ -352,6 +365,8 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
     from ..progress import Progress
 
     source, reader, rate = _frame_source(frames, fps)
+    if sink is not None and hasattr(sink, "set_actions"):  # the trajectory columns are the model's actions
+        sink.set_actions(model_action_names(model.actions))
     if reader is not None:
         check_frame_size(model, reader.width, reader.height, str(reader.path))
     timestamps = reader.timestamps if reader is not None else None
@@ -378,11 +393,11 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
         time_s=np.asarray(rows["time_s"], dtype=np.float64),
         landmarks=np.asarray(rows["landmarks"], dtype=np.float64).reshape(-1, n_pts, 2),
         params=np.asarray(rows["params"], dtype=np.float64).reshape(-1, k),
-        values=np.asarray(rows["values"], dtype=np.float64).reshape(-1, len(ACTIONS)),
+        values=np.asarray(rows["values"], dtype=np.float64).reshape(-1, len(model_action_names(model.actions))),
         quality=np.asarray(rows["quality"], dtype=np.float64),
         lost=np.asarray(rows["lost"], dtype=bool),
         fps=rate, frames_read=n, truncated=bool(reader.truncated) if reader is not None else False,
-        detections=stats.get("detections", 0), lost_mode=lost)
+        detections=stats.get("detections", 0), lost_mode=lost, actions=model_action_names(model.actions))
     track.stats = stats  # type: ignore[attr-defined]
     return track
 

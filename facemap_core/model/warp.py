@@ -4,15 +4,14 @@ The reference frame is the mean shape, scaled into a small image. Its Delaunay
 triangulation is fixed; for every reference pixel we precompute the triangle it
 lies in and its barycentric coordinates. Warping an image with landmarks ``x``
 to the reference frame is then one sparse product (pixel coordinates as a
-linear function of the landmarks) and one ``cv2.remap``.
+linear function of the landmarks: ``PixelMap``, three weights a pixel) and one
+``cv2.remap``. scipy is imported only to triangulate a new model (not to load one).
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
-import scipy.sparse as sp
-from scipy.spatial import Delaunay
 
 #: Hull slivers with a corner below this many degrees are dropped (they stall warp updates).
 MIN_ANGLE_DEG = 1.0
@@ -38,6 +37,8 @@ def triangulate(points: np.ndarray, min_angle: float = MIN_ANGLE_DEG) -> np.ndar
     ``min_angle`` degrees is dropped, thinnest first, as long as each of its
     points still belongs to another triangle.
     """
+    from scipy.spatial import Delaunay  # only when a model is built: loading and fitting need no scipy
+
     p = np.asarray(points, dtype=np.float64)
     tri = Delaunay(p).simplices.astype(np.int32)
     angles = _min_angles(p, tri)
@@ -80,6 +81,35 @@ def barycentric(points: np.ndarray, triangles: np.ndarray, tri_index: np.ndarray
     return np.stack([1.0 - beta - gamma, beta, gamma], axis=1)
 
 
+class PixelMap:
+    """Sparse (P, n) matrix with three entries a row (a pixel's barycentric weights on its triangle's vertices).
+
+    ``pm @ x`` for an (n, ...) array is ``sum_k weights[:, k] * x[index[:, k]]``; ``pm[rows]`` keeps those rows.
+    """
+
+    def __init__(self, index: np.ndarray, weights: np.ndarray, n: int):
+        self.index = np.ascontiguousarray(index, dtype=np.intp)  # (P, 3) vertex of each weight
+        self.weights = np.ascontiguousarray(weights, dtype=np.float64)  # (P, 3)
+        self._flat = self.index.reshape(-1)
+        self.shape = (len(self.index), int(n))
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape[0] != self.shape[1]:
+            raise ValueError(f"PixelMap of shape {self.shape} times an array of {x.shape[0]} rows")
+        gathered = np.take(x, self._flat, axis=0).reshape(self.shape[0], 3, *x.shape[1:])
+        return np.einsum("pk,pk...->p...", self.weights, gathered)
+
+    def __getitem__(self, rows) -> PixelMap:
+        return PixelMap(self.index[rows], self.weights[rows], self.shape[1])
+
+    def toarray(self) -> np.ndarray:
+        """The dense (P, n) matrix."""
+        out = np.zeros(self.shape)
+        np.add.at(out, (np.repeat(np.arange(self.shape[0]), 3), self.index.reshape(-1)), self.weights.reshape(-1))
+        return out
+
+
 class ReferenceFrame:
     """The shape-free frame: mean shape in pixel units, its triangles and pixel maps.
 
@@ -90,7 +120,7 @@ class ReferenceFrame:
     size : (width, height).
     mask : (h, w) bool, pixels covered by the triangulation.
     pixel_rows, pixel_cols : (P,) coordinates of the covered pixels (texture order).
-    pixel_map : sparse (P, n): pixel position = pixel_map @ landmark coordinate.
+    pixel_map : ``PixelMap`` (P, n): pixel position = pixel_map @ landmark coordinate.
     """
 
     def __init__(self, points: np.ndarray, triangles: np.ndarray, size: tuple[int, int]):
@@ -103,10 +133,7 @@ class ReferenceFrame:
         self.pixel_triangle = index[self.pixel_rows, self.pixel_cols]
         pixels = np.stack([self.pixel_cols, self.pixel_rows], axis=1).astype(np.float64)
         bary = barycentric(self.points, self.triangles, self.pixel_triangle, pixels)
-        n_pix = len(pixels)
-        rows = np.repeat(np.arange(n_pix), 3)
-        cols = self.triangles[self.pixel_triangle].reshape(-1)
-        self.pixel_map = sp.csr_matrix((bary.reshape(-1), (rows, cols)), shape=(n_pix, len(self.points)))
+        self.pixel_map = PixelMap(self.triangles[self.pixel_triangle], bary, len(self.points))
 
     @classmethod
     def from_shape(cls, shape: np.ndarray, width: int, margin: float = 0.05, triangles: np.ndarray | None = None) -> ReferenceFrame:
