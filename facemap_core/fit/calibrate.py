@@ -45,12 +45,17 @@ def build_tracked_model(data: TrainingData, labels: dict | None = None, *, track
 
     ``tracker``: an action-specific model carries a standard model of the same frames (§2), which
     tracks the whole face, head turns included; the actions are then read through the action
-    model at the tracked landmarks (§3.2). The tracked read-out is measured along the same path.
+    model at the tracked landmarks (§3.2). The tracker keeps at least the action model's number of
+    shape modes, so that it can follow every shape the action model reads. The tracked read-out is measured along the same path.
     """
     model = build_model(data, labels=labels, **kwargs)  # type: ignore[arg-type]
     if tracker and model.kind != "standard":
         opts = {k: v for k, v in kwargs.items() if k in ("variance", "max_texture_modes")}
-        model.tracker = build_model(data, standard=True, **opts)  # type: ignore[arg-type]
+        # as many shape modes as the action model: at the same share of the variance a standard model
+        # keeps fewer (its expressions move together), and a shape it cannot take (a nose wrinkle without
+        # the annoyed forehead it was trained with) it cannot track
+        model.tracker = build_model(data, standard=True, min_shape_modes=model.shape_pca.n_modes,
+                                    **opts)  # type: ignore[arg-type]
     if labels and tracking_noise and model.actions:
         add_tracked_readout(model, data, labels, note)
     return model

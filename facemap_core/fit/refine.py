@@ -9,10 +9,15 @@ worse on the synthetic takes; ``refine_pose`` turns it on),
 
     |g_image(x(c)) - g_model(c)|^2 + prior * sum_k (c_k / sd_k)^2
 
-where x(c) is the model's shape for c placed by the fitted pose and g are
-normalised shape-free textures: shape and texture now move together, as the
-combined model couples them (§2). The Jacobian of the residual with respect
-to c is estimated once per model by finite differences on the model's mean
+where x(c) is the fitted landmarks moved by the change of the model's shape
+from the starting c0 (placed by the fitted pose), and g are normalised
+shape-free textures: shape and texture now move together, as the combined
+model couples them (§2). The texture is sampled at the fit's own points, not at the
+model's reconstruction of them: with few shape modes that reconstruction misses small shape
+changes (a nose wrinkle raises the nostrils by a few pixels), the texture sampled there is
+misaligned, and c then trades one action for another (smile for nose wrinkle). On the
+forehead and brows, whose points the fit barely sees, the model's shape for c leads. The Jacobian
+of the residual with respect to c is estimated once per model by finite differences on the model's mean
 appearance (the "fixed Jacobian" AAM), so an iteration costs one texture
 sample and one small matrix product. Steps that raise the error are halved.
 """
@@ -40,6 +45,9 @@ class CombinedRefiner:
                  noise_prior: bool = True):
         self.model = model
         self.noise_prior = noise_prior
+        regions = model.scheme.regions
+        upper = {i for r in ("forehead", "left_brow", "right_brow") for i in regions.get(r, [])}
+        self.detail_weight = np.array([0.0 if i in upper else 1.0 for i in range(model.scheme.n_model_points)])
         frame = model.frame
         ch = model.channels
         sd = np.sqrt(model.combined_pca.variances)
@@ -114,10 +122,17 @@ class CombinedRefiner:
         base_pose = fit_similarity(self.model.mean_shape, image_points)  # model frame -> image
         p = np.concatenate([np.zeros(4), np.asarray(c0, dtype=np.float64)])
 
+        def model_points(pv: np.ndarray) -> np.ndarray:
+            shape = self.shape_mean + (self.shape_basis @ pv[4:]).reshape(-1, 2)
+            return base_pose.apply(_pose_delta(pv[:4]).apply(shape))
+
+        # what the model's shape for c0 misses of the fit: kept where the fit sees the points (not on the
+        # forehead and brows, whose points the fit barely sees: there the model's shape for c leads)
+        detail = self.detail_weight[:, None] * (np.asarray(image_points, dtype=np.float64) - model_points(p))
+
         def evaluate(pv: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
             cv = pv[4:]
-            shape = _pose_delta(pv[:4]).apply(self.shape_mean + (self.shape_basis @ cv).reshape(-1, 2))
-            pts = base_pose.apply(shape)
+            pts = model_points(pv) + detail
             r = self._texture(image, pts) - (self.tex_mean + self.tex_basis @ cv.astype(np.float32))
             err = float(r @ r) / len(r) + float(cv @ self.precision @ cv) / len(r)
             return err, r, pts

@@ -142,10 +142,15 @@ class AppearanceModel:
 def build_appearance_model(kind: str, scheme: Scheme, frame: ReferenceFrame, channels: int, mean_shape: np.ndarray,
                            shapes: np.ndarray, textures: np.ndarray, variance: float = DEFAULT_VARIANCE,
                            shape_variance: float | None = None, texture_variance: float | None = None,
-                           max_texture_modes: int | None = None) -> AppearanceModel:
-    """Fit the three PCAs of §2 to aligned ``shapes`` (N, n, 2) and normalised ``textures`` (N, D)."""
+                           max_texture_modes: int | None = None, min_shape_modes: int = 0) -> AppearanceModel:
+    """Fit the three PCAs of §2 to aligned ``shapes`` (N, n, 2) and normalised ``textures`` (N, D).
+
+    ``min_shape_modes``: keep at least this many shape modes, whatever share of the variance they explain.
+    """
     shape_vectors = shapes.reshape(len(shapes), -1)
     shape_pca = fit_pca(shape_vectors, shape_variance or variance)
+    if shape_pca.n_modes < min_shape_modes:
+        shape_pca = fit_pca(shape_vectors, 1.0, max_modes=min_shape_modes)
     texture_pca = fit_pca(textures, texture_variance or variance, max_modes=max_texture_modes, dtype=np.float32)
     # W: the ratio of total texture variance to total shape variance, so a unit of
     # shape parameter counts like a unit of texture (Cootes et al.).

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ACTIONS, REGIONS
+from ..actions import DEFAULT_SET, PAPER_ACTIONS, REGIONS, ActionSet
 from ..errors import FaceMapError
 from ..io.labels import frames_mask
 from ..io.video import VideoReader, iter_selected
@@ -21,7 +21,7 @@ from .appearance import (
     sample_texture,
 )
 from .pca import DEFAULT_VARIANCE
-from .regions import artificial_training_set, point_masks, texture_masks
+from .regions import artificial_training_set, paper_regions, point_masks, resolve_action_regions, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
 from .shapes import generalised_procrustes
 from .warp import ReferenceFrame
@@ -185,27 +185,54 @@ def samples_for_model(model: AppearanceModel, video: str | Path, frames: np.ndar
     return shapes, textures
 
 
+def model_actions_for(action_set: ActionSet, scheme: Scheme, labels: dict | None, frames: np.ndarray,
+                      ) -> tuple[list[str], dict[str, list[int]], list[str]]:
+    """The actions a build gives columns, its regions {key: points}, and the actions it leaves out.
+
+    Table 1's ten always have columns (an unlabelled one reads NaN, as before); any other action of
+    the set is built only if it has labelled frames. Regions: R1-R4 (§3.1), then those of the other
+    built actions. Every action's region is checked against ``scheme`` (errors name the actions file).
+    """
+    resolved = resolve_action_regions(action_set, scheme)
+    labelled = {a for a in action_set.names if labels and frames_mask(labels, a, frames).any()}
+    columns = [a for a in PAPER_ACTIONS if a in action_set] + [
+        a for a in action_set.names if a not in PAPER_ACTIONS and a in labelled]
+    left_out = [a for a in action_set.names if a not in PAPER_ACTIONS and a not in labelled]
+    regions = paper_regions(scheme)
+    for a in columns:
+        key = action_set.get(a).region_key
+        regions.setdefault(key, resolved[key])
+    return columns, regions, left_out
+
+
 def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
                 variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None,
-                signed: bool = False) -> AppearanceModel:
+                signed: bool = False, actions: ActionSet | None = None, min_shape_modes: int = 0) -> AppearanceModel:
     """The standard model (§2) or the action-specific model (§3.1), with its action table (§3.2).
 
-    ``signed``: trajectories may go below 0 on an action's opposite side. The tracked read-out
-    (a tracking pass over the training video) is added by ``fit.calibrate.build_tracked_model``.
+    ``signed``: trajectories may go below 0 on an action's opposite side. ``min_shape_modes``: keep at
+    least this many shape modes (a tracker keeps as many as the action model it tracks for). ``actions``: the action set
+    (default ``actions.DEFAULT_SET``; a user's file adds to it: ``DEFAULT_SET.plus(read_actions_file(f))``);
+    each labelled action beyond R1-R4's gets its region's samples, as §3.1 builds R1-R4's. The tracked
+    read-out (a tracking pass over the training video) is added by ``fit.calibrate.build_tracked_model``.
     """
+    action_set = actions or DEFAULT_SET
+    columns, regions, left_out = model_actions_for(action_set, data.scheme, labels, data.frames)
     mean_aligned = data.shapes.mean(axis=0)
     mean_tex = data.textures.mean(axis=0)
-    t_masks = texture_masks(data.frame, data.scheme)
+    t_masks = texture_masks(data.frame, data.scheme, regions=regions)
     if standard:
         model = build_appearance_model("standard", data.scheme, data.frame, data.channels, data.mean_shape,
-                                       data.shapes, data.textures, variance, max_texture_modes=max_texture_modes)
+                                       data.shapes, data.textures, variance, max_texture_modes=max_texture_modes,
+                                       min_shape_modes=min_shape_modes)
         train_c = model.params_from_sample(data.shapes, data.textures)
     else:
-        p_masks = point_masks(data.scheme)
+        p_masks = point_masks(data.scheme, regions)
         art_s, art_t, _ = artificial_training_set(data.shapes, data.textures, mean_aligned, mean_tex, p_masks,
                                                   t_masks, data.channels)
         model = build_appearance_model("action_specific", data.scheme, data.frame, data.channels, data.mean_shape,
-                                       art_s, art_t, variance, max_texture_modes=max_texture_modes)
+                                       art_s, art_t, variance, max_texture_modes=max_texture_modes,
+                                       min_shape_modes=min_shape_modes)
         train_c = model.params_from_sample(art_s, art_t)
         del art_s, art_t
     model.region_masks = t_masks
@@ -214,9 +241,17 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
                   "texture_offset": float(np.median(data.photometric[:, 0])),
                   "texture_gain": float(np.median(data.photometric[:, 1]))}
     if labels:
-        dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels)
-        table = identify_action_modes(dirs, train_c)
+        defs = [action_set.get(a) for a in columns]
+        opposite = {d.name: d.opposite for d in defs if d.opposite}
+        dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels,
+                                         action_region={d.name: d.region_key for d in defs}, regions=regions)
+        table = identify_action_modes(dirs, train_c, columns, opposite)
         table["frames"] = counts
+        table["columns"] = columns
+        table["definitions"] = [{**d.to_json(), "region": d.region_key, "points": regions[d.region_key]}
+                                for d in defs]
+        table["region_points"] = {k: v for k, v in regions.items() if k not in REGIONS}
+        table["left_out"] = left_out
         full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
         neutral = neutral_frames(labels, data.frames)
         add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral],
@@ -229,15 +264,18 @@ def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
     """Mask of the neutral frames; where no range is labelled neutral, the frames with no action label."""
     neutral = frames_mask(labels, "neutral", frames)
     if not neutral.any():
-        neutral = ~np.any([frames_mask(labels, a, frames) for a in ACTIONS], axis=0)
+        neutral = ~np.any([frames_mask(labels, a, frames) for a in labels if a != "neutral"] or
+                          [np.zeros(len(frames), dtype=bool)], axis=0)
     return neutral
 
 
 def label_report(model: AppearanceModel) -> list[str]:
     """Human-readable lines on the action table (which mode, 1-based as in the figures; sign; share)."""
+    from ..actions import model_action_names
+
     lines = []
     acts = model.actions.get("actions", {})
-    for a in ACTIONS:
+    for a in model_action_names(model.actions):
         e = acts.get(a)
         if e is None:
             lines.append(f"  {a:<20} not labelled: left out")
@@ -245,9 +283,12 @@ def label_report(model: AppearanceModel) -> list[str]:
             shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
             lines.append(f"  {a:<20} mode {e['mode'] + 1:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
                          f"share {e['share']:.2f}{shared}")
+    for a in model.actions.get("left_out", []):
+        lines.append(f"  {a:<20} not labelled: left out")
     if model.actions.get("signed"):
         lines.append("trajectories: signed, in [-1, 1] (--signed): below 0 on an action's opposite side")
     return lines
 
 
-__all__ = ["TrainingData", "load_training_data", "build_model", "neutral_frames", "label_report", "REGIONS"]
+__all__ = ["TrainingData", "load_training_data", "build_model", "model_actions_for", "neutral_frames",
+           "label_report", "REGIONS"]
