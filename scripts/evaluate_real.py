@@ -29,11 +29,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.actions import model_action_names  # noqa: E402
 from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.annotate.measures import geometric_measures  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
+from facemap_core.fit.headpose import HeadPose  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
 from facemap_core.io.labels import read_labels, write_labels  # noqa: E402
 from facemap_core.io.landmark_formats import write_landmarks  # noqa: E402
@@ -43,6 +44,9 @@ from facemap_core.model.build import load_training_data, read_any_landmarks  # n
 
 DATA = REPO.parent / "shared" / "data"
 PAIRS = (("smile", "mouth_corner_spread"), ("surprised_forehead", "brow_height"))
+#: The extended actions against landmark geometry: the inner-lip gap, and each eye's closing (minus its opening).
+EXTENDED_PAIRS = (("jaw_open", "inner_lip_gap", 1.0), ("left_eye_blink", "left_eye_opening", -1.0),
+                  ("right_eye_blink", "right_eye_opening", -1.0))
 
 
 def _frames(video: Path, lo: int, hi: int) -> Iterator[np.ndarray]:
@@ -81,10 +85,20 @@ def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: 
     row = {"split": f"{split}:{direction}", "train": f"{t0}-{t1 - 1}", "test": f"{test[0]}-{test[1] - 1}",
            "lost": f"{track.n_lost}/{len(track)}",
            "labels": ", ".join(f"{a} {len(v)}" for a, v in labels.items() if v and a != "neutral")}
-    for action, measure in PAIRS:
-        v = track.values[:, ACTIONS.index(action)].copy()
+    names = model_action_names(model.actions)
+    for action, measure, sign in (*((a, m, 1.0) for a, m in PAIRS), *EXTENDED_PAIRS):
+        if action not in names:
+            row[action] = float("nan")
+            continue
+        v = track.values[:, names.index(action)].copy()
         v[track.lost] = np.nan
-        row[action] = _pearson(v, measures[measure][test[0]:test[1]])
+        row[action] = _pearson(v, sign * measures[measure][test[0]:test[1]])
+    ref = points[test[0]:test[1]]  # yaw against the nose tip's offset from the jaw's centre line, per face width
+    jaw = ref[:, 16] - ref[:, 0]
+    width = np.linalg.norm(jaw, axis=1)
+    nose = np.einsum("fd,fd->f", ref[:, 30] - 0.5 * (ref[:, 0] + ref[:, 16]), jaw / width[:, None]) / width
+    pose = HeadPose.from_model(model, VideoReader(video).size).columns(track.landmarks)
+    row["head_yaw"] = _pearson(pose["head_yaw"], nose)
     return row
 
 
@@ -121,10 +135,13 @@ def main() -> int:
         return 2
     print(f"\n{video.name}: model of the train frames (--every {args.every}, proposed labels), "
           "tracking the test frames; r over tracked frames")
-    print(f"{'split':>9} {'train':>9} {'test':>9} {'smile~spread':>13} {'brow~height':>12} {'lost':>9}  labels")
+    print(f"{'split':>9} {'train':>9} {'test':>9} {'smile~spread':>13} {'brow~height':>12} {'jaw~gap':>8} "
+          f"{'blinkL~eye':>10} {'blinkR~eye':>10} {'yaw~nose':>8} {'lost':>9}  labels")
     for r in rows:
         print(f"{r['split']:>9} {r['train']:>9} {r['test']:>9} {r['smile']:13.3f} {r['surprised_forehead']:12.3f} "
+              f"{r['jaw_open']:8.3f} {r['left_eye_blink']:10.3f} {r['right_eye_blink']:10.3f} {r['head_yaw']:8.3f} "
               f"{r['lost']:>9}  {r['labels']}")
+    print("(nan: the proposals labelled no such action in the training part, so the model has none)")
     return 0
 
 

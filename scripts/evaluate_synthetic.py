@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.actions import ACTIONS, DEFAULT_ACTIONS  # noqa: E402
 from facemap_core.evaluate.metrics import mean_off_diagonal, trajectory_correlations  # noqa: E402
 from facemap_core.evaluate.report import orthogonality_for  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
@@ -77,11 +77,17 @@ def main() -> None:
               f"{min(r['r_proj'].values()):>10.3f} "
               f"{(min(fit.values()) if fit else float('nan')):>9.3f} {r.get('err', float('nan')):>11.4f} "
               f"{r.get('lost', 0):>4}  {weakest}")
-    print("\nper-action r (action-specific model, tracked):")
-    print("   " + " ".join(f"{a[:9]:>9}" for a in ACTIONS))
+    names = [a for a in DEFAULT_ACTIONS if any(a in r.get("r_fit", {}) for r in rows)]
+    print("\nper-action r (action-specific model, tracked; Table 1's ten, then the extended actions):")
+    print("   " + " ".join(f"{a[:9]:>9}" for a in names))
+    ten_min = []
     for r in rows:
         if "r_fit" in r:
-            print(f"{r['identity']:>3}" + " ".join(f"{r['r_fit'][a]:>9.3f}" for a in ACTIONS))
+            print(f"{r['identity']:>3}" + " ".join(f"{r['r_fit'].get(a, float('nan')):>9.3f}" for a in names))
+            ten_min.append(min(r["r_fit"][a] for a in ACTIONS if a in r["r_fit"]))
+    if ten_min:
+        print(f"\nlowest r of Table 1's ten per identity: {' '.join(f'{v:.3f}' for v in ten_min)}; "
+              f"median {float(np.median(ten_min)):.3f}")
 
 
 if __name__ == "__main__":

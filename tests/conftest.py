@@ -57,3 +57,39 @@ def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFac
     path = tmp_path_factory.mktemp("models") / "action.npz"
     save_model(path, model)
     return path
+
+
+@pytest.fixture(scope="session")
+def extended_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A training take of the test identity with the jaw and the eyes too (``make_take(extended=True)``)."""
+    from facemap_core.synth import make_take, write_take
+
+    out = tmp_path_factory.mktemp("synth_extended_training")
+    write_take(make_take(TEST_IDENTITY, "training", extended=True), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def extended_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 200-frame performance that also talks and blinks."""
+    from facemap_core.synth import make_take, write_take
+
+    out = tmp_path_factory.mktemp("synth_extended_performance")
+    write_take(make_take(TEST_IDENTITY, "performance", n_frames=200, extended=True), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def extended_model_path(extended_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The test identity's model with all 13 default actions (Table 1's ten, the jaw and the blinks)."""
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels
+    from facemap_core.model.build import load_training_data
+    from facemap_core.model.storage import save_model
+
+    d = extended_training
+    data = load_training_data(d / "video.mp4", d / "landmarks.csv")
+    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
+    path = tmp_path_factory.mktemp("models") / "extended.npz"
+    save_model(path, model)
+    return path

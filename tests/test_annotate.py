@@ -29,9 +29,8 @@ from facemap_core.synth import make_take, write_take
 
 IDENTITY = 12
 N_FRAMES = 90
-#: Keyframes at the peaks of the squeezed training schedule's nine segments (every ~10 frames; the last two
-#: are the open jaw and the closed eyes).
-KEYFRAMES = np.array([7, 16, 26, 36, 46, 55, 65, 75, 85])
+#: Keyframes near the peaks and rests of the squeezed training schedule (every ~15 frames).
+KEYFRAMES = np.array([7, 22, 37, 52, 67, 82])
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +159,7 @@ def test_frames_without_a_face_are_written_missing(take_dir: tuple[Path, np.ndar
     with VideoWriter(video, 25.0, (256, 256)) as vw:
         for i, frame in enumerate(VideoReader(d / "video.mp4")):
             vw.write(np.full_like(frame, 128) if i in blank else frame)
-    kf = KEYFRAMES[(KEYFRAMES < 40) | (KEYFRAMES >= 48)]  # none on the blank frames
+    kf = np.array([7, 22, 37, 67, 82])
     ann = annotate_video(video, LandmarkSet(kf, truth[kf]), rounds=1)
     lost = set(np.nonzero(ann.status == LOST)[0].tolist())
     assert blank <= lost, sorted(lost)
@@ -193,13 +192,12 @@ def test_face_partly_out_of_frame(take_dir: tuple[Path, np.ndarray], tmp_path: P
             vw.write(cv2.warpAffine(frame, np.float32([[1, 0, dx], [0, 1, 0]]), (256, 256),
                                     borderMode=cv2.BORDER_REPLICATE))
             shifted[i, :, 0] += dx
-    kf = KEYFRAMES[(KEYFRAMES < 30) | (KEYFRAMES >= 60)]  # none where the face slides out
-    ann = annotate_video(video, LandmarkSet(kf, shifted[kf]), rounds=2)
+    ann = annotate_video(video, LandmarkSet(KEYFRAMES, shifted[KEYFRAMES]), rounds=2)
     err = _errors(ann.guess, shifted)
     tracked = ann.status == TRACKED
     assert np.max(err[tracked]) <= 0.05, np.max(err[tracked])
     assert (ann.status[[44, 45]] == LOST).all()  # half the face out: lost
-    assert (ann.status[60:90] != LOST).sum() >= 28  # back in the frame: tracked again (or a keyframe)
+    assert tracked[list(range(60, 90))].sum() >= 28  # back in the frame: tracked again
     assert np.median(err[tracked]) <= 0.01
 
 

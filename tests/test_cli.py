@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from facemap_core.actions import ACTIONS
+from facemap_core.io.trajectories import HEAD_COLUMNS
 
 FACEMAP = [sys.executable, "-m", "facemap_core.cli.main"]
 
@@ -47,8 +48,8 @@ def test_build_project_report(tmp_path: Path, synth_training: Path, synth_perfor
     proc = run("project", model, "--video", synth_performance / "video.mp4", "--landmarks",
                synth_performance / "landmarks.csv", "-o", traj)
     assert proc.returncode == 0, proc.stderr
-    header = traj.read_text().splitlines()[0]
-    assert header == "frame,time_s," + ",".join(ACTIONS)
+    header = traj.read_text().splitlines()[0]  # the model's actions, then the head pose
+    assert header == "frame,time_s," + ",".join([*ACTIONS, *HEAD_COLUMNS])
     out = tmp_path / "report"
     proc = run("report", model, "--video", synth_training / "video.mp4", "--landmarks",
                synth_training / "landmarks.csv", "--labels", synth_training / "labels.json",
@@ -134,7 +135,7 @@ def test_synth_command(tmp_path: Path):
     assert proc.returncode == 0, proc.stderr
     assert {p.name for p in (tmp_path / "s").iterdir()} >= {"video.mp4", "landmarks.csv", "truth.csv"}
     header = (tmp_path / "s" / "truth.csv").read_text().splitlines()[0]
-    assert header == "frame,time_s," + ",".join(ACTIONS)
+    assert header == "frame,time_s," + ",".join([*ACTIONS, "head_roll"])
     # the take has the 12 frames asked for, in the video, the landmarks and the truth alike
     truth = (tmp_path / "s" / "truth.csv").read_text().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in truth] == list(range(12))

@@ -18,10 +18,11 @@ from facemap_core.io.trajectories import read_trajectories
 from facemap_core.model.storage import load_model
 
 
-def test_extended_actions_track_without_taking_over_table1(action_model_path: Path, synth_performance: Path) -> None:
-    model = load_model(action_model_path)
-    traj = fit_video(model, synth_performance / "video.mp4").to_trajectories()
-    truth = read_trajectories(synth_performance / "truth.csv")
+def test_extended_actions_track_without_taking_over_table1(extended_model_path: Path,
+                                                           extended_performance: Path) -> None:
+    model = load_model(extended_model_path)
+    traj = fit_video(model, extended_performance / "video.mp4").to_trajectories()
+    truth = read_trajectories(extended_performance / "truth.csv")
     assert set(EXTENDED_ACTIONS) <= set(traj.actions)
     r = trajectory_correlations(traj, truth)
     for a in EXTENDED_ACTIONS:

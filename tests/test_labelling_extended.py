@@ -46,7 +46,7 @@ def test_measures_follow_the_jaw_and_the_lids():
 
 
 def test_training_take_proposals_cover_the_truths_segments():
-    take = synth.make_take(TEST_IDENTITY, "training")
+    take = synth.make_take(TEST_IDENTITY, "training", extended=True)
     prop = propose_labels(noisy(take), "facemap77")
     for a in EXTRA:
         want = frames_of(take.labels[a])
@@ -61,7 +61,7 @@ def test_training_take_proposals_cover_the_truths_segments():
 
 
 def test_brief_blinks_are_proposed_in_a_performance():
-    take = synth.make_take(TEST_IDENTITY_B, "performance")
+    take = synth.make_take(TEST_IDENTITY_B, "performance", extended=True)
     prop = propose_labels(noisy(take), "facemap77")
     for a in ("left_eye_blink", "right_eye_blink"):
         col = take.truth[:, DEFAULT_ACTIONS.index(a)]

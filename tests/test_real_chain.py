@@ -42,6 +42,7 @@ FACEMAP = [sys.executable, "-m", "facemap_core.cli"]
 HALF = 382  # person_c_take1 has 765 frames: the first half is 0-381, the second 382-764
 SMILE_KEYS = ("mouthSmile_L", "mouthSmile_R")
 BROW_KEYS = ("browInnerUp", "browOuterUp_L", "browOuterUp_R")
+JAW_KEYS = ("jawOpen",)  # the proposals find the first half's talking (jaw_open, issue 12)
 MIN_R_SMILE = 0.6
 MIN_R_BROW = 0.85
 
@@ -141,7 +142,7 @@ def test_labels_and_model_come_from_the_first_half(chain: dict) -> None:
 @real
 def test_bake_moves_the_smile_and_brow_keys_where_the_take_smiles_and_raises_its_brows(chain: dict) -> None:
     bake = chain["bake"]
-    assert set(bake["keys"]) == {*SMILE_KEYS, *BROW_KEYS}, chain["keyframe"]
+    assert set(bake["keys"]) == {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS}, chain["keyframe"]
     assert "auto-matched by name" in chain["keyframe"] and "smile -> mouthSmile_L + mouthSmile_R" in chain["keyframe"]
     assert bake["fps"] == pytest.approx(25.0) and bake["engine"] == "BLENDER_WORKBENCH"
     frames = np.asarray(bake["frames"])
@@ -190,11 +191,11 @@ def test_exports_open(chain: dict) -> None:
     gltf = json.loads(glb[20:20 + chunk_length])
     assert gltf["animations"] and any(c["target"]["path"] == "weights" for c in gltf["animations"][0]["channels"])
     names = {n for mesh in gltf["meshes"] for n in mesh.get("extras", {}).get("targetNames", [])}
-    assert {*SMILE_KEYS, *BROW_KEYS} <= names
+    assert {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS} <= names
     assert (ex / "take2.fbx").read_bytes()[:20] == b"Kaydara FBX Binary  "
     lines = (ex / "take2_weights.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[0] == "frame" and set(header[1:]) == {*SMILE_KEYS, *BROW_KEYS}
+    assert header[0] == "frame" and set(header[1:]) == {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS}
     table = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
     bake = chain["bake"]
     np.testing.assert_allclose(table[:, 0], bake["frames"], atol=1e-3)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from facemap_core import synth
-from facemap_core.actions import ACTION_REGION, ACTIONS, DEFAULT_ACTIONS, EXPRESSIONS
+from facemap_core.actions import ACTION_REGION, ACTIONS, EXPRESSIONS
 from facemap_core.io.labels import read_labels
 from facemap_core.io.landmarks import landmarks_header, read_landmarks_csv
 from facemap_core.io.trajectories import read_trajectories
@@ -239,12 +239,12 @@ def test_sensor_noise_level():
 # -- takes -------------------------------------------------------------------------------------
 
 def test_default_lengths():
-    assert 400 <= synth.TRAINING_FRAMES <= 600
-    assert synth.make_take(0, "training").truth.shape == (synth.TRAINING_FRAMES, len(DEFAULT_ACTIONS))
-    assert synth.make_take(0, "performance").truth.shape == (300, len(DEFAULT_ACTIONS))
+    assert 400 <= synth.TRAINING_FRAMES <= 500
+    assert synth.make_take(0, "training").truth.shape == (synth.TRAINING_FRAMES, 10)
+    assert synth.make_take(0, "performance").truth.shape == (300, 10)
     for n in (200, 1000, 4000):
         t = synth.make_take(0, "training", n_frames=n)
-        assert t.truth.shape == (n, len(DEFAULT_ACTIONS)) and t.landmarks.shape == (n, 77, 2)
+        assert t.truth.shape == (n, 10) and t.landmarks.shape == (n, 77, 2)
     with pytest.raises(ValueError):
         synth.make_take(0, "rehearsal")
     for take in ("training", "performance"):  # tiny takes work (other tests want a few plausible faces)
@@ -258,8 +258,8 @@ def test_default_lengths():
 def test_training_labels_cover_all_actions_and_pair_as_table_1(n):
     take = synth.make_take(7, "training", n_frames=n)
     labels = take.labels
-    assert set(labels) == set(DEFAULT_ACTIONS) | {"neutral"}
-    assert all(labels[a] for a in DEFAULT_ACTIONS) and labels["neutral"]
+    assert set(labels) == set(ACTIONS) | {"neutral"}
+    assert all(labels[a] for a in ACTIONS) and labels["neutral"]
     truth = take.truth
     assert truth.min() >= 0 and truth.max() <= 1
     for a in ACTIONS:
@@ -304,14 +304,14 @@ def test_performance_trajectories(ident, seed):
     take = synth.make_take(ident, "performance", seed=seed)
     assert take.labels is None
     t = take.truth
-    assert t.shape == (300, len(DEFAULT_ACTIONS)) and t.min() >= 0 and t.max() <= 1
+    assert t.shape == (300, 10) and t.min() >= 0 and t.max() <= 1
     c = {a: t[:, ACTIONS.index(a)] for a in ACTIONS}
     assert ((np.stack([c[a] for a in FOREHEAD_ACTIONS]) > 0).sum(axis=0) <= 1).all()
     assert not ((c["left_brow_raise"] > 0) & (c["left_brow_lower"] > 0)).any()
     assert not ((c["right_brow_raise"] > 0) & (c["right_brow_lower"] > 0)).any()
     for a in ACTIONS:
         assert count_peaks(c[a]) >= 2, a
-    assert np.abs(np.diff(t[:, :len(ACTIONS)], axis=0)).max() < 0.35  # smooth (blinks are fast)
+    assert np.abs(np.diff(t, axis=0)).max() < 0.35  # smooth
     lower = np.stack([c["smile"], c["frown"], c["nose_wrinkle"]]) > 0.05
     assert lower.sum(axis=0).max() <= 2  # lower-face actions overlap a little at most
 
@@ -329,8 +329,7 @@ def test_write_take_training(tmp_path: Path):
     frames, pts = read_landmarks_csv(paths["landmarks"])
     np.testing.assert_array_equal(frames, np.arange(60))
     np.testing.assert_allclose(pts, take.landmarks, atol=1e-3)
-    assert paths["truth"].read_text().splitlines()[0] == ",".join(["frame", "time_s", *DEFAULT_ACTIONS,
-                                                                                "head_roll"])
+    assert paths["truth"].read_text().splitlines()[0] == ",".join(["frame", "time_s", *ACTIONS, "head_roll"])
     traj = read_trajectories(paths["truth"], require_all=True)
     np.testing.assert_allclose(traj.values, take.truth, atol=1e-5)
     assert traj.fps == pytest.approx(25.0)

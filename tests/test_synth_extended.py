@@ -128,8 +128,8 @@ def test_a_closed_eye_shows_lid_not_eye(action):
 
 
 def test_training_take_adds_the_jaw_and_both_eyes_after_the_ten():
-    take = synth.make_take(TEST_IDENTITY, "training")
-    assert take.truth.shape == (synth.TRAINING_FRAMES, len(DEFAULT_ACTIONS))
+    take = synth.make_take(TEST_IDENTITY, "training", extended=True)
+    assert take.truth.shape == (synth.takes.EXTENDED_TRAINING_FRAMES, len(DEFAULT_ACTIONS))
     labels = take.labels
     last_ten = max(b for a in ACTIONS for _, b in labels[a])
     col = DEFAULT_ACTIONS.index
@@ -148,7 +148,7 @@ def test_training_take_adds_the_jaw_and_both_eyes_after_the_ten():
 
 def test_performance_talks_and_blinks():
     fps = 25.0
-    take = synth.make_take(TEST_IDENTITY_B, "performance", fps=fps)
+    take = synth.make_take(TEST_IDENTITY_B, "performance", fps=fps, extended=True)
     col = DEFAULT_ACTIONS.index
     jaw = take.truth[:, col("jaw_open")]
     above = np.diff(np.concatenate([[0], (jaw > 0.1).astype(int), [0]]))
@@ -166,12 +166,12 @@ def test_performance_talks_and_blinks():
 
 
 def test_extended_truth_is_written_and_read_back(tmp_path):
-    take = synth.make_take(TEST_IDENTITY, "performance", n_frames=80)
+    take = synth.make_take(TEST_IDENTITY, "performance", n_frames=80, extended=True)
     synth.write_take(take, tmp_path)
     tr = read_trajectories(tmp_path / "truth.csv")
     assert tuple(tr.actions) == DEFAULT_ACTIONS
     np.testing.assert_allclose(tr.values, take.truth, atol=1e-5)
-    train = synth.make_take(TEST_IDENTITY, "training", n_frames=400)
+    train = synth.make_take(TEST_IDENTITY, "training", n_frames=400, extended=True)
     synth.write_take(train, tmp_path / "t")
     labels = read_labels(tmp_path / "t" / "labels.json")
     assert all(labels[a] for a in EXTRA)

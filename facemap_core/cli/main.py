@@ -34,7 +34,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
     size = _parse_size(args.size)
     names = ["video.mp4", "landmarks.csv", "truth.csv"] + (["labels.json"] if args.take == "training" else [])
     check_outputs(args.force, folders={args.output: names})
-    take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size)
+    take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size, extended=args.extended)
     out = _out_dir(args.output)
     files = write_take(take, out)
     print(f"synthetic actor {args.identity}, {args.take} take: {len(take.landmarks)} frames at {take.fps:g} fps")
@@ -185,6 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="seed of the performance (default: from identity and take)")
     s.add_argument("--frames", type=int, default=None, help="number of frames (default: the take's own length)")
     s.add_argument("--size", default="256x256", help="frame size WxH (default 256x256)")
+    s.add_argument("--extended", action="store_true",
+                   help="the actor also opens its jaw and blinks (jaw_open, left/right_eye_blink): training segments, "
+                        "talking and blinks in a performance, and their truth columns")
     s.add_argument("-o", "--output", required=True, help="output folder")
     add_force(s)
     s.set_defaults(func=cmd_synth)

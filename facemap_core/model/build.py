@@ -243,8 +243,12 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
     if labels:
         defs = [action_set.get(a) for a in columns]
         opposite = {d.name: d.opposite for d in defs if d.opposite}
+        # re-aligned region samples matter once a region beyond R1-R4 (an eye, the mouth) reads what the
+        # others' alignment shift moves; a model of Table 1's regions alone is built as §3.1 does (docs/method.md)
+        beyond = any(k not in REGIONS for k in regions)
         dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels,
-                                         action_region={d.name: d.region_key for d in defs}, regions=regions)
+                                         action_region={d.name: d.region_key for d in defs}, regions=regions,
+                                         realign=beyond)
         table = identify_action_modes(dirs, train_c, columns, opposite)
         table["frames"] = counts
         table["columns"] = columns

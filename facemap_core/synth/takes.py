@@ -3,10 +3,10 @@
 A *training* take follows §2: the three expressions of Table 1 (each a forehead
 action with a lower-face action), then the four eyebrow actions one at a time,
 each ramping up, holding and ramping down between neutral frames; then, where
-``TRUTH_ACTIONS`` names them, the jaw dropping and the eyes closing (issue 12). A
+``make_take(extended=True)``, the jaw dropping and the eyes closing (issue 12). A
 *performance* take has smooth, random, overlapping trajectories of all 10
-actions, and talking (the jaw) and blinks of a few frames where ``TRUTH_ACTIONS``
-names them. ``write_take`` writes the video, landmarks, truth and labels.
+actions, and, extended, talking (the jaw) and blinks of a few frames; its truth has
+``TRUTH_ACTIONS`` columns. ``write_take`` writes the video, landmarks, truth and labels.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..actions import DEFAULT_ACTIONS, EXPRESSIONS
+from ..actions import ACTIONS, DEFAULT_ACTIONS, EXPRESSIONS
 from ..errors import FaceMapError
 from ..io.files import check_writable, write_text_atomic
 from ..io.landmarks import format_landmarks_csv
@@ -30,27 +30,37 @@ from ..progress import progress
 from .identity import seed_words
 from .render import NOISE_SIGMA, SynthActor, get_actor
 
-__all__ = ["LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "TRUTH_ACTIONS",
+__all__ = ["EXTENDED_TRAINING_FRAMES", "LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "TRUTH_ACTIONS",
            "SynthTake", "contact_sheet", "make_take", "write_take"]
 
-#: The truth's columns (and the labels' actions): Table 1's ten, then the jaw and the blinks (issue 12).
+#: The truth's columns (and the labels' actions) of an extended take (``make_take(extended=True)``):
+#: Table 1's ten, then the jaw and the blinks (issue 12). A default take has Table 1's ten alone.
 TRUTH_ACTIONS: tuple[str, ...] = DEFAULT_ACTIONS
 
-#: The training schedule of §2: each entry is performed together (ramp up, hold, ramp down).
-TRAINING_SEGMENTS: tuple[tuple[str, ...], ...] = (
-    *(EXPRESSIONS[e] for e in ("happiness", "sadness", "disgust")),
-    ("left_brow_raise",),
-    ("left_brow_lower",),
-    ("right_brow_raise",),
-    ("right_brow_lower",),
-    # beyond Table 1 (issue 12), where TRUTH_ACTIONS names them: the jaw alone, then both eyes closed
-    *(seg for seg in (tuple(a for a in extra if a in TRUTH_ACTIONS)
-                      for extra in (("jaw_open",), ("left_eye_blink", "right_eye_blink"))) if seg),
-)
+
+
+def _segments(actions: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
+    """The training schedule of §2 for ``actions``: each entry is performed together (ramp up, hold, ramp down)."""
+    return (
+        *(EXPRESSIONS[e] for e in ("happiness", "sadness", "disgust")),
+        ("left_brow_raise",),
+        ("left_brow_lower",),
+        ("right_brow_raise",),
+        ("right_brow_lower",),
+        # beyond Table 1 (issue 12), where ``actions`` names them: the jaw alone, then both eyes closed
+        *(seg for seg in (tuple(a for a in extra if a in actions)
+                          for extra in (("jaw_open",), ("left_eye_blink", "right_eye_blink"))) if seg),
+    )
+
+
+#: The default training schedule (Table 1's ten).
+TRAINING_SEGMENTS: tuple[tuple[str, ...], ...] = _segments(ACTIONS)
 # Base training timing in frames (scaled to fit ``n_frames``).
 _T_LEAD, _T_UP, _T_HOLD, _T_DOWN, _T_GAP = 16.0, 10.0, 30.0, 10.0, 14.0
 _T_SEGMENT = _T_UP + _T_HOLD + _T_DOWN + _T_GAP
 TRAINING_FRAMES = int(_T_LEAD + len(TRAINING_SEGMENTS) * _T_SEGMENT)  # 464
+#: An extended take's training length (the jaw and the closed eyes too).
+EXTENDED_TRAINING_FRAMES = int(_T_LEAD + len(_segments(TRUTH_ACTIONS)) * _T_SEGMENT)  # 592
 PERFORMANCE_FRAMES = 300
 LABEL_THRESHOLD = 0.5
 
@@ -64,11 +74,12 @@ class SynthTake:
     fps: float
     size: tuple[int, int]
     landmarks: np.ndarray  # (F, 77, 2) true image positions
-    truth: np.ndarray  # (F, len(TRUTH_ACTIONS)) intensities in [0, 1], TRUTH_ACTIONS order
+    truth: np.ndarray  # (F, len(actions)) intensities in [0, 1], ``actions`` order
     labels: dict[str, list[tuple[int, int]]] | None = None  # training only
     seed: int = 0
     pose: np.ndarray | None = field(default=None, repr=False)  # (F, 4) tx, ty, log-scale, rotation
     lighting: np.ndarray | None = field(default=None, repr=False)  # (F, 4) gain, offset, x/y gradient
+    actions: tuple[str, ...] = ACTIONS  # the truth's columns: Table 1's ten, or TRUTH_ACTIONS (extended)
     noise_sigma: float = NOISE_SIGMA
 
     @property
@@ -101,7 +112,7 @@ class SynthTake:
         frames = np.arange(self.n_frames)
         # the true in-plane head roll, degrees, FaceMap's sign (fit.headpose): clockwise in the image
         extra = {} if self.pose is None else {"head_roll": np.degrees(self.pose[:, 3])}
-        return Trajectories(frames, frames / self.fps, self.truth.copy(), TRUTH_ACTIONS, self.fps, extra)
+        return Trajectories(frames, frames / self.fps, self.truth.copy(), self.actions, self.fps, extra)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -116,19 +127,20 @@ def _bump(t: np.ndarray, start: float, length: float, peak: float, ramp: float) 
     return peak * np.where((x >= 0) & (x <= 1), env, 0.0)
 
 
-def _training_truth(n: int, rng: np.random.Generator) -> np.ndarray:
-    base_len = _T_LEAD + len(TRAINING_SEGMENTS) * _T_SEGMENT
+def _training_truth(n: int, rng: np.random.Generator, actions: tuple[str, ...]) -> np.ndarray:
+    segments = _segments(actions)
+    base_len = _T_LEAD + len(segments) * _T_SEGMENT
     cycles = max(1, int(round(n / base_len)))
-    scale = n / (_T_LEAD + cycles * len(TRAINING_SEGMENTS) * _T_SEGMENT)
+    scale = n / (_T_LEAD + cycles * len(segments) * _T_SEGMENT)
     tau = np.arange(n) / scale  # frames on the base timeline
-    truth = np.zeros((n, len(TRUTH_ACTIONS)))
+    truth = np.zeros((n, len(actions)))
     seg_len = _T_UP + _T_HOLD + _T_DOWN
     for c in range(cycles):
-        for s, acts in enumerate(TRAINING_SEGMENTS):
-            start = _T_LEAD + (c * len(TRAINING_SEGMENTS) + s) * _T_SEGMENT
+        for s, acts in enumerate(segments):
+            start = _T_LEAD + (c * len(segments) + s) * _T_SEGMENT
             peak = 1.0 if c == 0 else float(rng.uniform(0.6, 1.0))  # an expression's two actions share it
             for a in acts:
-                truth[:, TRUTH_ACTIONS.index(a)] += _bump(tau, start, seg_len, peak, _T_UP / seg_len)
+                truth[:, actions.index(a)] += _bump(tau, start, seg_len, peak, _T_UP / seg_len)
     return truth
 
 
@@ -140,8 +152,8 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, ends)]
 
 
-def _labels_from_truth(truth: np.ndarray) -> dict[str, list[tuple[int, int]]]:
-    labels = {a: _runs(truth[:, j] >= LABEL_THRESHOLD) for j, a in enumerate(TRUTH_ACTIONS)}
+def _labels_from_truth(truth: np.ndarray, actions: tuple[str, ...]) -> dict[str, list[tuple[int, int]]]:
+    labels = {a: _runs(truth[:, j] >= LABEL_THRESHOLD) for j, a in enumerate(actions)}
     labels["neutral"] = _runs(np.all(truth <= 1e-6, axis=1))
     return labels
 
@@ -158,7 +170,7 @@ def _order_without_repeats(items: list, rng: np.random.Generator, key=lambda x: 
     return best
 
 
-def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
+def _performance_truth(n: int, rng: np.random.Generator, actions: tuple[str, ...]) -> np.ndarray:
     """Random, smooth, overlapping trajectories obeying the physical constraints.
 
     The upper face is one sequence of slots: a slot holds one forehead action, or a
@@ -169,8 +181,8 @@ def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
     """
     count = max(1, int(round(n / 150)))
     t = np.arange(n, dtype=np.float64)
-    truth = np.zeros((n, len(TRUTH_ACTIONS)))
-    col = TRUTH_ACTIONS.index
+    truth = np.zeros((n, len(actions)))
+    col = actions.index
     lead = 0.03 * n
     span = n - 2 * lead
 
@@ -210,8 +222,8 @@ def _performance_truth(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(truth, 0.0, 1.0)
 
 
-def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator) -> None:
-    """Add the jaw and the blinks to a performance's ``truth`` in place, for whichever ``TRUTH_ACTIONS`` names.
+def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator, actions: tuple[str, ...]) -> None:
+    """Add the jaw and the blinks to a performance's ``truth`` in place, for whichever of them ``actions`` names.
 
     The jaw talks: bursts of syllables, each opening it by 0.15-0.6 for 0.16-0.32 s, and now and then
     opens wide (0.75-1) for about a second. A blink closes the lids fully for 0.16-0.32 s (4-8 frames at
@@ -223,7 +235,7 @@ def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator)
         return
     t = np.arange(n, dtype=np.float64)
     lead, span = 0.03 * n, 0.94 * n
-    if "jaw_open" in TRUTH_ACTIONS:
+    if "jaw_open" in actions:
         jaw = np.zeros(n)
         events = ["talk"] * max(1, int(round(n / 120))) + ["wide"] * max(1, int(round(n / 300)))
         events = [str(e) for e in rng.permutation(events)]
@@ -242,8 +254,8 @@ def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator)
                 syl = fps * rng.uniform(0.16, 0.32)
                 jaw = np.maximum(jaw, _bump(t, pos, syl, float(rng.uniform(0.15, 0.6)), 0.45))
                 pos += syl + rng.uniform(0.0, 0.08) * fps
-        truth[:, TRUTH_ACTIONS.index("jaw_open")] = jaw
-    eyes = [a for a in ("left_eye_blink", "right_eye_blink") if a in TRUTH_ACTIONS]
+        truth[:, actions.index("jaw_open")] = jaw
+    eyes = [a for a in ("left_eye_blink", "right_eye_blink") if a in actions]
     if eyes:
         kinds = [("left_eye_blink", "right_eye_blink")] * 2 + [("left_eye_blink",), ("right_eye_blink",)]
         kinds += [kinds[int(rng.integers(len(kinds)))] for _ in range(max(0, int(round(n / 75)) - 4))]
@@ -254,8 +266,8 @@ def _talking_and_blinks(truth: np.ndarray, fps: float, rng: np.random.Generator)
             start = s0 + rng.uniform(0.1, 0.9) * (s1 - s0 - length)
             peak = float(rng.uniform(0.85, 1.0))
             for a in which:
-                if a in TRUTH_ACTIONS:
-                    j = TRUTH_ACTIONS.index(a)
+                if a in actions:
+                    j = actions.index(a)
                     truth[:, j] = np.maximum(truth[:, j], _bump(t, start, length, peak, 0.4))
     np.clip(truth, 0.0, 1.0, out=truth)
 
@@ -285,7 +297,7 @@ def _default_seed(identity: int, take: str) -> int:
 
 
 def make_take(identity: int, take: str = "training", seed: int | None = None, n_frames: int | None = None,
-              size: tuple[int, int] = (256, 256), fps: float = 25.0) -> SynthTake:
+              size: tuple[int, int] = (256, 256), fps: float = 25.0, extended: bool = False) -> SynthTake:
     """A synthetic take of ``identity``: ``take`` is "training" (§2 schedule) or "performance".
 
     ``seed`` picks the random trajectories, head motion, lighting and noise (default:
@@ -295,6 +307,8 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
     or squeezed to fit exactly. Performance: 300, each action at least
     round(n/150) times, at least once). Very short takes are allowed, but a
     training take needs about 60 frames for every action to reach its labels.
+    ``extended``: the actor also opens its jaw and closes its eyes (``TRUTH_ACTIONS``; training
+    ``EXTENDED_TRAINING_FRAMES``); a performance then talks and blinks.
     """
     if take not in ("training", "performance"):
         raise ValueError(f"take must be 'training' or 'performance', got {take!r}")
@@ -303,21 +317,23 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
     seed = _default_seed(identity, take) if seed is None else int(seed)
-    n = (TRAINING_FRAMES if take == "training" else PERFORMANCE_FRAMES) if n_frames is None else int(n_frames)
+    actions = TRUTH_ACTIONS if extended else ACTIONS
+    train_n = EXTENDED_TRAINING_FRAMES if extended else TRAINING_FRAMES
+    n = (train_n if take == "training" else PERFORMANCE_FRAMES) if n_frames is None else int(n_frames)
     if n < 1:
         raise ValueError(f"n_frames must be at least 1, got {n}")
     size = (int(size[0]), int(size[1]))
     rng = np.random.default_rng(seed_words(seed, take))
-    truth = _training_truth(n, rng) if take == "training" else _performance_truth(n, rng)
-    if take == "performance":
-        _talking_and_blinks(truth, fps, np.random.default_rng(seed_words(seed, take, "jaw and blinks")))
+    truth = _training_truth(n, rng, actions) if take == "training" else _performance_truth(n, rng, actions)
+    if take == "performance" and extended:
+        _talking_and_blinks(truth, fps, np.random.default_rng(seed_words(seed, take, "jaw and blinks")), actions)
     actor = get_actor(int(identity), size)
     pose, light = _nuisances(rng, n, fps, actor.scale)
     shapes = actor.points[None] + np.einsum("fa,apd->fpd", truth, actor.displacements[:truth.shape[1]])
     landmarks = np.stack([actor.rigid(shapes[i], pose[i]) for i in range(n)])
-    labels = _labels_from_truth(truth) if take == "training" else None
+    labels = _labels_from_truth(truth, actions) if take == "training" else None
     return SynthTake(identity=int(identity), take=take, fps=float(fps), size=size, landmarks=landmarks,
-                     truth=truth, labels=labels, seed=seed, pose=pose, lighting=light)
+                     truth=truth, labels=labels, seed=seed, pose=pose, lighting=light, actions=actions)
 
 
 def write_take(take: SynthTake, out_dir: str | Path) -> dict[str, Path]:
@@ -379,7 +395,7 @@ def contact_sheet(take: SynthTake, frame_indices: Sequence[int], cols: int | Non
     for n, i in enumerate(idx):
         tile = take.render_frame(i).copy()
         if captions:
-            active = [f"{short.get(a, a[:6])} {take.truth[i, j]:.1f}" for j, a in enumerate(TRUTH_ACTIONS)
+            active = [f"{short.get(a, a[:6])} {take.truth[i, j]:.1f}" for j, a in enumerate(take.actions)
                       if take.truth[i, j] >= 0.2]
             fs = 0.35 * w / 256
             for text, y in ((f"#{i}", int(12 * h / 256)), (" ".join(active) or "neutral", h - int(6 * h / 256))):
