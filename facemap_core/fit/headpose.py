@@ -86,6 +86,7 @@ class HeadPose:
         self.n = len(self.neutral)
         i, j = inter_ocular
         self.iod = float(np.linalg.norm(self.neutral[i] - self.neutral[j]))
+        self._centre = self.neutral.mean(axis=0)[None]
         self.size = (int(size[0]), int(size[1]))
         self.camera = _camera(self.size)
         self.pnp = [k for k in pnp_points if k < self.n] if self.n >= 48 else []
@@ -103,9 +104,10 @@ class HeadPose:
 
     def _rotation(self, image_points: np.ndarray) -> np.ndarray | None:
         pts = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-        spread = float(np.linalg.norm(image_points - image_points.mean(axis=0)))
+        c = np.add.reduce(image_points, axis=0) / len(image_points)  # (np.mean's overhead is per call)
+        d = image_points - c
+        spread = math.sqrt(float(np.einsum("ij,ij->", d, d)))
         tz = self.camera[0, 0] * self._obj_size / max(spread, 1e-9)
-        c = image_points.mean(axis=0)
         t0 = np.array([(c[0] - self.camera[0, 2]) * tz / self.camera[0, 0],
                        (c[1] - self.camera[1, 2]) * tz / self.camera[1, 1], tz]).reshape(3, 1)
         ok, rvec, _ = cv2.solvePnP(self.object, pts, self.camera, None, rvec=np.zeros((3, 1)), tvec=t0,
@@ -120,7 +122,7 @@ class HeadPose:
             return out
         sim = fit_similarity(self.neutral, p)
         out[0] = math.degrees(sim.angle)
-        out[3:5] = sim.apply(self.neutral.mean(axis=0)[None])[0]
+        out[3:5] = sim.apply(self._centre)[0]
         out[5] = sim.scale * self.iod
         if self.pnp:
             r_now = self._rotation(p[self.pnp])
