@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facemap_core.actions import ACTIONS
 from facemap_core.annotate.annotation import annotate_video
 from facemap_core.annotate.labelling import propose_labels
 from facemap_core.annotate.measures import geometric_measures
@@ -131,12 +130,33 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
     # is each action present in the other take? (the same proposals, on its own landmarks)
     present = propose_labels(reference.points[half:], "ibug68").labels
     return {"labels": labels, "model": model, "track": track, "measures": second, "half": half,
-            "present": present}
+            "present": present, "data": data}
+
+
+def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same_frames(other_take: dict):
+    """Head turns (issue 11): the action model tracks with its standard-model tracker, so it keeps every frame
+    a standard model of the same training frames keeps."""
+    from facemap_core.model.build import build_model
+
+    standard = build_model(other_take["data"], standard=True)
+    std_track = fit_video(standard, _frames_from(VIDEO, other_take["half"]), fps=25.0)
+    print(f"\n[actions] lost frames of the second half: action model {other_take['track'].n_lost}, standard model "
+          f"{std_track.n_lost}, of {len(std_track)}")
+    assert other_take["track"].n_lost <= std_track.n_lost
+
+
+def test_jaw_open_follows_the_inner_lip_gap(other_take: dict):
+    """Issue 12: the first half's talking is proposed as jaw_open, and its trajectory follows the gap."""
+    assert other_take["labels"].get("jaw_open"), "the label proposals found no jaw_open in the first half"
+    v = _trajectory(other_take, "jaw_open")
+    r = _r(v, other_take["measures"]["inner_lip_gap"])
+    print(f"\n[actions] jaw_open: r = {r:.3f} against inner_lip_gap")
+    assert r >= 0.8
 
 
 def _trajectory(other_take: dict, action: str) -> np.ndarray:
     tr = other_take["track"]
-    v = tr.values[:, ACTIONS.index(action)].copy()
+    v = tr.values[:, list(tr.actions).index(action)].copy()  # the model's columns
     v[tr.lost] = np.nan
     return v
 
