@@ -44,19 +44,21 @@ def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-@pytest.fixture(scope="session")
-def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def _tracked_model(take_dir: Path, path: Path) -> Path:
+    """The action-specific model (with its tracker) of a written training take, saved at ``path``."""
     from facemap_core.fit.calibrate import build_tracked_model
     from facemap_core.io.labels import read_labels
     from facemap_core.model.build import load_training_data
     from facemap_core.model.storage import save_model
 
-    d = synth_training
-    data = load_training_data(d / "video.mp4", d / "landmarks.csv")
-    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
-    path = tmp_path_factory.mktemp("models") / "action.npz"
-    save_model(path, model)
+    data = load_training_data(take_dir / "video.mp4", take_dir / "landmarks.csv")
+    save_model(path, build_tracked_model(data, labels=read_labels(take_dir / "labels.json")))
     return path
+
+
+@pytest.fixture(scope="session")
+def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _tracked_model(synth_training, tmp_path_factory.mktemp("models") / "action.npz")
 
 
 @pytest.fixture(scope="session")
@@ -82,14 +84,4 @@ def extended_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def extended_model_path(extended_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The test identity's model with all 13 default actions (Table 1's ten, the jaw and the blinks)."""
-    from facemap_core.fit.calibrate import build_tracked_model
-    from facemap_core.io.labels import read_labels
-    from facemap_core.model.build import load_training_data
-    from facemap_core.model.storage import save_model
-
-    d = extended_training
-    data = load_training_data(d / "video.mp4", d / "landmarks.csv")
-    model = build_tracked_model(data, labels=read_labels(d / "labels.json"))
-    path = tmp_path_factory.mktemp("models") / "extended.npz"
-    save_model(path, model)
-    return path
+    return _tracked_model(extended_training, tmp_path_factory.mktemp("models") / "extended.npz")
