@@ -68,18 +68,10 @@ class TrackJob:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def _head_pose(self) -> dict:
-        """The writer's head-pose columns, made as ``facemap fit`` makes them (where the core has them)."""
-        try:
-            head = core("fit.headpose")
-        except FaceMapError:
-            return {}
-        return {"head": head.HeadPose.from_model(self.model, (self.reader.width, self.reader.height))}
-
     def run(self, progress: object = None) -> None:
         """Fit every frame (synchronously); sets ``error`` / ``cancelled``; files exist only on success."""
-        writer = core("fit.track").TrackWriter(self.output, self.model.scheme.n_points, self.model.n_modes,
-                                               landmarks=self.landmarks, **self._head_pose())
+        writer = core("fit.track").TrackWriter.for_model(self.output, self.model, self.reader.size,
+                                                         landmarks=self.landmarks)  # facemap fit's own writer
         sink = _Sink(self, writer, progress)
         _RUNNING[:] = [self]
         try:

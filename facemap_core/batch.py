@@ -220,7 +220,7 @@ def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
         set_threads(threads)
     model = load_model(take.model)
     reader = VideoReader(take.video)
-    writer = TrackWriter(work / "trajectories.csv", model.scheme.n_points, model.n_modes)
+    writer = TrackWriter.for_model(work / "trajectories.csv", model, reader.size)
     try:
         track = fit_video(model, reader, keep=False, sink=writer, progress=False, threads=threads)
     except BaseException:

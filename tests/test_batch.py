@@ -64,6 +64,7 @@ def test_parallel_equals_serial_rerun_skips_force_redoes(takes_dir: Path, tmp_pa
     a, b = _files(serial), _files(parallel)
     assert len(a) == 2 * len(SEEDS) and a == b
     assert len((serial / names[0] / "trajectories.csv").read_text().splitlines()) == 17
+    assert "head_roll" in (serial / names[0] / "trajectories.csv").read_text().splitlines()[0]  # fit's own writer
 
     capsys.readouterr()
     mtimes = {p: p.stat().st_mtime_ns for p in parallel.glob("*/*")}

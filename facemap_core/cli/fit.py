@@ -34,7 +34,6 @@ outputs are written, then the fault is reported and the exit status is 2.
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
-    from ..fit.headpose import HeadPose
     from ..fit.threads import set_threads
     from ..fit.track import PARAMS_SUFFIXES, TrackWriter
     from ..fit.tracking import fit_video
@@ -53,8 +52,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     common.check_outputs(args.force, out, lm, pc)
     reader = VideoReader(args.video)
     no_actions = not (model.actions and model.actions.get("actions"))
-    head = HeadPose.from_model(model, (reader.width, reader.height))
-    writer = TrackWriter(out, model.scheme.n_points, model.n_modes, landmarks=lm, params=pc, head=head)
+    writer = TrackWriter.for_model(out, model, reader.size, landmarks=lm, params=pc)
     t0 = time.perf_counter()
     try:
         track = fit_video(model, reader, lost=args.lost, smooth=args.smooth, keep=False, sink=writer,

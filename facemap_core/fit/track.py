@@ -182,6 +182,17 @@ class TrackWriter:
                 self._files.append(self._pc)
         self.n = 0
 
+    @classmethod
+    def for_model(cls, trajectories: str | Path, model, size: tuple[int, int], landmarks: str | Path | None = None,
+                  params: str | Path | None = None) -> TrackWriter:
+        """``facemap fit``'s writer for ``model`` on frames of ``size`` (width, height): its actions' columns
+        and the head pose (``fit.headpose``); the CLI, ``facemap batch`` and the add-on's Track all use it."""
+        from ..actions import model_action_names
+        from .headpose import HeadPose
+
+        return cls(trajectories, model.scheme.n_points, model.n_modes, landmarks=landmarks, params=params,
+                   head=HeadPose.from_model(model, size), actions=model_action_names(model.actions))
+
     def set_actions(self, actions: tuple[str, ...] | list[str]) -> None:
         """The trajectory columns: the model's actions (``fit_video`` calls this before the first frame)."""
         if self.n:
