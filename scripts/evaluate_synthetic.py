@@ -2,11 +2,15 @@
 """Accuracy on synthetic actors: orthogonality (Eq. 2), projection and tracking against the truth.
 
 Usage: .venv/bin/python scripts/evaluate_synthetic.py [--identities 21,22] [--seed-offset 0] [--workdir DIR]
+                                                     [--extended]
 
 For each identity: the training take builds the action-specific and the
 standard model; the performance take is projected with its true landmarks
 (issue 2) and tracked from detection alone (issue 3). Prints one table row
-per identity and model, and the lowest Pearson r over the 10 actions.
+per identity and model, and the lowest Pearson r over the 10 actions. ``--extended`` uses takes in
+which the actor also opens its jaw and blinks (``make_take(..., extended=True)``), so the models
+gain ``jaw_open`` and the blinks. The tracked take's ``head_roll`` (``fit.headpose``) is compared
+with the actor's true in-plane roll.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from facemap_core.actions import ACTIONS, DEFAULT_ACTIONS  # noqa: E402
 from facemap_core.evaluate.metrics import mean_off_diagonal, trajectory_correlations  # noqa: E402
 from facemap_core.evaluate.report import orthogonality_for  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
+from facemap_core.fit.headpose import HeadPose  # noqa: E402
 from facemap_core.fit.projection import project_video  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
 from facemap_core.io.labels import read_labels  # noqa: E402
@@ -34,6 +39,11 @@ from facemap_core.model.schemes import inter_ocular_distance  # noqa: E402
 from facemap_core.synth import make_take, write_take  # noqa: E402
 
 
+def _r(a: np.ndarray, b: np.ndarray) -> float:
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.corrcoef(a[ok], b[ok])[0, 1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--identities", default="21,22,23")
@@ -41,30 +51,33 @@ def main() -> None:
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--no-tracker", action="store_true",
                     help="action models without their standard-model tracker (as before it existed)")
+    ap.add_argument("--extended", action="store_true", help="takes with jaw opening and blinks (the extended set)")
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="facemap_eval_"))
     rows = []
     for ident in (int(s) for s in args.identities.split(",")):
         d = work / f"id{ident}"
-        write_take(make_take(ident, "training"), d / "train")
-        write_take(make_take(ident, "performance", seed=ident + args.seed_offset), d / "perf")
+        write_take(make_take(ident, "training", extended=args.extended), d / "train")
+        write_take(make_take(ident, "performance", seed=ident + args.seed_offset, extended=args.extended), d / "perf")
         labels = read_labels(d / "train" / "labels.json")
         data = load_training_data(d / "train" / "video.mp4", d / "train" / "landmarks.csv")
         frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
-        truth = read_trajectories(d / "perf" / "truth.csv").values
+        truth_take = read_trajectories(d / "perf" / "truth.csv")
         for standard in (False, True):
             model = build_tracked_model(data, labels=labels, standard=standard, tracker=not args.no_tracker)
             ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labels))
             traj, _ = project_video(model, d / "perf" / "video.mp4", frames, pts)
-            r_proj = trajectory_correlations(traj.values, truth)
+            r_proj = trajectory_correlations(traj, truth_take)
             row = {"identity": ident, "model": model.kind, "modes": model.n_modes, "ortho": ortho,
                    "r_proj": r_proj}
             if not standard:
                 track = fit_video(model, d / "perf" / "video.mp4")
                 err = np.linalg.norm(track.landmarks - pts, axis=2).mean(axis=1) / inter_ocular_distance(
                     pts, model.scheme)
-                row.update(r_fit=trajectory_correlations(track.values, truth), err=float(np.nanmedian(err)),
-                           lost=track.n_lost)
+                roll = HeadPose.from_model(model, (256, 256)).columns(track.landmarks)["head_roll"]
+                row.update(r_fit=trajectory_correlations(track.to_trajectories(), truth_take),
+                           err=float(np.nanmedian(err)), lost=track.n_lost,
+                           r_roll=_r(roll, truth_take.extra["head_roll"]))
             rows.append(row)
             print(f"  identity {ident} {model.kind} done", file=sys.stderr)
     print(f"\nsynthetic evaluation (performance seed = identity + {args.seed_offset}, 300 frames)")
@@ -85,6 +98,9 @@ def main() -> None:
         if "r_fit" in r:
             print(f"{r['identity']:>3}" + " ".join(f"{r['r_fit'].get(a, float('nan')):>9.3f}" for a in names))
             ten_min.append(min(r["r_fit"][a] for a in ACTIONS if a in r["r_fit"]))
+    rolls = [r["r_roll"] for r in rows if "r_roll" in r]
+    if rolls:
+        print(f"\nhead_roll r against the true roll per identity: {' '.join(f'{v:.3f}' for v in rolls)}")
     if ten_min:
         print(f"\nlowest r of Table 1's ten per identity: {' '.join(f'{v:.3f}' for v in ten_min)}; "
               f"median {float(np.median(ten_min)):.3f}")

@@ -59,6 +59,33 @@ def test_known_yaw_and_pitch_are_recovered(yaw: float, pitch: float) -> None:
     assert np.all(np.isfinite([x0, y0]))
 
 
+def test_batch_pnp_equals_opencvs_iterative_solve_pnp() -> None:
+    """fit.pnp.solve_pnp minimises the reprojection error as cv2.solvePnP(SOLVEPNP_ITERATIVE) does, for a
+    stack of noisy, turned, moved faces at once; a frame solved alone gives the same as in the stack."""
+    from facemap_core.fit.pnp import solve_pnp
+
+    rng = np.random.default_rng(3)
+    obj = generic_landmarks_3d()[list(PNP_POINTS)]
+    cam = np.array([[320.0, 0, SIZE[0] / 2], [0, 320.0, SIZE[1] / 2], [0, 0, 1.0]])
+    poses = [(rng.uniform(-35, 35), rng.uniform(-20, 20), (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(9, 16)))
+             for _ in range(40)]
+    img = np.stack([projected(y, p, at=at)[list(PNP_POINTS)] for y, p, at in poses])
+    img += rng.normal(0, 0.8, img.shape)  # pixel noise: the minimum is no longer an exact fit
+    rot, trans = solve_pnp(obj, img, cam)
+    size = np.linalg.norm(obj - obj.mean(axis=0))
+    for i, pts in enumerate(img):  # OpenCV from the same start (its own start may land behind the camera)
+        c = pts.mean(axis=0)
+        tz = 320.0 * size / np.linalg.norm(pts - c)
+        t0 = np.array([(c[0] - SIZE[0] / 2) * tz / 320.0, (c[1] - SIZE[1] / 2) * tz / 320.0, tz]).reshape(3, 1)
+        ok, rvec, tvec = cv2.solvePnP(obj, pts.reshape(-1, 1, 2), cam, None, rvec=np.zeros((3, 1)), tvec=t0,
+                                      useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        assert ok
+        np.testing.assert_allclose(rot[i], cv2.Rodrigues(rvec)[0], atol=1e-6)
+        np.testing.assert_allclose(trans[i], tvec.ravel(), rtol=1e-5)
+    alone, _ = solve_pnp(obj, img[7:8], cam)
+    np.testing.assert_allclose(alone[0], rot[7], atol=1e-8)
+
+
 def test_roll_translation_scale_from_the_similarity_and_nan_when_lost() -> None:
     rest = projected()
     hp = HeadPose(rest, (36, 45), SIZE)
@@ -95,6 +122,33 @@ def test_track_writer_writes_head_columns_nan_on_lost_frames(tmp_path: Path) -> 
     t = read_trajectories(tmp_path / "t.csv")
     assert all(k in t.extra for k in HEAD_COLUMNS)
     assert np.isnan(t.extra["head_yaw"][1]) and t.extra["head_yaw"][2] == pytest.approx(10.0, abs=0.6)
+
+
+def test_track_writer_batches_head_pose_over_many_frames(tmp_path: Path) -> None:
+    """Rows wait for their batch of head poses (``HEAD_BATCH``), and are written in order with each frame's own
+    pose, the same as one frame at a time; an aborted writer leaves no file."""
+    from facemap_core.fit.track import HEAD_BATCH
+
+    hp = HeadPose(projected(), (36, 45), SIZE)
+    n = HEAD_BATCH + 37
+    yaws = 12.0 * np.sin(np.arange(n) / 9.0)
+    w = TrackWriter(tmp_path / "t.csv", 68, 3, head=hp)
+    for i in range(n):
+        lost = i % 50 == 3
+        pts = np.full((68, 2), np.nan) if lost else projected(yaw=yaws[i])
+        w(FrameFit(i, i / 25, pts, np.zeros(3), np.zeros(len(ACTIONS)), 0.9, 0.1, lost, False, 1))
+    w.close()
+    t = read_trajectories(tmp_path / "t.csv")
+    assert len(t.frames) == n and list(t.frames) == list(range(n))
+    lost = np.arange(n) % 50 == 3
+    assert np.isnan(t.extra["head_yaw"][lost]).all()
+    np.testing.assert_allclose(t.extra["head_yaw"][~lost], yaws[~lost], atol=0.6)
+    one = np.array([hp(projected(yaw=y))[1] for y in yaws[:5]])
+    np.testing.assert_allclose(t.extra["head_yaw"][:5][~lost[:5]], one[~lost[:5]], atol=1e-4)
+    w = TrackWriter(tmp_path / "u.csv", 68, 3, head=hp)
+    w(FrameFit(0, 0.0, projected(), np.zeros(3), np.zeros(len(ACTIONS)), 0.9, 0.1, False, False, 1))
+    w.abort()
+    assert not (tmp_path / "u.csv").exists()
 
 
 def test_fitted_roll_tracks_the_synthetic_actors_true_roll(action_model_path: Path, synth_performance: Path,

@@ -8,9 +8,10 @@ beside the action trajectories (``io.trajectories.HEAD_COLUMNS``):
   the fit's 2-D similarity (§2's alignment, ``model.shapes.fit_similarity``) taking the model's
   neutral shape onto the frame's landmarks: the angle, the image position of the shape's centre,
   and the scale as the neutral eye-corner distance (``scheme.inter_ocular``) in pixels.
-* ``head_yaw`` and ``head_pitch`` (degrees) come from ``cv2.solvePnP`` of the nose and eye points
-  against :func:`generic_landmarks_3d`, FaceMap's own generic 3-D face, with a focal length guessed
-  from the image size (the larger side) and the principal point at the image centre.
+* ``head_yaw`` and ``head_pitch`` (degrees) come from a perspective-n-point solution of the nose and
+  eye points against :func:`generic_landmarks_3d`, FaceMap's own generic 3-D face, with a focal
+  length guessed from the image size (the larger side) and the principal point at the image centre:
+  ``cv2.solvePnP``'s iterative method, done for many frames at once (``fit.pnp.solve_pnp``).
 
 Zero is the model's rest: the neutral face of its training take (the mean shape of its neutral
 frames, ``neutral_c``; the mean shape for a model without actions). Roll is measured from that
@@ -33,11 +34,10 @@ import math
 from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..io.trajectories import HEAD_COLUMNS
-from ..model.shapes import fit_similarity
+from .pnp import solve_pnp
 
 #: iBUG-68 points solved for yaw and pitch: the nose (27-35) and the eyes (36-47). Rigid on the
 #: skull; the jaw line slides round the silhouette as the head turns, and the brows and the mouth
@@ -64,7 +64,8 @@ def _camera(size: tuple[int, int]) -> np.ndarray:
 
 
 def camera_to_blender(r_cam: np.ndarray) -> np.ndarray:
-    """A rotation in OpenCV camera axes as the same rotation in the head's Blender axes (x left, y back, z up)."""
+    """A rotation (..., 3, 3) in OpenCV camera axes as the same rotation in the head's Blender axes
+    (x left, y back, z up)."""
     m = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # Blender -> camera
     return m.T @ r_cam @ m
 
@@ -78,7 +79,7 @@ def euler_xyz(r: np.ndarray) -> tuple[float, float, float]:
 
 
 class HeadPose:
-    """Head pose of stored-scheme landmarks against a neutral shape (module docstring); numpy + cv2."""
+    """Head pose of stored-scheme landmarks against a neutral shape (module docstring); numpy only."""
 
     def __init__(self, neutral: np.ndarray, inter_ocular: tuple[int, int], size: tuple[int, int],
                  pnp_points: tuple[int, ...] = PNP_POINTS):
@@ -87,11 +88,11 @@ class HeadPose:
         i, j = inter_ocular
         self.iod = float(np.linalg.norm(self.neutral[i] - self.neutral[j]))
         self._centre = self.neutral.mean(axis=0)[None]
+        self._denom = max(float(np.sum((self.neutral - self._centre) ** 2)), 1e-18)
         self.size = (int(size[0]), int(size[1]))
         self.camera = _camera(self.size)
         self.pnp = [k for k in pnp_points if k < self.n] if self.n >= 48 else []
         self.object = generic_landmarks_3d()[self.pnp] if self.pnp else np.zeros((0, 3))
-        self._obj_size = float(np.linalg.norm(self.object - self.object.mean(axis=0))) if self.pnp else 1.0
 
     @classmethod
     def from_model(cls, model, size: tuple[int, int]) -> HeadPose:
@@ -102,40 +103,39 @@ class HeadPose:
         shape = model.shape_from_params(np.asarray(nc, dtype=np.float64)) if nc is not None else model.mean_shape
         return cls(np.asarray(shape)[:n], tuple(model.scheme.inter_ocular), size)
 
-    def _rotation(self, image_points: np.ndarray) -> np.ndarray | None:
-        pts = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-        c = np.add.reduce(image_points, axis=0) / len(image_points)  # (np.mean's overhead is per call)
-        d = image_points - c
-        spread = math.sqrt(float(np.einsum("ij,ij->", d, d)))
-        tz = self.camera[0, 0] * self._obj_size / max(spread, 1e-9)
-        t0 = np.array([(c[0] - self.camera[0, 2]) * tz / self.camera[0, 0],
-                       (c[1] - self.camera[1, 2]) * tz / self.camera[1, 1], tz]).reshape(3, 1)
-        ok, rvec, _ = cv2.solvePnP(self.object, pts, self.camera, None, rvec=np.zeros((3, 1)), tvec=t0,
-                                   useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
-        return cv2.Rodrigues(rvec)[0] if ok else None
-
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """``(roll, yaw, pitch, x, y, scale)`` of one frame's landmarks (n, 2); all NaN if any is not finite."""
-        p = np.asarray(points, dtype=np.float64)[: self.n]
-        out = np.full(len(HEAD_COLUMNS), np.nan)
-        if p.shape != self.neutral.shape or not np.isfinite(p).all():
-            return out
-        sim = fit_similarity(self.neutral, p)
-        out[0] = math.degrees(sim.angle)
-        out[3:5] = sim.apply(self._centre)[0]
-        out[5] = sim.scale * self.iod
-        if self.pnp:
-            r_now = self._rotation(p[self.pnp])
-            r_rest = self._rotation(sim.apply(self.neutral)[self.pnp])  # the rest where this face is
-            if r_now is not None and r_rest is not None:
-                ax, _, az = euler_xyz(camera_to_blender(r_now @ r_rest.T))
-                out[1], out[2] = math.degrees(az), -math.degrees(ax)
-        return out
+        return self.frames(np.asarray(points, dtype=np.float64)[None])[0]
 
     def frames(self, points: np.ndarray) -> np.ndarray:
-        """(F, 6) for landmarks (F, n, 2): NaN rows where a frame's points are not all finite."""
+        """(F, 6) for landmarks (F, n, 2), all frames at once: NaN rows where a frame's points are not all finite."""
         pts = np.asarray(points, dtype=np.float64)
-        return np.stack([self(p) for p in pts]) if len(pts) else np.zeros((0, len(HEAD_COLUMNS)))
+        out = np.full((len(pts), len(HEAD_COLUMNS)), np.nan)
+        if pts.ndim != 3 or pts.shape[1] < self.n or not len(pts):
+            return out
+        pts = pts[:, : self.n]
+        good = np.isfinite(pts).all(axis=(1, 2))
+        if not good.any():
+            return out
+        p = pts[good]
+        # The least-squares similarity from the neutral shape to each frame (model.shapes.fit_similarity).
+        s0 = self.neutral - self._centre
+        mu = p.mean(axis=1)
+        d0 = p - mu[:, None]
+        a = np.einsum("kj,fkj->f", s0, d0) / self._denom
+        b = (d0[..., 1] @ s0[:, 0] - d0[..., 0] @ s0[:, 1]) / self._denom
+        out[good, 0] = np.degrees(np.arctan2(b, a))
+        out[good, 3:5] = mu  # the neutral shape's centre, placed by the similarity
+        out[good, 5] = np.hypot(a, b) * self.iod
+        if self.pnp:
+            m = np.stack([np.stack([a, -b], -1), np.stack([b, a], -1)], -2)  # (F, 2, 2) scaled rotations
+            rest = (s0[self.pnp] @ m.transpose(0, 2, 1)) + mu[:, None]  # the rest where this face is
+            r, _ = solve_pnp(self.object, np.concatenate([p[:, self.pnp], rest]), self.camera)
+            now, at_rest = r[: len(p)], r[len(p):]
+            rel = camera_to_blender(now @ at_rest.transpose(0, 2, 1))
+            out[good, 1] = np.degrees(np.arctan2(rel[:, 1, 0], rel[:, 0, 0]))  # z of Blender's XYZ Euler
+            out[good, 2] = -np.degrees(np.arctan2(rel[:, 2, 1], rel[:, 2, 2]))  # -x
+        return out
 
     def columns(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """``{name: (F,)}`` of :func:`frames`, in ``HEAD_COLUMNS`` order (for ``Trajectories.extra``)."""

@@ -142,6 +142,10 @@ def write_params(path: str | Path, frames: np.ndarray, time_s: np.ndarray, c: np
     f.commit()
 
 
+#: Frames whose head pose ``TrackWriter`` solves in one batch (``fit.pnp``); their rows wait till then.
+HEAD_BATCH = 256
+
+
 class TrackWriter:
     """Sink for ``fit_video``: writes trajectories, landmarks and c as CSV rows as frames arrive.
 
@@ -158,6 +162,7 @@ class TrackWriter:
 
         self.k = k
         self._head = head
+        self._pending: list[tuple[list, np.ndarray | None]] = []
         self._head_cols = list(HEAD_COLUMNS) if head is not None else []
         self._files: list[_RowFile] = []
         self._actions = tuple(actions) if actions else ACTIONS
@@ -193,6 +198,11 @@ class TrackWriter:
         return cls(trajectories, model.scheme.n_points, model.n_modes, landmarks=landmarks, params=params,
                    head=HeadPose.from_model(model, size), actions=model_action_names(model.actions))
 
+    @property
+    def reads_params(self) -> bool:
+        """Whether this writer writes c (``params``); ``fit_video`` skips reading c where nobody does."""
+        return self._pc is not None or self._npz is not None
+
     def set_actions(self, actions: tuple[str, ...] | list[str]) -> None:
         """The trajectory columns: the model's actions (``fit_video`` calls this before the first frame)."""
         if self.n:
@@ -209,10 +219,13 @@ class TrackWriter:
         if len(ff.values) != len(self._actions):
             raise ValueError(f"the model gives {len(ff.values)} action values but the writer's columns are "
                              f"{len(self._actions)}: pass the model's actions (actions=model_action_names(...))")
-        pose = [] if self._head is None else [_num(float(v), 4) for v in (
-            np.full(len(HEAD_COLUMNS), np.nan) if ff.lost else self._head(ff.points))]
-        self._traj.row([ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}",
-                        int(ff.lost), *pose])
+        row = [ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}", int(ff.lost)]
+        if self._head is None:
+            self._traj.row(row)
+        else:  # the head pose is solved for HEAD_BATCH frames at once (fit.pnp)
+            self._pending.append((row, None if ff.lost else np.array(ff.points, dtype=np.float64)))
+            if len(self._pending) >= HEAD_BATCH:
+                self._flush_head()
         if self._lm is not None:
             pts = ff.points
             xy = np.concatenate([pts[:, 0], pts[:, 1]]).tolist()  # Python floats format ~3x faster than numpy's
@@ -223,7 +236,17 @@ class TrackWriter:
             self._spool.write(np.r_[float(ff.index), np.asarray(ff.c, dtype=np.float64)].tobytes())
         self.n += 1
 
+    def _flush_head(self) -> None:
+        if not self._pending:
+            return
+        n = self._head.n
+        pts = np.stack([np.full((n, 2), np.nan) if p is None else p[:n] for _, p in self._pending])
+        for (row, _), pose in zip(self._pending, self._head.frames(pts)):
+            self._traj.row([*row, *[_num(float(v), 4) for v in pose]])
+        self._pending.clear()
+
     def close(self) -> None:
+        self._flush_head()
         for f in self._files:
             f.commit()
         if self._npz is not None:
@@ -233,6 +256,7 @@ class TrackWriter:
             self._spool_path.unlink()
 
     def abort(self) -> None:
+        self._pending.clear()
         for f in self._files:
             f.abort()
         if self._npz is not None:

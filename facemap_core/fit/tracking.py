@@ -252,12 +252,13 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
                  lost_residual: float = DEFAULT_LOST_RESIDUAL, lost_factor: float = DEFAULT_LOST_FACTOR,
                  max_residual: float = DEFAULT_MAX_RESIDUAL, detector: FaceDetector | None = None,
                  calibration: BoxCalibration | None = None, fitter_options: dict | None = None,
-                 stats: dict | None = None, refine: bool = True) -> Iterator[FrameFit]:
+                 stats: dict | None = None, refine: bool = True, read_c: bool = True) -> Iterator[FrameFit]:
     """Generator: fit each frame in turn (see docs/notes/fitting.md). ``stats`` (a dict) receives counters.
 
     ``refine`` (default on) refines c in the combined model after the fit (``refine.py``), so that
     actions that show mostly as texture move the shape with them before the actions are read off;
     a model with no action modes skips it (nothing is read off: c stays the projection).
+    ``read_c=False`` leaves c NaN for such a model (no caller reads it), saving its projection.
     """
     if lost not in LOST_CHOICES:
         raise FaceMapError(f"lost must be one of {LOST_CHOICES}, got {lost!r}")
@@ -305,7 +306,10 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         pts = fit.points[:n_stored]
         if reader is not fitter:  # landmarks: the tracker's fit polished in the model itself, where it fits
             pts = _polish(reader, fitter, image, tracker.pyramid, fit, tracking_model.scheme)[:n_stored]
-        c = reader.project(image, fit.points, fit if reader is fitter else None)
+        if read_c or has_actions:
+            c = reader.project(image, fit.points, fit if reader is fitter else None)
+        else:
+            c = nan_c.copy()
         if refiner is not None:
             c = refiner.refine(image, fit.points, c)[0]
         if smooth:
@@ -376,6 +380,7 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
                    "tracking") if progress else None
     if threads is not None and threads >= 2:
         source = prefetch(source)
+    options.setdefault("read_c", keep or sink is None or bool(getattr(sink, "reads_params", True)))
     with blas_threads(1):
         _collect(track_frames(model, source, fps=rate, timestamps=timestamps, lost=lost, smooth=smooth, stats=stats,
                               **options), rows, sink, keep, bar)
