@@ -80,6 +80,17 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         row.scale_y = 1.4
         row.operator("facemap.track", icon="TRACKER")
         row.operator("facemap.show_fit", icon="IMAGE_DATA")
+        sub = box.box()  # Build Model (build_model.py): the Model above, from a training video
+        sub.label(text="Build Model", icon="USER")
+        sub.prop(s, "build_video")
+        sub.prop(s, "build_landmarks")
+        sub.prop(s, "build_keyframes")
+        sub.prop(s, "build_labels")
+        row = sub.row(align=True)
+        row.prop(s, "build_output")
+        row.prop(s, "build_overwrite", text="", icon="FILE_REFRESH")
+        sub.prop(s, "build_every")
+        sub.operator("facemap.build_model", icon="USER")
 
         box = layout.box()
         box.label(text="Take", icon="FILE")

@@ -98,6 +98,25 @@ class FaceMapSettings(bpy.types.PropertyGroup):
     capture_replace: BoolProperty(name="Replace", default=False, description="Replace an existing trajectories file")
     capture_landmarks: StringProperty(name="Fitted Landmarks", subtype="FILE_PATH",
                                       description="Landmarks CSV written by the last track (for Show Fit)")
+    # Build Model (build_model.py): the person's model from a training video, as facemap label + facemap build
+    build_video: StringProperty(name="Training Video", subtype="FILE_PATH",
+                                description="Video of the person showing the actions, to build the model from")
+    build_landmarks: StringProperty(name="Landmarks", subtype="FILE_PATH",
+                                    description="Its landmarks (CSV, OpenFace CSV, JSON, .pts folder); empty: from "
+                                                "Keyframes, or the optional [landmarks] extra's detector")
+    build_keyframes: StringProperty(name="Keyframes", subtype="FILE_PATH",
+                                    description="Instead of Landmarks: a few annotated frames, propagated through "
+                                                "the clip (as facemap build --keyframes)")
+    build_labels: StringProperty(name="Labels", subtype="FILE_PATH",
+                                 description="Labels JSON; empty: labels.json beside the model, proposed as facemap "
+                                             "label proposes them (an existing one is reused, never replaced)")
+    build_output: StringProperty(name="Model File", subtype="FILE_PATH",
+                                 description="Model to write (.npz; default: <video>_model.npz beside the .blend, or "
+                                             "beside the video)")
+    build_every: IntProperty(name="Every Nth Frame", default=1, min=1,
+                             description="Build from every Nth frame (as facemap build --every)")
+    build_overwrite: BoolProperty(name="Overwrite", default=False,
+                                  description="Replace an existing model, made landmarks file and label sheets")
 
 
 CLASSES = (FaceMapMappingItem, FaceMapSettings)

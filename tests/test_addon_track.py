@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_IDENTITY
+from conftest import SHARED_DATA, TEST_IDENTITY, needs_real_data
 
 ROOT = Path(__file__).resolve().parents[1]
 WHEELS = ROOT / "build" / "wheels"
@@ -203,3 +203,88 @@ def test_track_operator_bakes_what_the_cli_chain_bakes(linux_zip: Path, action_m
         moved = max(moved, float(np.ptp(c["keys"][k])))
     assert moved > 0.05  # the take moves the face: the curves are not flat
     assert res["fit_image"] == [256, 256]
+
+
+#: The Track operator on a real clip: every baked curve (shape keys and head rotation), keyframe by keyframe.
+REAL_TRACK = r"""
+import importlib, json, sys
+from pathlib import Path
+import bpy
+zip_path, model, video, out_csv, cli_blend = sys.argv[1:6]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+assert bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",
+                                                enable_on_install=True) == {"FINISHED"}
+ext = "bl_ext.user_default.facemap"
+scene_mod = importlib.import_module(ext + ".scene")
+bake = importlib.import_module(ext + ".bake")
+
+def curves(obj):  # (data path, index) -> [[frame, value], ...] of every baked F-curve: shape keys and the head
+    out = {}
+    for owner in (obj.data.shape_keys, obj):
+        if owner.animation_data is not None and owner.animation_data.action is not None:
+            for fc in bake._action_fcurves(owner):
+                out[f"{fc.data_path}[{fc.array_index}]"] = [list(k.co) for k in fc.keyframe_points]
+    return out
+
+obj = scene_mod.make_default_head(scene_mod.DEFAULT_HEAD_NAME)  # the scene facemap keyframe makes, at 25 fps
+scene_mod.set_scene_fps(bpy.context.scene, 25.0)
+bpy.context.view_layer.objects.active = obj
+bpy.ops.facemap.auto_map()
+res = {"ret": sorted(bpy.ops.facemap.track(video=video, model=model, output=out_csv)), "status": obj.facemap.status,
+       "blender": curves(obj)}
+bpy.ops.wm.open_mainfile(filepath=cli_blend)
+res["cli"] = curves(bpy.data.objects[scene_mod.DEFAULT_HEAD_NAME])
+print("RESULT " + json.dumps(res))
+"""
+
+
+@pytest.mark.realdata
+@needs_real_data
+def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip: Path, tmp_path: Path) -> None:
+    """person_c_take1 with a model of person C (the first half of its reference landmarks, every 2nd frame,
+    proposed labels: the recipe of test_headpose's real test), tracked by the installed zip's Track operator:
+    the trajectories file is facemap fit's and every baked curve facemap keyframe's, to 1e-6."""
+    from facemap_core.annotate.labelling import propose_labels
+    from facemap_core.fit.calibrate import build_tracked_model
+    from facemap_core.io.labels import read_labels, write_labels
+    from facemap_core.io.landmark_formats import write_landmarks
+    from facemap_core.io.landmark_set import LandmarkSet
+    from facemap_core.model.build import load_training_data, read_any_landmarks
+    from facemap_core.model.storage import save_model
+
+    video = SHARED_DATA / "person_c_take1.mp4"
+    frames, points = read_any_landmarks(SHARED_DATA / "person_c_take1.landmarks68.csv")
+    cut = len(frames) // 2
+    write_landmarks(tmp_path / "train.csv", LandmarkSet(frames[:cut], points[:cut]))
+    labels = propose_labels(points[:cut], "ibug68").labels
+    write_labels(tmp_path / "labels.json", {a: [(int(s), int(e)) for s, e in v] for a, v in labels.items()})
+    model = tmp_path / "person_c.npz"
+    save_model(model, build_tracked_model(load_training_data(video, tmp_path / "train.csv", "ibug68", every=2),
+                                          labels=read_labels(tmp_path / "labels.json")))
+    for args in (["fit", model, video, "-o", tmp_path / "cli.csv"],
+                 ["keyframe", tmp_path / "cli.csv", "-o", tmp_path / "cli.blend"]):
+        r = subprocess.run([*FACEMAP, *map(str, args)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env.update(HOME=str(tmp_path / "home"), PYTHONNOUSERSITE="1",
+               PYTHONPATH=str(only_bpy_and_numpy(tmp_path / "site")))
+    r = subprocess.run([sys.executable, "-S", "-s", "-c", REAL_TRACK, str(linux_zip), str(model), str(video),
+                        str(tmp_path / "blender.csv"), str(tmp_path / "cli.blend")],
+                       capture_output=True, text=True, env=env, cwd=tmp_path)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
+    res = json.loads(lines[-1][len("RESULT "):])
+
+    assert res["ret"] == ["FINISHED"], res["status"]
+    assert (tmp_path / "blender.csv").read_text() == (tmp_path / "cli.csv").read_text()
+    b, c = res["blender"], res["cli"]
+    assert sorted(b) == sorted(c)
+    assert any(k.startswith("rotation_euler") for k in c) and any(k.startswith("key_blocks") for k in c)
+    moved = 0.0
+    for k, keys in c.items():
+        got, want = np.array(b[k]), np.array(keys)
+        assert got.shape == want.shape and len(want) > 300, k
+        np.testing.assert_array_equal(got[:, 0], want[:, 0], err_msg=k)  # the same frames keyed
+        np.testing.assert_allclose(got[:, 1], want[:, 1], rtol=0, atol=1e-6, err_msg=k)
+        moved = max(moved, float(np.ptp(want[:, 1])))
+    assert moved > 0.05  # the real face moves the curves
