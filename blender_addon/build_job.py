@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import capture
 from ._core import FaceMapError
+from .jobs import Job
 
 core = capture.core
 LABELS_NAME = "labels.json"
@@ -24,18 +25,6 @@ LABELS_NAME = "labels.json"
 NO_LANDMARKS = ("no landmarks for this clip: choose a Landmarks file, or Keyframes (a few annotated frames), or "
                 "install the optional extra for automatic ones (pip install 'facemap[landmarks]', into Blender's "
                 "Python; or make them outside Blender with: facemap landmarks VIDEO -o L.csv)")
-
-
-class _Cancelled(Exception):
-    pass
-
-
-_RUNNING: list[BuildJob] = []
-
-
-def running_build() -> BuildJob | None:
-    """The build in progress (a script or another thread may ``cancel()`` it), or None."""
-    return _RUNNING[0] if _RUNNING else None
 
 
 class BuildPlan:
@@ -95,22 +84,6 @@ class BuildPlan:
                                "another folder for the model", self.labels_json)
 
 
-def _clip_landmarks(landmarks: Path, video: Path) -> object:
-    """The clip's landmarks on every video frame (missing ones NaN), checked as ``facemap label`` checks them."""
-    ls = core("io.landmark_formats").read_landmarks(landmarks)
-    if ls.n_points < 68:
-        raise FaceMapError(f"labelling needs 68 (or 77) landmarks in iBUG 68 order; the file has {ls.n_points}",
-                           landmarks)
-    io_video = core("io.video")
-    reader = io_video.VideoReader(video)
-    size, count = reader.size, reader.frame_count
-    reader.close()
-    core("io.landmark_set").check_in_image(ls, size[0], size[1])
-    if count <= 0 or int(ls.frames[-1]) >= count:
-        count = io_video.count_frames(video)
-    return ls.reindex(count)
-
-
 class _Bar:
     """A core progress bar of the build's own thread: counts into the job, and stops it on cancel."""
 
@@ -119,8 +92,7 @@ class _Bar:
         job.bar = (label, 0, total)
 
     def update(self, k: int = 1) -> None:
-        if self.job._stop.is_set():
-            raise _Cancelled
+        self.job.check_cancel()
         self.n += k
         self.job._advance(self.label, self.n, self.total)
 
@@ -136,32 +108,30 @@ class _NullBar:
         pass
 
 
-class BuildJob:
+class BuildJob(Job):
     """One build (landmarks, labels, sheets, model) of a ``BuildPlan``; core code only, no ``bpy``."""
 
+    thread_name = "facemap-build"
+
     def __init__(self, plan: BuildPlan):
+        super().__init__()
         self.plan = plan
         made = plan.landmarks is None
         self.stages = (["landmarks"] if made else []) + ["labels", "label sheets", "training frames", "model"]
         self.stage, self.bar = "", ("", 0, None)
         self.fraction = 0.0
-        self.error: str | None = None
-        self.cancelled = False
         self.labels_note = ""
         self.sheets: list[Path] = []
         self.summary = ""
         self.notes: list[str] = []
         self._k = -1
         self._progress: Callable[[float], None] | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._worker: threading.Thread | None = None
 
     # ------------------------------------------------------------------ progress and cancel
 
     def _enter(self, stage: str) -> None:
-        if self._stop.is_set():
-            raise _Cancelled
+        self.check_cancel()
         self.stage, self.bar = stage, ("", 0, None)
         self._k += 1
         self._set_fraction(self._k / len(self.stages))
@@ -181,19 +151,6 @@ class BuildJob:
         detail = f" ({label} {n}" + (f" of {total})" if total else ")") if label else ""
         return f"Building {self.plan.output.name}: {self.stage}{detail} (Esc cancels)"
 
-    def cancel(self, wait: bool = False) -> None:
-        self._stop.set()
-        if wait and self._thread is not None:
-            self._thread.join()
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self.run, name="facemap-build", daemon=True)
-        self._thread.start()
-
-    @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
-
     # ------------------------------------------------------------------ the build
 
     def run(self, progress: Callable[[float], None] | None = None) -> None:
@@ -206,19 +163,11 @@ class BuildJob:
                              else old_bar(total, label) if old_bar else _NullBar())
         prog.set_note_handler(lambda msg: self.notes.append(msg) if threading.current_thread() is mine
                               else old_note(msg) if old_note else None)
-        _RUNNING[:] = [self]
         try:
-            self._build()
-        except _Cancelled:
-            self.cancelled = True
-        except FaceMapError as e:
-            self.error = str(e)
-        except Exception as e:  # an unexpected fault: shown, not raised into Blender's event loop
-            self.error = f"{type(e).__name__}: {e}"
+            super().run(progress)
         finally:
             prog.set_bar_factory(old_bar)
             prog.set_note_handler(old_note)
-            _RUNNING.clear()
 
     def _landmarks(self) -> tuple[Path, bool]:
         """The clip's landmarks file (made from keyframes or by the extra, as facemap build makes them) and
@@ -258,27 +207,17 @@ class BuildJob:
         if not any(v for k, v in prop.labels.items() if k != "neutral"):
             raise FaceMapError("no action segments found in the landmarks' geometry: label the frames yourself "
                                "(a labels JSON, docs/formats.md) and choose it as Labels", landmarks)
-        labels = {k: [(int(a), int(b)) for a, b in v] for k, v in prop.labels.items()}
-        meta: dict[str, object] = {"proposed_by": "facemap label", "video": str(p.video.resolve()),
-                                   "landmarks": str(landmarks.resolve()), "neutral_frame": prop.neutral_frame,
-                                   "note": "automatic proposals: review before building a model"}
-        if len(prop.neutral_frames) > 1:
-            meta["neutral_frames"] = [{"frames": [a, b], "neutral_frame": n}
-                                      for n, (a, b) in zip(prop.neutral_frames, prop.pieces, strict=True)]
-        if prop.flags:
-            meta["flags"] = prop.flags
-        if prop.warnings:
-            meta["warnings"] = prop.warnings
-        io_labels.write_labels(p.labels_json, labels, **meta)
+        core("annotate.clip").write_proposal(p.labels_json, prop, str(p.video.resolve()), str(landmarks.resolve()))
         self.notes += prop.warnings
         self.labels_note = (f"Proposed labels into {LABELS_NAME}: review the sheets, edit it and build again "
                             "(it is reused, never replaced).")
         return io_labels.read_labels(p.labels_json), prop.rest_frames  # read back, as facemap build reads it
 
-    def _build(self) -> None:
+    def _work(self, progress: Callable[[float], None] | None) -> None:
+        """The build's steps; ``progress`` (set by ``run``) is reached through the core's progress bars."""
         p = self.plan
         landmarks, gaps = self._landmarks()
-        ls = _clip_landmarks(landmarks, p.video)
+        ls, _ = core("annotate.clip").clip_landmarks(landmarks, p.video)
         labels, rest = self._labels(ls, landmarks)
         self._enter("label sheets")
         old = p.old_sheets()
@@ -293,10 +232,12 @@ class BuildJob:
         self._enter("model")
         model = core("fit.calibrate").build_tracked_model(data, labels=labels, note=self.notes.append,
                                                           actions=actions.DEFAULT_SET)
-        if self._stop.is_set():
-            raise _Cancelled
+        self.check_cancel()
         core("model.storage").save_model(p.output, model)
         self.summary = _summary(model, len(data.frames))
+
+
+running_build = BuildJob.running  # the build in progress (a script or another thread may ``cancel()`` it), or None
 
 
 def _summary(model: object, n_frames: int) -> str:

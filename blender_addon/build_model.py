@@ -30,6 +30,7 @@ from bpy.props import BoolProperty, IntProperty, StringProperty
 from . import capture
 from ._core import FaceMapError
 from .build_job import BuildJob, BuildPlan, running_build
+from .jobs import JobOperator
 
 IMAGE_PREFIX = "FaceMap "
 
@@ -57,7 +58,7 @@ def default_output(video: Path) -> Path:
     return Path(bpy.path.abspath(f"//{name}")) if bpy.data.filepath else video.with_name(name)
 
 
-class FACEMAP_OT_build_model(bpy.types.Operator):
+class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
     """Build the person's model from a training video: landmarks, proposed labels (with sheets to review), model"""
 
     bl_idname = "facemap.build_model"
@@ -134,58 +135,6 @@ class FACEMAP_OT_build_model(bpy.types.Operator):
         s.status = f"Built {plan.output.name} (now the Model for Track): {job.summary} {job.labels_note}{shown}{notes}"
         self.report({"INFO"}, s.status)
         return {"FINISHED"}
-
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        if not self._prepare(context):
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 1000)
-        try:
-            self._job.run(progress=lambda f: wm.progress_update(int(1000 * f)))
-        finally:
-            wm.progress_end()
-        return self._finish(context)
-
-    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        if not self._prepare(context):
-            return {"CANCELLED"}
-        wm = context.window_manager
-        self._job.start()
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 1000)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _stop_modal(self, context: bpy.types.Context) -> None:
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-
-    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        job = self._job
-        context.window_manager.progress_update(int(1000 * job.fraction))
-        obj = bpy.data.objects.get(self._obj_name)
-        if obj is not None:
-            obj.facemap.status = job.describe()
-        for area in context.screen.areas if context.screen else ():
-            if area.type == "VIEW_3D":
-                area.tag_redraw()
-        if not job.done:
-            return {"RUNNING_MODAL"}
-        self._stop_modal(context)
-        return self._finish(context)
-
-    def cancel(self, context: bpy.types.Context) -> None:
-        """Blender ends the operator (a file is loaded, the window closes): stop the build, write no model."""
-        self._job.cancel(wait=True)
-        self._stop_modal(context)
 
 
 CLASSES = (FACEMAP_OT_build_model,)

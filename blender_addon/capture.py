@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 import tempfile
-import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import bpy
@@ -23,6 +23,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from . import bake as _bake
 from ._core import FaceMapError, actions
 from ._core import mapping as core_mapping
+from .jobs import Job, JobOperator
 from .properties import settings_from_mapping
 
 FIT_IMAGE = "FaceMap Fit"
@@ -40,86 +41,65 @@ def core(name: str) -> object:
                            "zip for your platform, facemap-<version>-<platform>.zip") from None
 
 
-class _Cancelled(Exception):
-    pass
-
-
-_RUNNING: list[TrackJob] = []  # the job being fitted, if any (at most one: tracking is CPU-bound)
-
-
-def running_job() -> TrackJob | None:
-    """The track in progress (a script or another thread may ``cancel()`` it), or None."""
-    return _RUNNING[0] if _RUNNING else None
-
-
-class TrackJob:
+class TrackJob(Job):
     """One ``fit_video`` of a video into a trajectories CSV and a landmarks CSV, as ``facemap fit`` does."""
 
+    thread_name = "facemap-track"
+
     def __init__(self, model: str | Path, video: str | Path, output: Path, lost: str = "nan", smooth: bool = False):
+        super().__init__()
         self.model = core("model.storage").load_model(model)
         self.reader = core("io.video").VideoReader(video)
         self.output, self.landmarks = output, output.with_suffix(".landmarks.csv")
         self.lost, self.smooth = lost, smooth
         self.total = max(self.reader.frame_count, 1)
         self.frames = 0
-        self.error: str | None = None
-        self.cancelled = False
         self.truncated = False
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def run(self, progress: object = None) -> None:
-        """Fit every frame (synchronously); sets ``error`` / ``cancelled``; files exist only on success."""
-        writer = core("fit.track").TrackWriter.for_model(self.output, self.model, self.reader.size,
-                                                         landmarks=self.landmarks)  # facemap fit's own writer
-        sink = _Sink(self, writer, progress)
-        _RUNNING[:] = [self]
-        try:
-            track = core("fit.tracking").fit_video(self.model, self.reader, lost=self.lost, smooth=self.smooth,
-                                                   keep=False, sink=sink)
-            writer.close()
-            self.truncated = track.truncated
-        except _Cancelled:
-            writer.abort()
-            self.cancelled = True
-        except FaceMapError as e:
-            writer.abort()
-            self.error = str(e)
-        except Exception as e:  # an unexpected fault: shown, not raised into Blender's event loop
-            writer.abort()
-            self.error = f"{type(e).__name__}: {e}"
-        finally:
-            _RUNNING.clear()
-            self.reader.close()
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self.run, name="facemap-track", daemon=True)
-        self._thread.start()
-
-    def cancel(self, wait: bool = False) -> None:
-        self._stop.set()
-        if wait and self._thread is not None:
-            self._thread.join()
 
     @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
+    def fraction(self) -> float:
+        return min(self.frames / self.total, 1.0)
+
+    def describe(self) -> str:
+        return f"Tracking {self.frames} of {self.total} frames (Esc cancels)"
+
+    def run(self, progress: Callable[[float], None] | None = None) -> None:
+        """Fit every frame (synchronously); sets ``error`` / ``cancelled``; files exist only on success."""
+        self._writer = core("fit.track").TrackWriter.for_model(self.output, self.model, self.reader.size,
+                                                               landmarks=self.landmarks)  # facemap fit's own writer
+        try:
+            super().run(progress)
+        finally:
+            self.reader.close()
+
+    def _work(self, progress: Callable[[float], None] | None) -> None:
+        writer = self._writer
+        try:
+            track = core("fit.tracking").fit_video(self.model, self.reader, lost=self.lost, smooth=self.smooth,
+                                                   keep=False, sink=_Sink(self, writer, progress))
+            writer.close()
+        except Exception:  # cancelled or failed: no file
+            writer.abort()
+            raise
+        self.truncated = track.truncated
+
+
+running_job = TrackJob.running  # the track in progress (a script or another thread may ``cancel()`` it), or None
 
 
 class _Sink:
     """The writer as ``fit_video``'s sink, counting frames and stopping on cancel; the writer's other
     methods (e.g. ``set_actions``, which ``fit_video`` calls first) pass through, as the CLI's sink has them."""
 
-    def __init__(self, job: TrackJob, writer: object, progress: object = None):
+    def __init__(self, job: TrackJob, writer: object, progress: Callable[[float], None] | None = None):
         self._job, self._writer, self._progress = job, writer, progress
 
     def __call__(self, ff: object) -> None:
-        if self._job._stop.is_set():
-            raise _Cancelled
+        self._job.check_cancel()
         self._writer(ff)
         self._job.frames += 1
         if self._progress is not None:
-            self._progress(self._job.frames)
+            self._progress(self._job.fraction)
 
     def __getattr__(self, name: str) -> object:
         return getattr(self._writer, name)
@@ -131,7 +111,7 @@ def default_output(video: str) -> Path:
     return Path(bpy.path.abspath(f"//{name}")) if bpy.data.filepath else Path(bpy.app.tempdir or tempfile.gettempdir()) / name
 
 
-class FACEMAP_OT_track(bpy.types.Operator):
+class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
     """Track the face in a video with the person's model, then bake it with the mapping table (Esc cancels)"""
 
     bl_idname = "facemap.track"
@@ -150,7 +130,7 @@ class FACEMAP_OT_track(bpy.types.Operator):
     def poll(cls, context: bpy.types.Context) -> bool:
         return context.object is not None and context.object.type == "MESH"
 
-    # ------------------------------------------------------------------ shared steps
+    # ------------------------------------------------------------------ before and after the fit (jobs.JobOperator)
 
     def _prepare(self, context: bpy.types.Context) -> bool:
         """Check everything before the fit starts (mesh, mapping, files); report and return False if not."""
@@ -220,62 +200,6 @@ class FACEMAP_OT_track(bpy.types.Operator):
                     + (" The video stopped at a decoding fault: the frames before it were tracked." if job.truncated else ""))
         self.report({"INFO"}, s.status)
         return {"FINISHED"}
-
-    # ------------------------------------------------------------------ synchronous (scripts, background mode)
-
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        if not self._prepare(context):
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, self._job.total)
-        try:
-            self._job.run(progress=wm.progress_update)
-        finally:
-            wm.progress_end()
-        return self._finish(context)
-
-    # ------------------------------------------------------------------ modal (the panel's button)
-
-    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        if not self._prepare(context):
-            return {"CANCELLED"}
-        wm = context.window_manager
-        self._job.start()
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, self._job.total)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _stop_modal(self, context: bpy.types.Context) -> None:
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-
-    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}  # the rest of Blender stays usable while the thread fits
-        job = self._job
-        context.window_manager.progress_update(job.frames)
-        obj = bpy.data.objects.get(self._obj_name)
-        if obj is not None:
-            obj.facemap.status = f"Tracking {job.frames} of {job.total} frames (Esc cancels)"
-        for area in context.screen.areas if context.screen else ():
-            if area.type == "VIEW_3D":
-                area.tag_redraw()
-        if not job.done:
-            return {"RUNNING_MODAL"}
-        self._stop_modal(context)
-        return self._finish(context)
-
-    def cancel(self, context: bpy.types.Context) -> None:
-        """Blender ends the operator (a file is loaded, the window closes): stop the fit, write nothing."""
-        self._job.cancel(wait=True)
-        self._stop_modal(context)
 
 
 def _fit_overlay(video: str, landmarks: str, take_frame: int) -> tuple[np.ndarray, int, bool]:

@@ -12,10 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from ..annotate.clip import clip_landmarks, write_proposal
 from ..errors import FaceMapError
 from ..io.files import check_writable
-from ..io.landmark_formats import read_landmarks, write_landmarks
-from ..io.landmark_set import LandmarkSet, check_in_image
+from ..io.landmark_formats import write_landmarks
+from ..io.landmark_set import LandmarkSet
 from . import common
 
 LANDMARKS_HELP = """\
@@ -107,25 +108,6 @@ def cmd_landmarks(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_for_video(landmarks_path: str | Path, video_path: str | Path) -> tuple[LandmarkSet, tuple[int, int]]:
-    from ..io.video import VideoReader, count_frames
-
-    ls = read_landmarks(landmarks_path)
-    if ls.n_points < 68:
-        path, _ = ls.location(0)
-        raise FaceMapError(f"labelling needs 68 (or 77) landmarks in iBUG 68 order; the file has {ls.n_points}",
-                           path)
-    reader = VideoReader(video_path)
-    size = reader.size
-    count = reader.frame_count
-    reader.close()
-    check_in_image(ls, size[0], size[1])
-    if count <= 0 or int(ls.frames[-1]) >= count:
-        count = count_frames(video_path)  # the container's count is missing or short: decode to be sure
-    full = ls.reindex(count)
-    return full, size
-
-
 #: the contact sheets ``--sheets`` writes: ``<action>_<start>-<end>.png`` and ``neutral.png`` (``clip<k>_``
 #: before each name when there are several clips)
 SHEET_FILES = ["*_??????-??????.png", "neutral.png", "clip*_neutral.png"]
@@ -141,7 +123,7 @@ def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
         raise FaceMapError(f"--neutral: give one frame per VIDEO ({len(videos)}), got {len(args.neutral)}")
     out = []
     for k, (v, lm) in enumerate(zip(videos, marks)):
-        ls, _ = _load_for_video(lm, v)
+        ls, _ = clip_landmarks(lm, v)
         if args.neutral is not None:
             f = args.neutral[k]
             where = f" (clip {k + 1}, {Path(v).name})" if len(videos) > 1 else ""
@@ -166,7 +148,6 @@ def _clip_length(ls: LandmarkSet, several: bool) -> int:
 def cmd_label(args: argparse.Namespace) -> int:
     from ..annotate.labelling import LabelProposal, propose_labels, write_measures_csv
     from ..annotate.sheets import write_contact_sheets
-    from ..io.labels import validate_labels, write_labels
     from ..model.build import resolve_scheme
 
     force = getattr(args, "force", False)
@@ -192,24 +173,12 @@ def cmd_label(args: argparse.Namespace) -> int:
         raise FaceMapError(f"no action segments found (scores never reach --high {args.high} inter-ocular "
                            f"distances for {args.min_length} frames); try a lower --high or another --neutral",
                            args.landmarks[0])
-    labels = {k: [(int(a), int(b)) for a, b in v] for k, v in prop.labels.items()}
-    meta: dict[str, Any] = {"proposed_by": "facemap label", "video": str(args.video[0]),
-                            "landmarks": str(args.landmarks[0]), "neutral_frame": prop.neutral_frame,
-                            "note": "automatic proposals: review before building a model"}
+    clip_meta = None
     if several:
         first = [next(n for n, (a, b) in zip(prop.neutral_frames, prop.pieces) if a <= o <= b) for o in offsets]
-        meta["clips"] = [{"video": str(v), "landmarks": str(lm), "first_frame": o, "frames": n, "neutral_frame": f}
-                         for (v, lm, _), o, n, f in zip(clips, offsets, lengths, first)]
-    if len(prop.neutral_frames) > 1:
-        meta["neutral_frames"] = [{"frames": [a, b], "neutral_frame": n}
-                                  for n, (a, b) in zip(prop.neutral_frames, prop.pieces)]
-    if prop.flags:
-        meta["flags"] = prop.flags
-    if prop.warnings:
-        meta["warnings"] = prop.warnings
-    validate_labels({"format": "facemap-labels", "version": 1,
-                     "actions": {k: [list(r) for r in v] for k, v in labels.items()}}, args.output)
-    write_labels(args.output, labels, **meta)
+        clip_meta = [{"video": str(v), "landmarks": str(lm), "first_frame": o, "frames": n, "neutral_frame": f}
+                     for (v, lm, _), o, n, f in zip(clips, offsets, lengths, first)]
+    write_proposal(args.output, prop, str(args.video[0]), str(args.landmarks[0]), clip_meta)
     if args.measures:
         write_measures_csv(args.measures, prop)
     print(prop.summary())
