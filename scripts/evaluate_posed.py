@@ -6,7 +6,8 @@ Usage: .venv/bin/python scripts/evaluate_posed.py [--labels proposed|hand|both]
 For each clip the first part (with the first performance) is labelled, by ``facemap label``'s
 proposals or by the hand labels below, and built into an action-specific model; the rest is tracked.
 In the second performance's stretch the script reports each action's rise over the neutral stretch
-(mean value there minus mean over neutral) and whether the expected action has the largest rise.
+(mean value there minus mean over neutral) and whether the expected action has the largest rise among
+all the model's actions (the extended ones too: a jaw or blink label must not take the expression).
 The stretches were read by eye from contact sheets of the clips (see ../shared/data/README.md).
 """
 
@@ -22,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from facemap_core.actions import ACTIONS  # noqa: E402
+from facemap_core.actions import model_action_names  # noqa: E402
 from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
@@ -64,7 +65,7 @@ def evaluate(clip: str, mode: str) -> list[str]:
     base = np.nanmean(v[na - end:nb - end], axis=0)
     for name, expected, a, b in stretches:
         rise = np.nanmean(v[a - end:b - end], axis=0) - base
-        have = {ACTIONS[j]: float(rise[j]) for j in range(len(ACTIONS)) if np.isfinite(rise[j])}
+        have = {a: float(rise[j]) for j, a in enumerate(model_action_names(model.actions)) if np.isfinite(rise[j])}
         best = max(have, key=have.get) if have else "(none)"
         ok = "yes" if best == expected else "NO"
         top = ", ".join(f"{k} {x:+.2f}" for k, x in sorted(have.items(), key=lambda kv: -kv[1])[:3])

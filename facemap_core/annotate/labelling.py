@@ -26,15 +26,8 @@ from .baseline import (
     split_pieces,
     tolerances,
 )
-from .measures import (
-    MEASURES,
-    REST_MEASURES,
-    check_points,
-    eye_openings,
-    geometric_measures,
-    neutral_problems,
-    pick_neutral_frame,
-)
+from .measures import MEASURES, REST_MEASURES, check_points, geometric_measures, neutral_problems, pick_neutral_frame
+from .proposals_extended import BLINK_CLOSED, BRIEF, blink_thresholds, brief, jaw_beyond_wrinkle
 
 #: How far the mouth corners' heights may differ (inter-ocular distances) before a smile counts as lopsided.
 ASYMMETRY_SLACK = 0.02
@@ -45,14 +38,6 @@ JAW_DROP = 0.75
 #: How far the mouth opens in speech (inter-ocular distances): a neutral frame may be this open (talking is
 #: no action of Table 1, and the model's neutral frames should cover it), not more (a jaw drop, a yawn).
 SPEECH_OPEN = 0.1
-
-#: A blink is proposed where an eye's lids close by this fraction of its neutral opening (``low``: where the
-#: segment ends), not less: a smile's or a frown's squint narrows the eye by a third at most.
-BLINK_CLOSED = (0.45, 0.3)
-
-#: Actions that last a few frames (a blink: 4-8 frames at 25 fps): (smoothing width, shortest segment), at
-#: most the caller's.
-BRIEF: dict[str, tuple[int, int]] = {"left_eye_blink": (3, 2), "right_eye_blink": (3, 2)}
 
 #: How each action's score is made from the measures (positive = action present).
 SCORES: dict[str, str] = {
@@ -76,13 +61,24 @@ SCORES: dict[str, str] = {
     "left_brow_lower": "-left_brow_height - max(-right_brow_height, 0)",
     "right_brow_raise": "right_brow_height - max(left_brow_height, 0)",
     "right_brow_lower": "-right_brow_height - max(-left_brow_height, 0)",
-    "jaw_open": "inner_lip_gap: the inner lips apart (a jaw drop, and speech)",
+    "jaw_open": "inner_lip_gap: the inner lips apart (a jaw drop, and speech); within a proposed nose wrinkle, "
+                "less its upper_lip_raise (proposals_extended.jaw_beyond_wrinkle: a sneer bares the teeth with "
+                "the jaw shut)",
     "left_eye_blink": "-left_eye_opening - max(-brow_distance, 0) - max(min(-left_brow_height, "
                       "-right_brow_height), 0): the subject's left eye's lids closing (thresholds: BLINK_CLOSED of "
                       "its neutral opening), beyond what brows drawn together or both lowered push the lids down "
                       "(a frown's squint)",
     "right_eye_blink": "-right_eye_opening - the same squint",
 }
+
+
+def upper_lip_raise(measures: Mapping[str, np.ndarray]) -> np.ndarray:
+    """How far the upper lip is drawn up to the nose beyond what a smile raises it (nose_wrinkle's first term)."""
+    m = measures
+    with np.errstate(invalid="ignore"):
+        lopsided = np.maximum(np.abs(m["mouth_corner_asymmetry"]) - ASYMMETRY_SLACK, 0.0)
+        return -m["nose_lip_distance"] - np.maximum(0.5 * m["mouth_corner_spread"] + m["mouth_corner_height"]
+                                                    - lopsided, 0.0)
 
 
 def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -101,8 +97,7 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             "frown": np.maximum(-corner, -m["mouth_corner_lift"] - JAW_DROP * np.maximum(m["mouth_open"], 0.0))
                      - 0.5 * np.maximum(spread, 0.0) - np.maximum(-m["nose_lip_distance"], 0.0),
             "annoyed_forehead": -m["brow_distance"] + np.maximum(np.minimum(-lb, -rb), 0.0),
-            "nose_wrinkle": np.minimum(-m["nose_lip_distance"] - np.maximum(0.5 * spread + corner - lopsided, 0.0),
-                                       2.0 * m["nostril_height"]),
+            "nose_wrinkle": np.minimum(upper_lip_raise(m), 2.0 * m["nostril_height"]),
             "left_brow_raise": lb - np.maximum(rb, 0.0),
             "left_brow_lower": -lb - np.maximum(-rb, 0.0),
             "right_brow_raise": rb - np.maximum(lb, 0.0),
@@ -214,22 +209,7 @@ def _quiet(scores: Mapping[str, np.ndarray], thresholds: Mapping[str, tuple[floa
 def _local_scores(measures: Mapping[str, np.ndarray], base: np.ndarray, smooth: int
                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     local = {k: v - base[:, i] for i, (k, v) in enumerate(measures.items())}
-    return {a: smooth_series(v, _brief(a, smooth, 0)[0]) for a, v in action_scores(local).items()}, local
-
-
-def _brief(action: str, smooth: int, min_length: int) -> tuple[int, int]:
-    """(smoothing width, shortest segment) for ``action``: ``BRIEF``'s for a brief one, at most the caller's."""
-    w, n = BRIEF.get(action, (smooth, min_length))
-    return min(w, smooth), min(n, min_length)
-
-
-def _blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, tuple[float, float]]) -> None:
-    """Raise the blinks' thresholds to ``BLINK_CLOSED`` of the eye's opening at the pieces' neutral frames."""
-    for action, eye in zip(("left_eye_blink", "right_eye_blink"), eye_openings(p[list(refs)])):
-        if action in thresholds and np.isfinite(eye).any():
-            rest = float(np.nanmedian(eye))
-            hi, lo = thresholds[action]
-            thresholds[action] = (max(hi, BLINK_CLOSED[0] * rest), max(lo, BLINK_CLOSED[1] * rest))
+    return {a: smooth_series(v, brief(a, smooth, 0)[0]) for a, v in action_scores(local).items()}, local
 
 
 def _rest(measures: dict[str, np.ndarray], pieces: list[tuple[int, int]], refs: list[int],
@@ -337,13 +317,15 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     for a, v in raw.items():
         j = jitter(v)
         thresholds[a] = (max(high, noise_factor * j), max(low, 0.5 * noise_factor * j))
-    _blink_thresholds(p, refs, thresholds)
+    blink_thresholds(p, refs, thresholds)
     base, rest = _rest(measures, pieces, refs, thresholds, low, high, min_length, smooth, local)
     scores, loc = _local_scores(measures, base, smooth)
     labels: dict[str, list[tuple[int, int]]] = {}
     for a, s in scores.items():
-        labels[a] = hysteresis_segments(s, *thresholds[a], _brief(a, smooth, min_length)[1], max_gap)
+        labels[a] = hysteresis_segments(s, *thresholds[a], brief(a, smooth, min_length)[1], max_gap)
     flags = resolve_opposites(labels, scores, thresholds, min_length)
+    jaw_beyond_wrinkle(labels, scores, loc["inner_lip_gap"], upper_lip_raise(loc), thresholds, smooth, min_length,
+                       max_gap)
     quiet = _quiet(scores, thresholds, smooth_series(loc["mouth_open"], smooth))
     labels["neutral"] = hysteresis_segments(np.where(quiet, 1.0, 0.0), 0.5, 0.5, min_length, 0)
     peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}
@@ -409,6 +391,7 @@ def write_measures_csv(path: str | Path, proposal: LabelProposal) -> None:
     write_text_atomic(path, format_measures_csv(proposal))
 
 
-__all__ = ["ASYMMETRY_SLACK", "BLINK_CLOSED", "BRIEF", "JAW_DROP", "SPEECH_OPEN", "OPPOSITES", "SCORES", "LabelProposal", "action_scores", "format_measures_csv",
+__all__ = ["ASYMMETRY_SLACK", "BLINK_CLOSED", "BRIEF", "JAW_DROP", "SPEECH_OPEN", "OPPOSITES", "SCORES", "LabelProposal",
+           "action_scores", "format_measures_csv", "upper_lip_raise",
            "hysteresis_segments", "jitter", "labels_for_clip", "propose_labels", "resolve_opposites",
            "write_measures_csv"]
