@@ -9,7 +9,9 @@ standard model; the performance take is projected with its true landmarks
 (issue 2) and tracked from detection alone (issue 3). Prints one table row
 per identity and model, and the lowest Pearson r over the 10 actions. ``--extended`` uses takes in
 which the actor also opens its jaw and blinks (``make_take(..., extended=True)``), so the models
-gain ``jaw_open`` and the blinks. The tracked take's ``head_roll`` (``fit.headpose``) is compared
+gain ``jaw_open`` and the blinks; with ``--extended`` a third model per identity is built from the
+same take with Table 1's ten labels only, so that the ten's accuracy with and without the extended
+actions is compared on the same frames. The tracked take's ``head_roll`` (``fit.headpose``) is compared
 with the actor's true in-plane roll.
 """
 
@@ -63,12 +65,14 @@ def main() -> None:
         data = load_training_data(d / "train" / "video.mp4", d / "train" / "landmarks.csv")
         frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
         truth_take = read_trajectories(d / "perf" / "truth.csv")
-        for standard in (False, True):
-            model = build_tracked_model(data, labels=labels, standard=standard, tracker=not args.no_tracker)
-            ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labels))
+        ten_labels = {k: v for k, v in labels.items() if k in ACTIONS or k == "neutral"}
+        variants = [(False, labels, ""), (True, labels, "")] + ([(False, ten_labels, "ten-only")] if args.extended else [])
+        for standard, labs, tag in variants:
+            model = build_tracked_model(data, labels=labs, standard=standard, tracker=not args.no_tracker)
+            ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labs))
             traj, _ = project_video(model, d / "perf" / "video.mp4", frames, pts)
             r_proj = trajectory_correlations(traj, truth_take)
-            row = {"identity": ident, "model": model.kind, "modes": model.n_modes, "ortho": ortho,
+            row = {"identity": ident, "model": tag or model.kind, "modes": model.n_modes, "ortho": ortho,
                    "r_proj": r_proj}
             if not standard:
                 track = fit_video(model, d / "perf" / "video.mp4")
@@ -93,17 +97,18 @@ def main() -> None:
     names = [a for a in DEFAULT_ACTIONS if any(a in r.get("r_fit", {}) for r in rows)]
     print("\nper-action r (action-specific model, tracked; Table 1's ten, then the extended actions):")
     print("   " + " ".join(f"{a[:9]:>9}" for a in names))
-    ten_min = []
+    ten_min: dict[str, list[float]] = {}
     for r in rows:
         if "r_fit" in r:
-            print(f"{r['identity']:>3}" + " ".join(f"{r['r_fit'].get(a, float('nan')):>9.3f}" for a in names))
-            ten_min.append(min(r["r_fit"][a] for a in ACTIONS if a in r["r_fit"]))
-    rolls = [r["r_roll"] for r in rows if "r_roll" in r]
+            print(f"{r['identity']:>3}{'*' if r['model'] == 'ten-only' else ''}" + " ".join(f"{r['r_fit'].get(a, float('nan')):>9.3f}" for a in names))
+            ten_min.setdefault(r["model"], []).append(min(r["r_fit"][a] for a in ACTIONS if a in r["r_fit"]))
+    rolls = [r["r_roll"] for r in rows if "r_roll" in r and r["model"] != "ten-only"]
     if rolls:
         print(f"\nhead_roll r against the true roll per identity: {' '.join(f'{v:.3f}' for v in rolls)}")
-    if ten_min:
-        print(f"\nlowest r of Table 1's ten per identity: {' '.join(f'{v:.3f}' for v in ten_min)}; "
-              f"median {float(np.median(ten_min)):.3f}")
+    for kind, vals in ten_min.items():
+        what = "a model of the ten labels alone (* above)" if kind == "ten-only" else f"the {kind} model"
+        print(f"lowest r of Table 1's ten per identity, {what}: {' '.join(f'{v:.3f}' for v in vals)}; "
+              f"median {float(np.median(vals)):.3f}")
 
 
 if __name__ == "__main__":
