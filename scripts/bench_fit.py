@@ -9,7 +9,8 @@
 cProfile (imports included) and ``--repeat`` times with wall-clock stage timers wrapped round the
 stages' functions, and prints each stage's seconds and share of the whole process, its frames/s
 and the fit's median landmark error (NME: mean point error over the inter-ocular distance, against
-the reference landmarks). The remaining modes are below.
+the reference landmarks); then, on Linux, the plain command ``--repeat`` times pinned to one
+processor (the bar's "one core"), its median and fastest frames/s. The remaining modes are below.
 
 ``--memory`` instead tracks the whole of ``../shared/data/talking_face.mp4``
 (4800 frames; its own model from every 5th frame) the way ``facemap fit`` does,
@@ -281,6 +282,17 @@ def profile(video: Path, landmarks: Path, every: int, repeat: int) -> None:
           f"   (cProfile run: {prof_wall:.2f} s wall)")
     print(f"whole-process {n / best_wall:.0f} frames/s (best of {repeat}); median NME {nme:.4f} of the "
           f"inter-ocular distance over {n_ok} tracked frames (in-sample: the model's frames are of this take)")
+    if hasattr(os, "sched_setaffinity"):  # the plain command, pinned to one processor (Linux)
+        cpu = min(os.sched_getaffinity(0))
+        plain = ["fit", str(model), str(video), "-o", str(tmp / "plain.csv"), "--force"]  # as the bar: no extra outputs
+        walls = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "facemap_core.cli", *plain], env=env, cwd=REPO, check=True,
+                           capture_output=True, preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+            walls.append(time.perf_counter() - t0)
+        print(f"`facemap fit MODEL VIDEO -o T.csv` pinned to one processor (cpu {cpu}), {repeat} runs: median {n / sorted(walls)[len(walls) // 2]:.0f} "
+              f"frames/s, fastest {n / min(walls):.0f}")
     print(f"profile {prof}; outputs in {tmp}")
 
 
