@@ -205,42 +205,52 @@ def test_track_operator_bakes_what_the_cli_chain_bakes(linux_zip: Path, action_m
     assert res["fit_image"] == [256, 256]
 
 
-#: The Track operator on a real clip: every baked curve (shape keys and head rotation), keyframe by keyframe.
-REAL_TRACK = r"""
-import importlib, json, sys
-from pathlib import Path
-import bpy
-zip_path, model, video, out_csv, cli_blend = sys.argv[1:6]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-assert bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",
-                                                enable_on_install=True) == {"FINISHED"}
-ext = "bl_ext.user_default.facemap"
-scene_mod = importlib.import_module(ext + ".scene")
-bake = importlib.import_module(ext + ".bake")
-
-def curves(obj):  # (data path, index) -> [[frame, value], ...] of every baked F-curve: shape keys and the head
+#: Every baked F-curve of an object, (data path, index) -> [[frame, value], ...]: shape keys and the head.
+CURVES = r"""
+def curves(obj, bake):
     out = {}
     for owner in (obj.data.shape_keys, obj):
         if owner.animation_data is not None and owner.animation_data.action is not None:
             for fc in bake._action_fcurves(owner):
                 out[f"{fc.data_path}[{fc.array_index}]"] = [list(k.co) for k in fc.keyframe_points]
     return out
+"""
 
+#: The Track operator on a real clip, in the installed zip: its baked curves.
+REAL_TRACK = CURVES + r"""
+import importlib, json, sys
+import bpy
+zip_path, model, video, out_csv = sys.argv[1:5]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+assert bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",
+                                                enable_on_install=True) == {"FINISHED"}
+ext = "bl_ext.user_default.facemap"
+scene_mod = importlib.import_module(ext + ".scene")
+bake = importlib.import_module(ext + ".bake")
 obj = scene_mod.make_default_head(scene_mod.DEFAULT_HEAD_NAME)  # the scene facemap keyframe makes, at 25 fps
 scene_mod.set_scene_fps(bpy.context.scene, 25.0)
 bpy.context.view_layer.objects.active = obj
 bpy.ops.facemap.auto_map()
 res = {"ret": sorted(bpy.ops.facemap.track(video=video, model=model, output=out_csv)), "status": obj.facemap.status,
-       "blender": curves(obj)}
-bpy.ops.wm.open_mainfile(filepath=cli_blend)
-res["cli"] = curves(bpy.data.objects[scene_mod.DEFAULT_HEAD_NAME])
+       "blender": curves(obj, bake)}
 print("RESULT " + json.dumps(res))
+"""
+
+#: facemap keyframe's .blend, its curves read with this repository's add-on and bpy (a 4.2 bpy cannot open it).
+READ_CLI_ALL_CURVES = CURVES + r"""
+import json, sys
+import bpy
+from blender_addon import bake, scene
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+open(sys.argv[2], "w").write(json.dumps(curves(bpy.data.objects[scene.DEFAULT_HEAD_NAME], bake)))
 """
 
 
 @pytest.mark.realdata
 @needs_real_data
-def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("blender_python", [None, *OTHER_BPY], ids=["this-bpy", *OTHER_BPY])
+def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip: Path, tmp_path: Path,
+                                                                       blender_python: str | None) -> None:
     """person_c_take1 with a model of person C (the first half of its reference landmarks, every 2nd frame,
     proposed labels: the recipe of test_headpose's real test), tracked by the installed zip's Track operator:
     the trajectories file is facemap fit's and every baked curve facemap keyframe's, to 1e-6."""
@@ -265,15 +275,22 @@ def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip
                  ["keyframe", tmp_path / "cli.csv", "-o", tmp_path / "cli.blend"]):
         r = subprocess.run([*FACEMAP, *map(str, args)], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-c", READ_CLI_ALL_CURVES, str(tmp_path / "cli.blend"),
+                        str(tmp_path / "cli.json")], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    env.update(HOME=str(tmp_path / "home"), PYTHONNOUSERSITE="1",
-               PYTHONPATH=str(only_bpy_and_numpy(tmp_path / "site")))
-    r = subprocess.run([sys.executable, "-S", "-s", "-c", REAL_TRACK, str(linux_zip), str(model), str(video),
-                        str(tmp_path / "blender.csv"), str(tmp_path / "cli.blend")],
+    env.update(HOME=str(tmp_path / "home"), PYTHONNOUSERSITE="1")
+    if blender_python is None:
+        env["PYTHONPATH"] = str(only_bpy_and_numpy(tmp_path / "site"))
+        cmd = [sys.executable, "-S", "-s"]
+    else:  # its own venv (e.g. bpy 4.2): bpy and numpy, no scipy or OpenCV
+        cmd = [blender_python, "-s"]
+    r = subprocess.run([*cmd, "-c", REAL_TRACK, str(linux_zip), str(model), str(video), str(tmp_path / "blender.csv")],
                        capture_output=True, text=True, env=env, cwd=tmp_path)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
     res = json.loads(lines[-1][len("RESULT "):])
+    res["cli"] = json.loads((tmp_path / "cli.json").read_text())
 
     assert res["ret"] == ["FINISHED"], res["status"]
     assert (tmp_path / "blender.csv").read_text() == (tmp_path / "cli.csv").read_text()
