@@ -34,7 +34,8 @@ class Level:
     jac_x: np.ndarray  # (P, 4 + k) float32: d(pixel x)/d(parameter), level pixels
     jac_y: np.ndarray
     basis_gx: np.ndarray  # (P, m) float32 gradients of the basis images (alternating refinement)
-    basis_gy: np.ndarray
+    basis_gy: np.ndarray  # basis, jac_* and basis_g* are column-major: the refinement's mat-vecs and its
+    #                       per-pixel scaling of jac_* by the gradients run ~2x faster over contiguous columns
     prior: np.ndarray  # (4 + k, 4 + k) prior block of the normal equations
     # --- the per-iteration products of search.py (float32, rows laid out for one mat-vec each) ---
     coord_rows: np.ndarray  # (3 + 2k, P): [S0x; S0y; SBx; SBy; 1], sample positions = [a, -b, a p, -b p, tx] @ rows
@@ -271,11 +272,12 @@ def make_level(index: int, frame: ReferenceFrame, scale: float, offset: np.ndarr
     col_v = tri_inv[:, 0, 1, None] * diff_b + tri_inv[:, 1, 1, None] * diff_c
     local = np.concatenate([inc @ col_u, inc @ col_v], axis=0)
     basis32, template32 = q_app.astype(np.float32), template.astype(np.float32)
+    f32 = lambda a: np.asfortranarray(a, dtype=np.float32)  # noqa: E731  (columns contiguous: see Level)
     return Level(frame=frame, sample_map=sample_map, scale=scale, offset=offset, template=template32,
-                 basis=basis32, update=update, prior_gain=prior_gain,
+                 basis=f32(basis32), update=update, prior_gain=prior_gain,
                  disp_flat=disp.reshape(4 + k, -1), local_affine=local,
-                 index=index, jac_x=jx.astype(np.float32), jac_y=jy.astype(np.float32),
-                 basis_gx=bgx.astype(np.float32), basis_gy=bgy.astype(np.float32), prior=prior,
+                 index=index, jac_x=f32(jx), jac_y=f32(jy),
+                 basis_gx=f32(bgx), basis_gy=f32(bgy), prior=prior,
                  coord_rows=_coord_rows(sample_map, shape_basis, s0),
                  proj=np.ascontiguousarray(np.concatenate([basis32.T, update], axis=0)),
                  update_template=update.astype(np.float64) @ template32.astype(np.float64),
