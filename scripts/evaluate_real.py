@@ -13,7 +13,9 @@ action-specific model is built from every ``--every``-th training frame, and the
 other part is tracked from detection alone. Prints, per split, Pearson r of the
 smile trajectory with the reference landmarks' mouth-corner spread and of the
 surprised-forehead trajectory with their brow height (``geometric_measures``),
-over the tracked frames, and the frames lost.
+over the tracked frames, and the frames lost. The extended actions (issue 12) against geometry:
+``jaw_open`` with the inner-lip gap, each blink with its eye's closing (minus the lid gap, and minus
+the eye aspect ratio), and ``head_yaw`` with the nose tip's offset from the jaw's centre line.
 """
 
 from __future__ import annotations
@@ -47,6 +49,13 @@ PAIRS = (("smile", "mouth_corner_spread"), ("surprised_forehead", "brow_height")
 #: The extended actions against landmark geometry: the inner-lip gap, and each eye's closing (minus its opening).
 EXTENDED_PAIRS = (("jaw_open", "inner_lip_gap", 1.0), ("left_eye_blink", "left_eye_opening", -1.0),
                   ("right_eye_blink", "right_eye_opening", -1.0))
+
+
+def eye_aspect_ratio(points: np.ndarray, first: int) -> np.ndarray:
+    """The eye aspect ratio (the lids' two gaps over the eye's width) of the iBUG eye at points first..first+5."""
+    e = points[:, first:first + 6]
+    gap = np.linalg.norm(e[:, 1] - e[:, 5], axis=1) + np.linalg.norm(e[:, 2] - e[:, 4], axis=1)
+    return gap / (2.0 * np.linalg.norm(e[:, 0] - e[:, 3], axis=1))
 
 
 def _frames(video: Path, lo: int, hi: int) -> Iterator[np.ndarray]:
@@ -93,6 +102,10 @@ def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: 
         v = track.values[:, names.index(action)].copy()
         v[track.lost] = np.nan
         row[action] = _pearson(v, sign * measures[measure][test[0]:test[1]])
+    for action, first in (("left_eye_blink", 42), ("right_eye_blink", 36)):  # the subject's own left: 42-47
+        v = track.values[:, names.index(action)].copy() if action in names else np.full(len(track), np.nan)
+        v[track.lost] = np.nan
+        row[action + "_ear"] = _pearson(v, -eye_aspect_ratio(points[test[0]:test[1]], first))
     ref = points[test[0]:test[1]]  # yaw against the nose tip's offset from the jaw's centre line, per face width
     jaw = ref[:, 16] - ref[:, 0]
     width = np.linalg.norm(jaw, axis=1)
@@ -136,10 +149,11 @@ def main() -> int:
     print(f"\n{video.name}: model of the train frames (--every {args.every}, proposed labels), "
           "tracking the test frames; r over tracked frames")
     print(f"{'split':>9} {'train':>9} {'test':>9} {'smile~spread':>13} {'brow~height':>12} {'jaw~gap':>8} "
-          f"{'blinkL~eye':>10} {'blinkR~eye':>10} {'yaw~nose':>8} {'lost':>9}  labels")
+          f"{'blinkL~eye':>10} {'blinkR~eye':>10} {'blinkL~EAR':>10} {'blinkR~EAR':>10} {'yaw~nose':>8} {'lost':>9}  labels")
     for r in rows:
         print(f"{r['split']:>9} {r['train']:>9} {r['test']:>9} {r['smile']:13.3f} {r['surprised_forehead']:12.3f} "
-              f"{r['jaw_open']:8.3f} {r['left_eye_blink']:10.3f} {r['right_eye_blink']:10.3f} {r['head_yaw']:8.3f} "
+              f"{r['jaw_open']:8.3f} {r['left_eye_blink']:10.3f} {r['right_eye_blink']:10.3f} "
+              f"{r['left_eye_blink_ear']:10.3f} {r['right_eye_blink_ear']:10.3f} {r['head_yaw']:8.3f} "
               f"{r['lost']:>9}  {r['labels']}")
     print("(nan: the proposals labelled no such action in the training part, so the model has none)")
     return 0
