@@ -1,6 +1,6 @@
 """Benchmark of ``facemap batch``: the same takes on a LocalCluster of 1 worker and of 2 workers.
 
-    python scripts/bench_batch.py [--takes 8] [--frames 150] [--size 128x128]
+    python scripts/bench_batch.py [--takes 8] [--frames 300] [--size 256x256]
 
 Makes a synthetic actor's model and ``--takes`` short performances in a temporary folder, then runs
 ``facemap batch`` on them (in a fresh subprocess each time, cluster start-up included) with
@@ -30,8 +30,8 @@ def _facemap(*argv: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--takes", type=int, default=8)
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--size", default="128x128")
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--size", default="256x256")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         d = Path(tmp)
