@@ -64,6 +64,7 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
     bl_idname = "facemap.build_model"
     bl_label = "Build Model"
     bl_options = {"REGISTER", "UNDO"}
+    job_title = "Build Model"
 
     video: StringProperty(name="Video", subtype="FILE_PATH", description="Training video (default: the panel's)")
     landmarks: StringProperty(name="Landmarks", subtype="FILE_PATH", description="Its landmarks (default: the panel's)")
@@ -75,10 +76,6 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
     every: IntProperty(name="Every", default=0, min=0, description="Use every Nth frame (0: the panel's)")
     overwrite: BoolProperty(name="Overwrite", default=False,
                             description="Replace an existing model, made landmarks file and label sheets")
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return context.object is not None and context.object.type == "MESH"
 
     def _prepare(self, context: bpy.types.Context) -> bool:
         s = context.object.facemap
@@ -102,11 +99,6 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
             return self._fail(s, str(e))
         self._job, self._obj_name = BuildJob(plan), context.object.name
         return True
-
-    def _fail(self, s: object, msg: str, level: str = "ERROR") -> bool:
-        s.status = f"Build Model failed: {msg}" if level == "ERROR" else msg
-        self.report({level}, s.status)
-        return False
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
         """Load the sheets for review, and on success make the model the panel's Model; report either way."""

@@ -117,6 +117,7 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
     bl_idname = "facemap.track"
     bl_label = "Track"
     bl_options = {"REGISTER", "UNDO"}
+    job_title = "Track"
 
     video: StringProperty(name="Video", subtype="FILE_PATH", description="Video to track (default: the panel's)")
     model: StringProperty(name="Model", subtype="FILE_PATH", description="The person's model, .npz (default: the panel's)")
@@ -125,10 +126,6 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
     replace: BoolProperty(name="Replace", default=False, description="Replace an existing trajectories file")
     lost: EnumProperty(name="Lost Frames", items=_LOST_ITEMS, default="nan")
     smooth: BoolProperty(name="Smooth", default=False, description="One Euro filter over the fit (as facemap fit --smooth)")
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return context.object is not None and context.object.type == "MESH"
 
     # ------------------------------------------------------------------ before and after the fit (jobs.JobOperator)
 
@@ -160,11 +157,6 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
             return self._fail(s, str(e))
         self._obj_name, self._video, self._model = obj.name, video, model
         return True
-
-    def _fail(self, s: object, msg: str, level: str = "ERROR") -> bool:
-        s.status = f"Track failed: {msg}" if level == "ERROR" else msg
-        self.report({level}, s.status)
-        return False
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
         """Bake the written take with the Bake operator, or report why not; the scene changes only on success."""

@@ -91,10 +91,23 @@ class Job:
 class JobOperator:
     """Mixin (before ``bpy.types.Operator``) for an operator whose work is a ``Job``: ``_prepare`` checks
     everything, sets ``self._job`` and ``self._obj_name`` (the object whose status shows progress) and returns
-    whether to go on; ``_finish`` reports the ended job, in the main thread."""
+    whether to go on; ``_finish`` reports the ended job, in the main thread. It polls for a mesh object."""
+
+    #: The words that start the status of a failed job ("Track", "Build Model").
+    job_title = "FaceMap"
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.object is not None and context.object.type == "MESH"
 
     def _prepare(self, context: bpy.types.Context) -> bool:
         raise NotImplementedError
+
+    def _fail(self, s: object, msg: str, level: str = "ERROR") -> bool:
+        """Show ``msg`` in the object's status (``s``, its settings) and Blender's report; False, for ``_prepare``."""
+        s.status = f"{self.job_title} failed: {msg}" if level == "ERROR" else msg
+        self.report({level}, s.status)
+        return False
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
         raise NotImplementedError

@@ -27,27 +27,14 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # the repository's blender_addon package, whatever the venv's install says
     sys.path.insert(0, str(ROOT))
 
-import blender_addon  # noqa: E402
+from bpy_scene import addon, fresh  # noqa: E402, F401
+
 from blender_addon import build_job, build_model  # noqa: E402
 from blender_addon import headless as fm  # noqa: E402
 from facemap_core.model.storage import load_model  # noqa: E402
 
 pytestmark = pytest.mark.blender
 FACEMAP = [sys.executable, "-m", "facemap_core.cli"]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def addon() -> object:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
-
-
-@pytest.fixture(autouse=True)
-def fresh() -> None:
-    with fm.quiet_blender():
-        bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
 @pytest.fixture(scope="module")

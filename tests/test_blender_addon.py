@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # the repository's blender_addon package, whatever the venv's install says
     sys.path.insert(0, str(ROOT))
 
-import blender_addon  # noqa: E402
+from bpy_scene import addon, fresh  # noqa: E402, F401
+
 from blender_addon import bake as fm_bake  # noqa: E402
 from blender_addon import headless as fm  # noqa: E402
 from facemap_core.actions import ACTIONS, OPPOSITE_ACTION  # noqa: E402
@@ -35,21 +36,6 @@ pytestmark = pytest.mark.blender
 
 
 # --------------------------------------------------------------------------- fixtures and helpers
-
-
-@pytest.fixture(scope="module", autouse=True)
-def addon() -> object:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
-
-
-@pytest.fixture(autouse=True)
-def fresh() -> None:
-    """bpy state is global per process: start each test from an empty factory scene."""
-    with fm.quiet_blender():
-        bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
 def smooth_values(n: int, seed: int = 0) -> np.ndarray:

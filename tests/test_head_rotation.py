@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-import blender_addon  # noqa: E402
+from bpy_scene import addon, fresh  # noqa: E402, F401
+
 from blender_addon import headless as fm  # noqa: E402
 from facemap_core.actions import ACTIONS  # noqa: E402
 from facemap_core.cli.main import main as cli_main  # noqa: E402
@@ -29,18 +30,8 @@ pytestmark = pytest.mark.blender
 N = 40
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon() -> object:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
-
-
 @pytest.fixture(autouse=True)
-def fresh() -> None:
-    with fm.quiet_blender():
-        bpy.ops.wm.read_factory_settings(use_empty=True)
+def at_25_fps(fresh: None) -> None:  # noqa: F811  (after the fresh scene)
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 25, 1.0
 
 
