@@ -30,7 +30,6 @@ left shoulder (clockwise in the image). Design notes: docs/formats.md and docs/b
 from __future__ import annotations
 
 import json
-import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -70,11 +69,11 @@ def camera_to_blender(r_cam: np.ndarray) -> np.ndarray:
     return m.T @ r_cam @ m
 
 
-def euler_xyz(r: np.ndarray) -> tuple[float, float, float]:
-    """Blender's ``XYZ`` Euler angles (radians) of a rotation matrix: ``R = Rz(z) @ Ry(y) @ Rx(x)``."""
-    y = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
-    x = math.atan2(float(r[2, 1]), float(r[2, 2]))
-    z = math.atan2(float(r[1, 0]), float(r[0, 0]))
+def euler_xyz(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blender's ``XYZ`` Euler angles (radians) of rotations (..., 3, 3), ``R = Rz(z) @ Ry(y) @ Rx(x)``: (x, y, z)."""
+    x = np.arctan2(r[..., 2, 1], r[..., 2, 2])
+    y = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
+    z = np.arctan2(r[..., 1, 0], r[..., 0, 0])
     return x, y, z
 
 
@@ -132,9 +131,8 @@ class HeadPose:
             rest = (s0[self.pnp] @ m.transpose(0, 2, 1)) + mu[:, None]  # the rest where this face is
             r, _ = solve_pnp(self.object, np.concatenate([p[:, self.pnp], rest]), self.camera)
             now, at_rest = r[: len(p)], r[len(p):]
-            rel = camera_to_blender(now @ at_rest.transpose(0, 2, 1))
-            out[good, 1] = np.degrees(np.arctan2(rel[:, 1, 0], rel[:, 0, 0]))  # z of Blender's XYZ Euler
-            out[good, 2] = -np.degrees(np.arctan2(rel[:, 2, 1], rel[:, 2, 2]))  # -x
+            ax, _, az = euler_xyz(camera_to_blender(now @ at_rest.transpose(0, 2, 1)))
+            out[good, 1], out[good, 2] = np.degrees(az), -np.degrees(ax)
         return out
 
     def columns(self, points: np.ndarray) -> dict[str, np.ndarray]:
