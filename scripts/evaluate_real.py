@@ -2,7 +2,7 @@
 """Real actions: a model of one part of a real take, fitted to the rest, against landmark geometry.
 
 Usage: .venv/bin/python scripts/evaluate_real.py [VIDEO LANDMARKS] [--splits 0.5:fwd,0.5:rev,0.4:fwd]
-                                                 [--every 2] [--workdir DIR]
+                                                 [--every 2] [--workdir DIR] [--label ACTION=A-B ...]
 
 With no VIDEO, ``../shared/data/person_c_take1.mp4`` and its reference landmarks.
 Each split ``S:fwd`` builds the model from the frames before S (a fraction of
@@ -75,7 +75,20 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a[ok], b[ok])[0, 1])
 
 
-def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: int, work: Path) -> dict:
+def parse_label(text: str) -> tuple[str, list[tuple[int, int]]]:
+    """``ACTION=A-B[,A-B...]`` (inclusive take frames) as (action, ranges); a ValueError otherwise."""
+    action, _, spans = text.partition("=")
+    try:
+        ranges = [(int(a), int(b)) for a, _, b in (x.partition("-") for x in spans.split(","))]
+    except ValueError:
+        raise ValueError(f"--label {text!r}: want ACTION=START-END[,START-END...]") from None
+    if not action or not ranges or any(a > b for a, b in ranges):
+        raise ValueError(f"--label {text!r}: want ACTION=START-END[,START-END...] with START <= END")
+    return action, ranges
+
+
+def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: int, work: Path,
+             extra: dict[str, list[tuple[int, int]]] | None = None) -> dict:
     frames, points = read_any_landmarks(landmarks)
     n = len(frames)
     cut = int(round(n * split))
@@ -86,15 +99,21 @@ def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: 
     write_landmarks(part / "train.csv", LandmarkSet(frames[t0:t1], points[t0:t1]))
     proposal = propose_labels(points[t0:t1], "ibug68")
     labels = {a: [(int(s) + t0, int(e) + t0) for s, e in v] for a, v in proposal.labels.items()}
+    for a, ranges in (extra or {}).items():  # a user's own labels, where they fall in the training part
+        mine = [(max(s, t0), min(e, t1 - 1)) for s, e in ranges if s < t1 and e >= t0]
+        labels[a] = sorted(set(labels.get(a, [])) | set(mine))
+        labels["neutral"] = [r for r in labels.get("neutral", []) if not any(s <= r[1] and r[0] <= e for s, e in mine)]
     write_labels(part / "labels.json", labels)
     model = build_tracked_model(load_training_data(video, part / "train.csv", "ibug68", every=every),
                         labels=read_labels(part / "labels.json"))
     track = fit_video(model, _frames(video, *test), fps=VideoReader(video).fps)
+    names = model_action_names(model.actions)
+    np.savez(part / "track.npz", values=track.values, lost=track.lost, landmarks=track.landmarks,
+             names=np.array(names), test=np.array(test))
     measures = geometric_measures(points, "ibug68", points[proposal.neutral_frame + t0])
     row = {"split": f"{split}:{direction}", "train": f"{t0}-{t1 - 1}", "test": f"{test[0]}-{test[1] - 1}",
            "lost": f"{track.n_lost}/{len(track)}",
            "labels": ", ".join(f"{a} {len(v)}" for a, v in labels.items() if v and a != "neutral")}
-    names = model_action_names(model.actions)
     for action, measure, sign in (*((a, m, 1.0) for a, m in PAIRS), *EXTENDED_PAIRS):
         if action not in names:
             row[action] = float("nan")
@@ -122,8 +141,17 @@ def main() -> int:
                     help="68 iBUG landmarks per frame (default: VIDEO's .landmarks68.csv)")
     ap.add_argument("--splits", default="0.5:fwd,0.5:rev,0.4:fwd,0.6:fwd")
     ap.add_argument("--every", type=int, default=2)
-    ap.add_argument("--workdir", default=None)
+    ap.add_argument("--workdir", default=None,
+                    help="keep each split's labels, training landmarks and track (track.npz) here")
+    ap.add_argument("--label", action="append", default=[], metavar="ACTION=A-B[,A-B]",
+                    help="add these frames (the take's numbering) to ACTION's proposed labels, as a user "
+                         "editing labels.json would; repeatable")
     args = ap.parse_args()
+    try:
+        extra = dict(parse_label(t) for t in args.label)
+    except ValueError as e:
+        print(f"evaluate_real.py: error: {e}", file=sys.stderr)
+        return 2
     video = Path(args.video)
     landmarks = Path(args.landmarks) if args.landmarks else video.with_suffix(".landmarks68.csv")
     for p in (video, landmarks):
@@ -142,7 +170,7 @@ def main() -> int:
     try:
         for s, d in splits:
             print(f"  {video.name} {s}:{d} ...", file=sys.stderr, flush=True)
-            rows.append(evaluate(video, landmarks, s, d, args.every, work))
+            rows.append(evaluate(video, landmarks, s, d, args.every, work, extra))
     except FaceMapError as e:
         print(f"evaluate_real.py: error: {e}", file=sys.stderr)
         return 2
