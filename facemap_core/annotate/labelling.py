@@ -27,7 +27,7 @@ from .baseline import (
     tolerances,
 )
 from .measures import MEASURES, REST_MEASURES, check_points, geometric_measures, neutral_problems, pick_neutral_frame
-from .proposals_extended import BLINK_CLOSED, BRIEF, blink_thresholds, brief, jaw_beyond_wrinkle
+from .proposals_extended import BLINK_CLOSED, BRIEF, blink_beyond_squint, blink_thresholds, brief, jaw_beyond_wrinkle
 
 #: How far the mouth corners' heights may differ (inter-ocular distances) before a smile counts as lopsided.
 ASYMMETRY_SLACK = 0.02
@@ -64,11 +64,11 @@ SCORES: dict[str, str] = {
     "jaw_open": "inner_lip_gap: the inner lips apart (a jaw drop, and speech); within a proposed nose wrinkle, "
                 "less its upper_lip_raise (proposals_extended.jaw_beyond_wrinkle: a sneer bares the teeth with "
                 "the jaw shut)",
-    "left_eye_blink": "-left_eye_opening - max(-brow_distance, 0) - max(min(-left_brow_height, "
-                      "-right_brow_height), 0): the subject's left eye's lids closing (thresholds: BLINK_CLOSED of "
-                      "its neutral opening), beyond what brows drawn together or both lowered push the lids down "
-                      "(a frown's squint)",
-    "right_eye_blink": "-right_eye_opening - the same squint",
+    "left_eye_blink": "-left_eye_opening: the subject's left eye's lids closing (thresholds: BLINK_CLOSED of its "
+                      "open level, proposals_extended.blink_thresholds); within a proposed annoyed forehead, less "
+                      "how far the brows came together or both down (a frown's squint; "
+                      "proposals_extended.blink_beyond_squint)",
+    "right_eye_blink": "-right_eye_opening, as the left",
 }
 
 
@@ -89,7 +89,6 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     spread, corner = m["mouth_corner_spread"], m["mouth_corner_height"]
     with np.errstate(invalid="ignore"):
         lopsided = np.maximum(np.abs(m["mouth_corner_asymmetry"]) - ASYMMETRY_SLACK, 0.0)
-        squint = np.maximum(-m["brow_distance"], 0.0) + np.maximum(np.minimum(-lb, -rb), 0.0)
         s = {
             "surprised_forehead": np.minimum(lb, rb),
             "smile": 1.5 * np.minimum(spread, 2.0 * corner) - lopsided,
@@ -103,8 +102,8 @@ def action_scores(measures: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             "right_brow_raise": rb - np.maximum(lb, 0.0),
             "right_brow_lower": -rb - np.maximum(-lb, 0.0),
             "jaw_open": m["inner_lip_gap"],
-            "left_eye_blink": -m["left_eye_opening"] - squint,
-            "right_eye_blink": -m["right_eye_opening"] - squint,
+            "left_eye_blink": -m["left_eye_opening"],
+            "right_eye_blink": -m["right_eye_opening"],
         }
     return {a: s[a] for a in DEFAULT_ACTIONS if a in s}
 
@@ -313,11 +312,9 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     pieces = _pieces(p, clips, cuts)
     measures, refs = _piece_measures(p, scheme, pieces, neutral_frame)
     raw = action_scores(measures)
-    thresholds: dict[str, tuple[float, float]] = {}
-    for a, v in raw.items():
-        j = jitter(v)
-        thresholds[a] = (max(high, noise_factor * j), max(low, 0.5 * noise_factor * j))
-    blink_thresholds(p, refs, thresholds)
+    noise = {a: (noise_factor * jitter(v), 0.5 * noise_factor * jitter(v)) for a, v in raw.items()}
+    thresholds = {a: (max(high, j), max(low, k)) for a, (j, k) in noise.items()}
+    blink_thresholds(p, refs, thresholds, noise)
     base, rest = _rest(measures, pieces, refs, thresholds, low, high, min_length, smooth, local)
     scores, loc = _local_scores(measures, base, smooth)
     labels: dict[str, list[tuple[int, int]]] = {}
@@ -326,6 +323,7 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     flags = resolve_opposites(labels, scores, thresholds, min_length)
     jaw_beyond_wrinkle(labels, scores, loc["inner_lip_gap"], upper_lip_raise(loc), thresholds, smooth, min_length,
                        max_gap)
+    blink_beyond_squint(labels, scores, loc, thresholds, smooth, min_length, max_gap)
     quiet = _quiet(scores, thresholds, smooth_series(loc["mouth_open"], smooth))
     labels["neutral"] = hysteresis_segments(np.where(quiet, 1.0, 0.0), 0.5, 0.5, min_length, 0)
     peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}

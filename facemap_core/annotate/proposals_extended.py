@@ -7,7 +7,7 @@ parted by more than a nose wrinkle's drawn-up upper lip parts them (``jaw_beyond
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -29,13 +29,22 @@ def brief(action: str, smooth: int, min_length: int) -> tuple[int, int]:
     return min(w, smooth), min(n, min_length)
 
 
-def blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, tuple[float, float]]) -> None:
-    """Raise the blinks' thresholds to ``BLINK_CLOSED`` of the eye's opening at the pieces' neutral frames."""
-    for action, eye in zip(("left_eye_blink", "right_eye_blink"), eye_openings(p[list(refs)])):
+def blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, tuple[float, float]],
+                     noise: Mapping[str, tuple[float, float]]) -> None:
+    """Set the blinks' thresholds where the eye's lids have closed by ``BLINK_CLOSED`` of its open level,
+    measured from its opening at the pieces' neutral frames; at least the score's ``noise`` floor. The open
+    level is the larger of the neutral opening and the median over ``p``: a neutral frame's eyes may be
+    half lowered (person C's), and a take may keep its eyes shut for long (posed_woman's). Not the other
+    actions' ``high``: a small eye's whole closing can be below it (person C's right eye: 0.034 inter-ocular
+    distances)."""
+    whole = eye_openings(p)
+    for action, eye, open_ in zip(("left_eye_blink", "right_eye_blink"), eye_openings(p[list(refs)]), whole):
         if action in thresholds and np.isfinite(eye).any():
             rest = float(np.nanmedian(eye))
-            hi, lo = thresholds[action]
-            thresholds[action] = (max(hi, BLINK_CLOSED[0] * rest), max(lo, BLINK_CLOSED[1] * rest))
+            level = max(rest, float(np.nanmedian(open_)))
+            hi, lo = noise[action]
+            thresholds[action] = (max(hi, rest - (1.0 - BLINK_CLOSED[0]) * level),
+                                  max(lo, rest - (1.0 - BLINK_CLOSED[1]) * level))
 
 
 def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[str, np.ndarray],
@@ -60,4 +69,36 @@ def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[st
                                              brief("jaw_open", smooth, min_length)[1], max_gap)
 
 
-__all__ = ["BLINK_CLOSED", "BRIEF", "blink_thresholds", "brief", "jaw_beyond_wrinkle"]
+def squint(measures: Mapping[str, np.ndarray]) -> np.ndarray:
+    """How far the brows came together or both down (the annoyed forehead's score, from the rest level): a
+    frown's squint, which narrows the eyes."""
+    m = measures
+    with np.errstate(invalid="ignore"):
+        return np.maximum(-m["brow_distance"], 0.0) + np.maximum(np.minimum(-m["left_brow_height"],
+                                                                            -m["right_brow_height"]), 0.0)
+
+
+def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[str, np.ndarray],
+                        local: Mapping[str, np.ndarray], thresholds: dict[str, tuple[float, float]],
+                        smooth: int, min_length: int, max_gap: int) -> None:
+    """Within the proposed annoyed foreheads, a blink counts only the lids' closing beyond the frown's
+    ``squint``: a strong frown narrows the eyes as much as shutting them does (posed_woman's). Elsewhere a
+    blink is the lids' closing alone: shutting the eyes draws the brows in a little, and subtracting that
+    everywhere hid person C's shut eyes. ``local``: the measures from the rest level. Changed in place, as
+    ``jaw_beyond_wrinkle``."""
+    frown = np.zeros(len(local["brow_distance"]), dtype=bool)
+    for a, b in labels.get("annoyed_forehead", []):
+        frown[a:b + 1] = True
+    sq = np.where(frown, squint(local), 0.0)
+    for action, eye in (("left_eye_blink", "left_eye_opening"), ("right_eye_blink", "right_eye_opening")):
+        if action not in scores:
+            continue
+        with np.errstate(invalid="ignore"):
+            raw = -local[eye] - sq
+        scores[action] = smooth_series(raw, brief(action, smooth, 0)[0])
+        labels[action] = hysteresis_segments(scores[action], *thresholds[action],
+                                             brief(action, smooth, min_length)[1], max_gap)
+
+
+__all__ = ["BLINK_CLOSED", "BRIEF", "blink_beyond_squint", "blink_thresholds", "brief", "jaw_beyond_wrinkle",
+           "squint"]

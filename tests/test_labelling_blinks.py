@@ -1,0 +1,124 @@
+"""Blink proposals (issue 12): a blink is the lids' closing measured against the eye's open level, not the
+other actions' 0.04 floor, and the frown's squint is taken off only inside a proposed annoyed forehead
+(``proposals_extended.blink_thresholds``, ``blink_beyond_squint``); on generated landmarks and on the real
+clips' reference landmarks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA, TEST_IDENTITY
+
+from facemap_core import synth
+from facemap_core.annotate.labelling import propose_labels
+
+UPPER_LIDS = (37, 38, 43, 44)
+LOWER_LIDS = (40, 41, 46, 47)
+#: (point, x direction) of the inner brow ends, each drawn towards the face's centre by +x.
+INNER_BROWS = ((21, 1.0), (22, -1.0))
+BROWS = tuple(range(17, 27))
+
+
+def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
+    return {f for a, b in ranges for f in range(a, b + 1)}
+
+
+def _face(opening: float) -> tuple[np.ndarray, float]:
+    """The synthetic actor's neutral 68 points with each eye's lid gap set to ``opening`` inter-ocular
+    distances; and the inter-ocular distance in pixels."""
+    p = synth.get_actor(TEST_IDENTITY).points[:68].copy()
+    iod = float(np.linalg.norm(p[45] - p[36]))
+    for up, low in ((37, 41), (38, 40), (43, 47), (44, 46)):
+        mid, gap = 0.5 * (p[up, 1] + p[low, 1]), opening * iod
+        p[up, 1], p[low, 1] = mid - 0.5 * gap, mid + 0.5 * gap
+    return p, iod
+
+
+def _pose(p: np.ndarray, iod: float, close: float = 0.0, opening: float = 0.0, brows_in: float = 0.0,
+          brows_down: float = 0.0) -> np.ndarray:
+    """``p`` with the lids closed by ``close`` of ``opening`` (both in inter-ocular distances), the inner
+    brows drawn together by ``brows_in`` in all and every brow point lowered by ``brows_down``."""
+    q = p.copy()
+    q[list(UPPER_LIDS), 1] += 0.5 * close * opening * iod
+    q[list(LOWER_LIDS), 1] -= 0.5 * close * opening * iod
+    for k, sx in INNER_BROWS:
+        q[k, 0] += sx * 0.5 * brows_in * iod
+    q[list(BROWS), 1] += brows_down * iod
+    return q
+
+
+def _take(rest: np.ndarray, poses: list[tuple[np.ndarray, int]]) -> np.ndarray:
+    """Each pose held for its frame count, eased in and out over 2 frames from ``rest``; landmark noise."""
+    out = []
+    for pose, n in poses:
+        ramp = np.minimum(1.0, np.minimum(np.arange(1, n + 1), np.arange(n, 0, -1)) / 2.0)
+        out += [rest + w * (pose - rest) for w in ramp]
+    return np.stack(out) + np.random.default_rng(4).normal(0.0, 0.15, (len(out), 68, 2))
+
+
+def test_a_small_eyes_closing_is_a_blink_though_it_is_under_the_other_actions_floor():
+    """A lid gap of 0.07 inter-ocular distances closing by 55 % (0.0385, under the 0.04 every other action
+    needs) is a blink; narrowing by 25 % is not."""
+    rest, iod = _face(0.07)
+    blink = _pose(rest, iod, close=0.55, opening=0.07)
+    narrow = _pose(rest, iod, close=0.25, opening=0.07)
+    prop = propose_labels(_take(rest, [(rest, 40), (blink, 6), (rest, 40), (narrow, 12), (rest, 40)]), "ibug68")
+    for a in ("left_eye_blink", "right_eye_blink"):
+        got = frames_of(prop.labels[a])
+        assert {42, 43} <= got, (a, prop.labels[a])
+        assert not got & set(range(86, 98)), (a, prop.labels[a])
+        assert got <= set(range(40, 46)), (a, prop.labels[a])
+
+
+def test_shut_eyes_that_draw_the_brows_in_are_blinks_but_a_frowns_squint_is_not():
+    """Shutting the eyes draws the inner brows in a little (0.03, no annoyed forehead): a blink. Inside a
+    proposed annoyed forehead (brows knitted 0.08 and lowered 0.03) eyes narrowed by half are not."""
+    rest, iod = _face(0.12)
+    shut = _pose(rest, iod, close=0.6, opening=0.12, brows_in=0.03)
+    frown = _pose(rest, iod, close=0.5, opening=0.12, brows_in=0.08, brows_down=0.03)
+    prop = propose_labels(_take(rest, [(rest, 40), (shut, 8), (rest, 40), (frown, 30), (rest, 40)]), "ibug68")
+    assert set(range(95, 112)) <= frames_of(prop.labels["annoyed_forehead"]), prop.labels["annoyed_forehead"]
+    assert not frames_of(prop.labels["annoyed_forehead"]) & set(range(40, 48))
+    for a in ("left_eye_blink", "right_eye_blink"):
+        got = frames_of(prop.labels[a])
+        assert set(range(42, 46)) <= got, (a, prop.labels[a])
+        assert not got & set(range(88, 118)), (a, prop.labels[a])
+
+
+def test_a_neutral_frame_with_lowered_lids_does_not_hide_a_blink():
+    """The neutral frame given has its lids half lowered (0.07 of an eye open 0.12 most of the take): shut
+    eyes (0.035) close by only 0.035 from it, yet they are closed by 71 % of the eye's open level."""
+    open_, iod = _face(0.12)
+    lowered = _face(0.07)[0]
+    shut = _face(0.035)[0]
+    take = _take(open_, [(open_, 30), (lowered, 10), (open_, 30), (shut, 8), (open_, 30)])
+    take[35] = lowered + np.random.default_rng(6).normal(0.0, 0.15, (68, 2))
+    prop = propose_labels(take, "ibug68", neutral_frame=35)
+    for a in ("left_eye_blink", "right_eye_blink"):
+        got = frames_of(prop.labels[a])
+        assert set(range(72, 76)) <= got, (a, prop.labels[a])
+        assert not got & set(range(0, 30)), (a, prop.labels[a])  # the open eyes are no blink
+
+
+def _reference(name: str) -> np.ndarray:
+    from facemap_core.io.landmark_formats import read_landmarks
+
+    return read_landmarks(SHARED_DATA / f"{name}.landmarks68.csv").reindex().points
+
+
+needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists()
+                                         for c in ("person_c_take1", "posed_man")),
+                                 reason=f"reference landmarks not present at {SHARED_DATA}")
+
+
+@pytest.mark.realdata
+@needs_clips
+def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
+    """Person C shuts both eyes at frames 97-115 of his first half (his reference lids close by only 0.048
+    and 0.034 inter-ocular distances); posed_man blinks at 94-98. Nothing else in either is a blink."""
+    c = propose_labels(_reference("person_c_take1")[:382], "ibug68").labels
+    man = propose_labels(_reference("posed_man"), "ibug68").labels
+    for a in ("left_eye_blink", "right_eye_blink"):
+        got = frames_of(c[a])
+        assert set(range(99, 112)) <= got <= set(range(95, 118)), (a, c[a])
+        assert set(range(95, 98)) <= frames_of(man[a]) <= set(range(92, 101)), (a, man[a])
