@@ -183,6 +183,23 @@ def test_build_reports_and_stores_the_user_actions(user_build: dict) -> None:
     assert m.actions["actions"][USER]["mode"] >= 0 and "smile" in m.actions["missing"]
 
 
+def test_a_model_with_regions_beyond_r1_r4_keeps_more_of_the_variance(user_build: dict, action_model_path: Path,
+                                                                       synth_training: Path) -> None:
+    """A user's region (like the mouth and the eyes) is built at EXTENDED_VARIANCE, a model of Table 1's
+    regions at the paper's DEFAULT_VARIANCE, and a --variance given is kept."""
+    from facemap_core.model.pca import DEFAULT_VARIANCE, EXTENDED_VARIANCE
+    from facemap_core.model.storage import load_model
+
+    assert load_model(user_build["model"]).info["variance"] == EXTENDED_VARIANCE > DEFAULT_VARIANCE
+    assert load_model(action_model_path).info["variance"] == DEFAULT_VARIANCE
+    given = user_build["dir"] / "given.npz"
+    proc = run("build", "--video", synth_training / "video.mp4", "--landmarks", synth_training / "landmarks.csv",
+               "--labels", user_build["labels"], "--actions", user_build["dir"] / "actions.json", "--every", "4",
+               "--variance", "0.9", "--no-tracker", "-o", given)
+    assert proc.returncode == 0, proc.stderr
+    assert load_model(given).info["variance"] == 0.9
+
+
 def test_user_action_through_fit_and_report(user_build: dict, synth_training: Path, synth_performance: Path) -> None:
     """The pull's column, by name: it rises on the smile frames (each moves the left corner) and stays flat
     where no lower-face action is on."""

@@ -64,7 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "docs/formats.md")
     b.add_argument("--standard", action="store_true", help="the standard model of §2 (no region construction)")
     b.add_argument("--every", type=int, default=1, help="use every Nth frame (default 1)")
-    b.add_argument("--variance", type=float, default=0.95, help="fraction of variance kept (default 0.95)")
+    b.add_argument("--variance", type=float, default=None,
+                   help="fraction of variance kept (default 0.95; 0.97 for a model with the jaw, the blinks or "
+                        "your own regions beyond R1-R4)")
     b.add_argument("--texture-width", type=int, default=64, help="reference frame width in pixels (default 64)")
     b.add_argument("--gray", action="store_true", help="grey-level texture instead of colour")
     b.add_argument("--signed", action="store_true",

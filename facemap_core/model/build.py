@@ -20,7 +20,7 @@ from .appearance import (
     normalise_texture,
     sample_texture,
 )
-from .pca import DEFAULT_VARIANCE
+from .pca import DEFAULT_VARIANCE, EXTENDED_VARIANCE
 from .regions import artificial_training_set, paper_regions, point_masks, resolve_action_regions, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
 from .shapes import generalised_procrustes
@@ -206,11 +206,13 @@ def model_actions_for(action_set: ActionSet, scheme: Scheme, labels: dict | None
 
 
 def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
-                variance: float = DEFAULT_VARIANCE, max_texture_modes: int | None = None,
+                variance: float | None = None, max_texture_modes: int | None = None,
                 signed: bool = False, actions: ActionSet | None = None, min_shape_modes: int = 0) -> AppearanceModel:
     """The standard model (§2) or the action-specific model (§3.1), with its action table (§3.2).
 
-    ``signed``: trajectories may go below 0 on an action's opposite side. ``min_shape_modes``: keep at
+    ``variance``: the share of variance kept (default ``DEFAULT_VARIANCE``; ``EXTENDED_VARIANCE`` for an
+    action-specific model with regions beyond R1-R4). ``signed``: trajectories may go below 0 on an action's
+    opposite side. ``min_shape_modes``: keep at
     least this many shape modes (a tracker keeps as many as the action model it tracks for). ``actions``: the action set
     (default ``actions.DEFAULT_SET``; a user's file adds to it: ``DEFAULT_SET.plus(read_actions_file(f))``);
     each labelled action beyond R1-R4's gets its region's samples, as §3.1 builds R1-R4's. The tracked
@@ -218,6 +220,9 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
     """
     action_set = actions or DEFAULT_SET
     columns, regions, left_out = model_actions_for(action_set, data.scheme, labels, data.frames)
+    beyond = any(k not in REGIONS for k in regions)
+    if variance is None:
+        variance = EXTENDED_VARIANCE if beyond and not standard else DEFAULT_VARIANCE
     mean_aligned = data.shapes.mean(axis=0)
     mean_tex = data.textures.mean(axis=0)
     t_masks = texture_masks(data.frame, data.scheme, regions=regions)
@@ -245,7 +250,6 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         opposite = {d.name: d.opposite for d in defs if d.opposite}
         # re-aligned region samples matter once a region beyond R1-R4 (an eye, the mouth) reads what the
         # others' alignment shift moves; a model of Table 1's regions alone is built as §3.1 does (docs/method.md)
-        beyond = any(k not in REGIONS for k in regions)
         dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels,
                                          action_region={d.name: d.region_key for d in defs}, regions=regions,
                                          realign=beyond)

@@ -14,6 +14,11 @@ import numpy as np
 #: Fraction of variance kept by default, for shape, texture and combined models.
 DEFAULT_VARIANCE = 0.95
 
+#: The share an action-specific model keeps when it has regions beyond R1-R4 (the mouth, an eye): their
+#: samples' many small modes take up the discarded 5 % and push out the small modes of Table 1's regions
+#: (person C's smile read at r 0.56 instead of 0.62 once his eyes were labelled; docs/method.md).
+EXTENDED_VARIANCE = 0.97
+
 
 @dataclass
 class PCA:
