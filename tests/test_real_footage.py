@@ -130,7 +130,7 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
     # is each action present in the other take? (the same proposals, on its own landmarks)
     present = propose_labels(reference.points[half:], "ibug68").labels
     return {"labels": labels, "model": model, "track": track, "measures": second, "half": half,
-            "present": present, "data": data}
+            "present": present, "data": data, "reference": reference.points}
 
 
 def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same_frames(other_take: dict):
@@ -187,3 +187,21 @@ def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
     print(f"\n[actions] smile: r = {r:.3f} against mouth_corner_spread (trajectory zero in "
           f"{np.nanmean(v == 0):.0%} of tracked frames)")
     assert r >= MIN_R
+
+
+def test_the_blinks_peak_at_the_second_halfs_blink(other_take: dict):
+    """Issue 12: the first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
+    half, each blink trajectory peaks at his one blink there (frames 425-431, seen in the video), frame by
+    frame; the r against the eye aspect ratio is printed (most of that ratio's variance is not blinks)."""
+    from facemap_core.annotate.measures import eye_aspect_ratio
+
+    labels, half = other_take["labels"], other_take["half"]
+    left, right = eye_aspect_ratio(other_take["reference"][half:])
+    for a, ear in (("left_eye_blink", left), ("right_eye_blink", right)):
+        assert labels.get(a), f"the label proposals found no {a} in the first half (his eyes are shut at 97-115)"
+        v = _trajectory(other_take, a)
+        peak = half + int(np.nanargmax(v))
+        print(f"\n[actions] {a}: peak {np.nanmax(v):.2f} at frame {peak}, median {np.nanmedian(v):.2f}; "
+              f"r = {_r(v, -ear):.3f} against the eye aspect ratio")
+        assert 424 <= peak <= 432
+        assert np.nanmax(v) > 0.5 and np.nanmedian(v) < 0.2 * np.nanmax(v)
