@@ -165,3 +165,30 @@ def test_percentile30_is_numpys() -> None:
     for n in (1, 2, 5, 7, 50, 249, 250):
         x = rng.gamma(2.0, 0.01, size=n)
         assert _percentile30(x) == pytest.approx(float(np.percentile(x, 30)), rel=1e-12, abs=1e-15)
+
+
+def test_refiner_jacobian_takes_the_model_texture_as_its_basis(standard_model) -> None:
+    """The combined refinement's update matrix equals the one from differencing the whole residual (sampled
+    texture minus the model's texture of c): the model texture is linear in c, so its part is its basis."""
+    from facemap_core.fit.refine import DEFAULT_DELTA, CombinedRefiner, _pose_delta
+    from facemap_core.model.appearance import normalise_texture
+
+    model = standard_model
+    ref = CombinedRefiner(model)
+    k = model.n_modes
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        shape = _pose_delta(p[:4]).apply(model.shape_from_params(p[4:]))
+        g, _, _ = normalise_texture(ref._sample(ref.mean_image, model.to_frame_points(shape)))
+        return g - model.texture_from_params(p[4:])
+
+    scale = 1.0 / np.sqrt(model.scheme.n_model_points)
+    steps = np.concatenate([[0.01, 0.01, 0.01 * scale, 0.01 * scale], DEFAULT_DELTA * ref.sd])
+    jac = np.stack([(residual(e) - residual(-e)) / (2 * s) for e, s in
+                    ((np.eye(4 + k)[j] * steps[j], steps[j]) for j in range(4 + k))], axis=1)
+    jc = jac[:, 4:]
+    h = np.linalg.inv(jc.T @ jc + ref.precision + 1e-9 * np.eye(k))
+    want = h @ jc.T
+    got = ref.update[4:].astype(np.float64)
+    assert np.abs(ref.update[:4]).max() == 0.0  # the pose is not refined
+    assert np.allclose(got, want, rtol=0, atol=1e-3 * np.abs(want).max())

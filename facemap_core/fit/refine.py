@@ -58,19 +58,22 @@ class CombinedRefiner:
         k = model.n_modes
         n_px = frame.n_pixels * ch
 
-        def residual(p: np.ndarray) -> np.ndarray:
+        def sampled(p: np.ndarray) -> np.ndarray:
             shape = _pose_delta(p[:4]).apply(model.shape_from_params(p[4:]))
             g, _, _ = normalise_texture(self._sample(self.mean_image, model.to_frame_points(shape)))
-            return g - model.texture_from_params(p[4:])
+            return g
 
-        # parameters: 4 pose increments (in the aligned frame, where the shape has unit norm) then c
+        # parameters: 4 pose increments (in the aligned frame, where the shape has unit norm) then c. The
+        # residual is sampled(p) - texture_from_params(c); the model texture is linear in c, so its part of
+        # the Jacobian is its basis, and only the sampled part is differenced
         shape_scale = 1.0 / np.sqrt(model.scheme.n_model_points)  # typical point radius
         steps = np.concatenate([[0.01, 0.01, 0.01 * shape_scale, 0.01 * shape_scale], delta * sd])
         jac = np.empty((n_px, 4 + k), dtype=np.float64)
         for j in range(4 + k):
             e = np.zeros(4 + k)
             e[j] = steps[j]
-            jac[:, j] = (residual(e) - residual(-e)) / (2 * steps[j])
+            jac[:, j] = (sampled(e) - sampled(-e)) / (2 * steps[j])
+        jac[:, 4:] -= model.texture_pca.components @ model.q_texture
         # Gaussian prior on c: by default isotropic in the modes' sd; with action directions in the model,
         # cheap along the action directions and ``off_action`` times as costly elsewhere, so texture
         # evidence of an action (forehead lines) moves c along that action rather than along another.
