@@ -20,6 +20,18 @@ TEST_IDENTITY = 3
 TEST_IDENTITY_B = 4
 
 
+def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
+    """The frames of inclusive label ranges."""
+    return {f for a, b in ranges for f in range(a, b + 1)}
+
+
+def reference_points(name: str):
+    """A clip's reference landmarks in ../shared/data, (F, 68, 2), row i being frame i (NaN where missing)."""
+    from facemap_core.io.landmark_formats import read_landmarks
+
+    return read_landmarks(SHARED_DATA / f"{name}.landmarks68.csv").reindex().points
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     return SHARED_DATA

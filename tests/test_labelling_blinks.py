@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, TEST_IDENTITY
+from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, reference_points
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
@@ -17,10 +17,6 @@ LOWER_LIDS = (40, 41, 46, 47)
 #: (point, x direction) of the inner brow ends, each drawn towards the face's centre by +x.
 INNER_BROWS = ((21, 1.0), (22, -1.0))
 BROWS = tuple(range(17, 27))
-
-
-def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
-    return {f for a, b in ranges for f in range(a, b + 1)}
 
 
 def _face(opening: float) -> tuple[np.ndarray, float]:
@@ -100,12 +96,6 @@ def test_a_neutral_frame_with_lowered_lids_does_not_hide_a_blink():
         assert not got & set(range(0, 30)), (a, prop.labels[a])  # the open eyes are no blink
 
 
-def _reference(name: str) -> np.ndarray:
-    from facemap_core.io.landmark_formats import read_landmarks
-
-    return read_landmarks(SHARED_DATA / f"{name}.landmarks68.csv").reindex().points
-
-
 needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists()
                                          for c in ("person_c_take1", "posed_man")),
                                  reason=f"reference landmarks not present at {SHARED_DATA}")
@@ -116,8 +106,8 @@ needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").
 def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
     """Person C shuts both eyes at frames 97-115 of his first half (his reference lids close by only 0.048
     and 0.034 inter-ocular distances); posed_man blinks at 94-98. Nothing else in either is a blink."""
-    c = propose_labels(_reference("person_c_take1")[:382], "ibug68").labels
-    man = propose_labels(_reference("posed_man"), "ibug68").labels
+    c = propose_labels(reference_points("person_c_take1")[:382], "ibug68").labels
+    man = propose_labels(reference_points("posed_man"), "ibug68").labels
     for a in ("left_eye_blink", "right_eye_blink"):
         got = frames_of(c[a])
         assert set(range(99, 112)) <= got <= set(range(95, 118)), (a, c[a])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, TEST_IDENTITY, TEST_IDENTITY_B
+from conftest import SHARED_DATA, TEST_IDENTITY, TEST_IDENTITY_B, frames_of
 
 from facemap_core import synth
 from facemap_core.actions import DEFAULT_ACTIONS
@@ -18,10 +18,6 @@ EXTRA = ("jaw_open", "left_eye_blink", "right_eye_blink")
 CLIPS = ("posed_woman", "posed_man", "person_c_take1")
 needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists() for c in CLIPS),
                                  reason=f"reference landmarks not present at {SHARED_DATA}")
-
-
-def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
-    return {f for a, b in ranges for f in range(a, b + 1)}
 
 
 def noisy(take: synth.SynthTake, sigma: float = 0.3) -> np.ndarray:

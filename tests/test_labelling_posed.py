@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, TEST_IDENTITY, needs_real_data
+from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, needs_real_data, reference_points
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
@@ -23,16 +23,6 @@ needs_posed = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.{x}").exists() for
 #: 6-21 a wink with the nose wrinkled and the upper lip raised on one side, 34-50 the other wink and lip,
 #: 56-108 eyes closed, 110-180 a strong frown (brows down and knitted, the eyes squeezed).
 WOMAN_TRAIN = 200
-
-
-def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
-    return {f for a, b in ranges for f in range(a, b + 1)}
-
-
-def _posed(name: str) -> np.ndarray:
-    from facemap_core.io.landmark_formats import read_landmarks
-
-    return read_landmarks(SHARED_DATA / f"{name}.landmarks68.csv").reindex().points
 
 
 def _held(neutral: np.ndarray, moves: list[tuple[dict[int, float], int]], iod: float) -> np.ndarray:
@@ -77,7 +67,7 @@ def test_posed_womans_sneers_are_nose_wrinkles_and_her_frown_no_blink():
     """Her first 200 frames, as scripts/evaluate_posed.py labels them: the sneers part her lips (by more
     than a jaw opening's threshold) but are proposed as nose wrinkles alone; her closed eyes are blinks,
     the frown's squeezed eyes (as narrow) are not."""
-    prop = propose_labels(_posed("posed_woman")[:WOMAN_TRAIN], "ibug68")
+    prop = propose_labels(reference_points("posed_woman")[:WOMAN_TRAIN], "ibug68")
     lab = prop.labels
     assert {12, 42} <= frames_of(lab["nose_wrinkle"]), lab["nose_wrinkle"]
     assert prop.measures["inner_lip_gap"][10:20].max() > prop.thresholds["jaw_open"][0]
@@ -96,9 +86,9 @@ def test_posed_womans_sneers_are_nose_wrinkles_and_her_frown_no_blink():
 @needs_posed
 def test_real_jaw_drops_are_still_proposed():
     """Outside a nose wrinkle nothing changes: her surprise's jaw drop, his jaw drop and wide open smile."""
-    woman = propose_labels(_posed("posed_woman"), "ibug68").labels
+    woman = propose_labels(reference_points("posed_woman"), "ibug68").labels
     assert set(range(305, 345)) <= frames_of(woman["jaw_open"]), woman["jaw_open"]
-    man = propose_labels(_posed("posed_man"), "ibug68").labels
+    man = propose_labels(reference_points("posed_man"), "ibug68").labels
     assert set(range(66, 92)) <= frames_of(man["jaw_open"]) and set(range(118, 150)) <= frames_of(man["jaw_open"])
 
 
@@ -117,7 +107,7 @@ def test_a_model_of_the_proposals_reads_her_second_frown_as_the_annoyed_forehead
     from facemap_core.model.build import load_training_data
 
     video, csv = SHARED_DATA / "posed_woman.mp4", SHARED_DATA / "posed_woman.landmarks68.csv"
-    labels = {a: [tuple(r) for r in rs] for a, rs in propose_labels(_posed("posed_woman")[:WOMAN_TRAIN],
+    labels = {a: [tuple(r) for r in rs] for a, rs in propose_labels(reference_points("posed_woman")[:WOMAN_TRAIN],
                                                                     "ibug68").labels.items()}
     with tempfile.TemporaryDirectory() as tmp:
         first = Path(tmp) / "train.csv"

@@ -312,7 +312,8 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     pieces = _pieces(p, clips, cuts)
     measures, refs = _piece_measures(p, scheme, pieces, neutral_frame)
     raw = action_scores(measures)
-    noise = {a: (noise_factor * jitter(v), 0.5 * noise_factor * jitter(v)) for a, v in raw.items()}
+    jitters = {a: jitter(v) for a, v in raw.items()}
+    noise = {a: (noise_factor * j, 0.5 * noise_factor * j) for a, j in jitters.items()}
     thresholds = {a: (max(high, j), max(low, k)) for a, (j, k) in noise.items()}
     blink_thresholds(p, refs, thresholds, noise)
     base, rest = _rest(measures, pieces, refs, thresholds, low, high, min_length, smooth, local)

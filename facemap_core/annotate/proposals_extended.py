@@ -47,6 +47,14 @@ def blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, t
                                   max(lo, rest - (1.0 - BLINK_CLOSED[1]) * level))
 
 
+def _within(ranges: Sequence[tuple[int, int]], n: int) -> np.ndarray:
+    """(n,) mask of the frames in the inclusive ``ranges``."""
+    mask = np.zeros(n, dtype=bool)
+    for a, b in ranges:
+        mask[a:b + 1] = True
+    return mask
+
+
 def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[str, np.ndarray],
                        lip_gap: np.ndarray, lip_raise: np.ndarray, thresholds: dict[str, tuple[float, float]],
                        smooth: int, min_length: int, max_gap: int) -> None:
@@ -58,10 +66,7 @@ def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[st
     (compatible actions, so no flag: the score shows what was taken)."""
     if "jaw_open" not in scores or not labels.get("nose_wrinkle"):
         return
-    n = len(lip_gap)
-    wrinkle = np.zeros(n, dtype=bool)
-    for a, b in labels["nose_wrinkle"]:
-        wrinkle[a:b + 1] = True
+    wrinkle = _within(labels["nose_wrinkle"], len(lip_gap))
     with np.errstate(invalid="ignore"):
         raw = lip_gap - np.where(wrinkle, np.maximum(lip_raise, 0.0), 0.0)
     scores["jaw_open"] = smooth_series(raw, brief("jaw_open", smooth, 0)[0])
@@ -85,11 +90,10 @@ def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[s
     ``squint``: a strong frown narrows the eyes as much as shutting them does (posed_woman's). Elsewhere a
     blink is the lids' closing alone: shutting the eyes draws the brows in a little, and subtracting that
     everywhere hid person C's shut eyes. ``local``: the measures from the rest level. Changed in place, as
-    ``jaw_beyond_wrinkle``."""
-    frown = np.zeros(len(local["brow_distance"]), dtype=bool)
-    for a, b in labels.get("annoyed_forehead", []):
-        frown[a:b + 1] = True
-    sq = np.where(frown, squint(local), 0.0)
+    ``jaw_beyond_wrinkle`` (without an annoyed forehead, the scores and labels are already these)."""
+    if not labels.get("annoyed_forehead"):
+        return
+    sq = np.where(_within(labels["annoyed_forehead"], len(local["brow_distance"])), squint(local), 0.0)
     for action, eye in (("left_eye_blink", "left_eye_opening"), ("right_eye_blink", "right_eye_opening")):
         if action not in scores:
             continue

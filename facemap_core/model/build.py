@@ -212,8 +212,8 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
 
     ``variance``: the share of variance kept (default ``DEFAULT_VARIANCE``; ``EXTENDED_VARIANCE`` for an
     action-specific model with regions beyond R1-R4). ``signed``: trajectories may go below 0 on an action's
-    opposite side. ``min_shape_modes``: keep at
-    least this many shape modes (a tracker keeps as many as the action model it tracks for). ``actions``: the action set
+    opposite side. ``min_shape_modes``: keep at least this many shape modes (a tracker keeps as many as the
+    action model it tracks for). ``actions``: the action set
     (default ``actions.DEFAULT_SET``; a user's file adds to it: ``DEFAULT_SET.plus(read_actions_file(f))``);
     each labelled action beyond R1-R4's gets its region's samples, as §3.1 builds R1-R4's. The tracked
     read-out (a tracking pass over the training video) is added by ``fit.calibrate.build_tracked_model``.
