@@ -17,6 +17,7 @@ import numpy as np
 
 from ..actions import ACTIONS, OPPOSITE_ACTION, REGIONS, model_action_names, model_opposites
 from ..io.labels import frames_mask
+from .label_overlap import overlapping_labels, separate_effects
 
 #: Regions whose actions' directions are measured over further regions too (docs/method.md, "Extended
 #: actions"): R1's forehead actions move both brows and stretch the lids below them, which the eye regions'
@@ -64,6 +65,7 @@ def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: n
         sel = frames_mask(labels, a, frames)
         if not sel.any():
             continue
+        counts[a] = int(sel.sum())
         if region_specific:
             spans = [r for r in SPANS.get(region, ()) if r in p_masks and r in model.region_masks]
             pm = np.max([p_masks[r] for r in (region, *spans)], axis=0)
@@ -77,10 +79,14 @@ def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: n
             def params(idx: np.ndarray) -> np.ndarray:
                 return model.params_from_sample(shapes[idx], textures[idx])
 
-        c_act = params(np.nonzero(sel)[0]).mean(axis=0)
         c_neu = params(np.nonzero(neutral)[0]).mean(axis=0) if neutral.any() else 0.0
-        dirs[a] = c_act - c_neu
-        counts[a] = int(sel.sum())
+        others = overlapping_labels(a, labels, frames, action_region, p_masks) if region_specific else []
+        if not others:
+            dirs[a] = params(np.nonzero(sel)[0]).mean(axis=0) - c_neu
+            continue
+        x = np.stack([sel, *others], axis=1)  # a's frames and the overlapping actions' (§3.1, in a's region)
+        rows = np.nonzero(x.any(axis=1))[0]
+        dirs[a] = separate_effects(x[rows], params(rows) - c_neu)
     return dirs, counts
 
 

@@ -1,0 +1,45 @@
+"""Actions labelled at once in overlapping regions (§3.1): each action's own offset, separated from the others'.
+
+Used by ``action_modes.action_directions``; docs/method.md, "Overlapping labels".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..io.labels import frames_mask
+
+
+def overlapping_labels(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
+                       action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[np.ndarray]:
+    """Frame masks of the other labelled actions whose regions share points with ``action``'s and whose
+    frames meet its own (a jaw opening during a smile: the mouth lies inside R2)."""
+    mine = p_masks.get(action_region[action])
+    sel = frames_mask(labels, action, frames)
+    out = []
+    for b, region in action_region.items():
+        other = p_masks.get(region)
+        if b == action or b not in labels or mine is None or other is None:
+            continue
+        if not np.any((mine > 0) & (other > 0)):
+            continue
+        mask = frames_mask(labels, b, frames)
+        if (mask & sel).any():
+            out.append(mask)
+    return out
+
+
+def separate_effects(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The first action's own offset: least squares of y (n, k) on the label indicators x (n, m), column 0 the action's.
+
+    Each labelled frame's offset from neutral (its region sample's c) is taken as the sum of the offsets of
+    the actions it is labelled with; frames of the action alone, of the others alone and of both then
+    separate the action's own offset from the others' (a smile seen only while talking is its frames'
+    offset less the jaw's, measured on the jaw's other frames).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    coef, *_ = np.linalg.lstsq(x, np.asarray(y, dtype=np.float64), rcond=None)
+    return coef[0]
+
+
+__all__ = ["overlapping_labels", "separate_effects"]
