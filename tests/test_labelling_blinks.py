@@ -11,6 +11,7 @@ from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, reference_points
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
+from facemap_core.annotate.proposals_extended import BLINK_BRIEF_CLOSED, BLINK_BRIEF_FRAMES, BLINK_CLOSED
 
 UPPER_LIDS = (37, 38, 43, 44)
 LOWER_LIDS = (40, 41, 46, 47)
@@ -96,6 +97,22 @@ def test_a_neutral_frame_with_lowered_lids_does_not_hide_a_blink():
         assert not got & set(range(0, 30)), (a, prop.labels[a])  # the open eyes are no blink
 
 
+def test_a_shallow_closing_is_a_blink_only_where_it_is_brief():
+    """Lids closed by 40 % of the open level (under ``BLINK_CLOSED``'s 45 %) for 5 frames: a blink (a small
+    eye's real blink); for 14 frames: a squint, no blink; shut by 60 % for 20 frames: a blink."""
+    rest, iod = _face(0.1)
+    shallow = _pose(rest, iod, close=0.4, opening=0.1)
+    shut = _pose(rest, iod, close=0.6, opening=0.1)
+    prop = propose_labels(_take(rest, [(rest, 40), (shallow, 5), (rest, 40), (shallow, 14), (rest, 40),
+                                       (shut, 20), (rest, 40)]), "ibug68")
+    assert BLINK_BRIEF_CLOSED[0] < 0.4 < BLINK_CLOSED[0] and 5 <= BLINK_BRIEF_FRAMES < 14
+    for a in ("left_eye_blink", "right_eye_blink"):
+        got = frames_of(prop.labels[a])
+        assert {41, 42, 43} <= got <= set(range(39, 46)) | set(range(139, 161)), (a, prop.labels[a])
+        assert not got & set(range(85, 99)), (a, prop.labels[a])  # the held squint
+        assert set(range(142, 158)) <= got, (a, prop.labels[a])
+
+
 needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists()
                                          for c in ("person_c_take1", "posed_man")),
                                  reason=f"reference landmarks not present at {SHARED_DATA}")
@@ -105,10 +122,16 @@ needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").
 @needs_clips
 def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
     """Person C shuts both eyes at frames 97-115 of his first half (his reference lids close by only 0.048
-    and 0.034 inter-ocular distances); posed_man blinks at 94-98. Nothing else in either is a blink."""
-    c = propose_labels(reference_points("person_c_take1")[:382], "ibug68").labels
+    and 0.034 inter-ocular distances) and lowers them at 56-61; in his second half his left lids close by
+    40 % at 426-429 (his right by less). posed_man blinks at 94-98 and 186-188; his open smile's squint
+    (113-155) is no blink. Nothing else in either is a blink."""
+    points = reference_points("person_c_take1")
+    first = propose_labels(points[:382], "ibug68").labels
+    second = propose_labels(points[382:], "ibug68").labels
     man = propose_labels(reference_points("posed_man"), "ibug68").labels
     for a in ("left_eye_blink", "right_eye_blink"):
-        got = frames_of(c[a])
-        assert set(range(99, 112)) <= got <= set(range(95, 118)), (a, c[a])
-        assert set(range(95, 98)) <= frames_of(man[a]) <= set(range(92, 101)), (a, man[a])
+        got = frames_of(first[a])
+        assert set(range(99, 112)) <= got <= set(range(93, 118)) | set(range(54, 64)), (a, first[a])
+        assert {95, 96, 97, 187} <= frames_of(man[a]) <= set(range(92, 101)) | set(range(184, 191)), (a, man[a])
+    assert {426, 427, 428} <= {f + 382 for f in frames_of(second["left_eye_blink"])} <= set(range(424, 432))
+    assert not second["right_eye_blink"]

@@ -50,7 +50,7 @@ def test_training_take_proposals_cover_the_truths_segments():
         assert want and len(want & got) >= 0.9 * len(want), a
         active = take.truth[:, DEFAULT_ACTIONS.index(a)] > 0
         assert got <= set(np.flatnonzero(active).tolist()), a  # nothing where the action is absent
-    # a jaw drop or closed eyes is not neutral (a blink's low threshold is 30 % closed)
+    # a jaw drop or closed eyes is not neutral (a blink's low threshold is 25 % closed)
     extra = take.truth[:, [DEFAULT_ACTIONS.index(a) for a in EXTRA]].max(axis=1)
     assert extra[sorted(frames_of(prop.labels["neutral"]))].max() < 0.3
     assert "score_jaw_open" in format_measures_csv(prop).splitlines()[0]

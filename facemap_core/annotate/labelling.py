@@ -27,7 +27,15 @@ from .baseline import (
     tolerances,
 )
 from .measures import MEASURES, REST_MEASURES, check_points, geometric_measures, neutral_problems, pick_neutral_frame
-from .proposals_extended import BLINK_CLOSED, BRIEF, blink_beyond_squint, blink_thresholds, brief, jaw_beyond_wrinkle
+from .proposals_extended import (
+    BLINK_CLOSED,
+    BRIEF,
+    blink_beyond_squint,
+    blink_thresholds,
+    brief,
+    jaw_beyond_wrinkle,
+    keep_blinks,
+)
 
 #: How far the mouth corners' heights may differ (inter-ocular distances) before a smile counts as lopsided.
 ASYMMETRY_SLACK = 0.02
@@ -65,7 +73,8 @@ SCORES: dict[str, str] = {
                 "less its upper_lip_raise (proposals_extended.jaw_beyond_wrinkle: a sneer bares the teeth with "
                 "the jaw shut)",
     "left_eye_blink": "-left_eye_opening: the subject's left eye's lids closing (thresholds: BLINK_CLOSED of its "
-                      "open level, proposals_extended.blink_thresholds); within a proposed annoyed forehead, less "
+                      "open level, or BLINK_BRIEF_CLOSED for at most BLINK_BRIEF_FRAMES frames, "
+                      "proposals_extended.blink_thresholds); within a proposed annoyed forehead, less "
                       "how far the brows came together or both down (a frown's squint; "
                       "proposals_extended.blink_beyond_squint)",
     "right_eye_blink": "-right_eye_opening, as the left",
@@ -315,16 +324,17 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     jitters = {a: jitter(v) for a, v in raw.items()}
     noise = {a: (noise_factor * j, 0.5 * noise_factor * j) for a, j in jitters.items()}
     thresholds = {a: (max(high, j), max(low, k)) for a, (j, k) in noise.items()}
-    blink_thresholds(p, refs, thresholds, noise)
+    deep = blink_thresholds(p, refs, thresholds, noise)
     base, rest = _rest(measures, pieces, refs, thresholds, low, high, min_length, smooth, local)
     scores, loc = _local_scores(measures, base, smooth)
     labels: dict[str, list[tuple[int, int]]] = {}
     for a, s in scores.items():
-        labels[a] = hysteresis_segments(s, *thresholds[a], brief(a, smooth, min_length)[1], max_gap)
+        labels[a] = keep_blinks(hysteresis_segments(s, *thresholds[a], brief(a, smooth, min_length)[1], max_gap),
+                                s, deep.get(a))
     flags = resolve_opposites(labels, scores, thresholds, min_length)
     jaw_beyond_wrinkle(labels, scores, loc["inner_lip_gap"], upper_lip_raise(loc), thresholds, smooth, min_length,
                        max_gap)
-    blink_beyond_squint(labels, scores, loc, thresholds, smooth, min_length, max_gap)
+    blink_beyond_squint(labels, scores, loc, thresholds, smooth, min_length, max_gap, deep)
     quiet = _quiet(scores, thresholds, smooth_series(loc["mouth_open"], smooth))
     labels["neutral"] = hysteresis_segments(np.where(quiet, 1.0, 0.0), 0.5, 0.5, min_length, 0)
     peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}

@@ -14,9 +14,15 @@ import numpy as np
 from .baseline import hysteresis_segments, smooth_series
 from .measures import eye_openings
 
-#: A blink is proposed where an eye's lids close by this fraction of its neutral opening (``low``: where the
-#: segment ends), not less: a smile's or a frown's squint narrows the eye by a third at most.
+#: A blink is proposed where an eye's lids close by this fraction of its open level (``low``: where the
+#: segment ends), however long they stay closed: a smile's or a frown's squint narrows the eye by a third at most.
 BLINK_CLOSED = (0.45, 0.3)
+
+#: A shallower closing is a blink too where it is brief (at most ``BLINK_BRIEF_FRAMES``): the reference lids of a
+#: small or blurred eye close by 40 % in a real blink (person C's second one), while a squint lasts as long as the
+#: smile or frown that makes it (posed_man's open smile: 11 frames at 40 %).
+BLINK_BRIEF_CLOSED = (0.36, 0.25)
+BLINK_BRIEF_FRAMES = 8
 
 #: Actions that last a few frames (a blink: 4-8 frames at 25 fps): (smoothing width, shortest segment), at
 #: most the caller's.
@@ -30,21 +36,34 @@ def brief(action: str, smooth: int, min_length: int) -> tuple[int, int]:
 
 
 def blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, tuple[float, float]],
-                     noise: Mapping[str, tuple[float, float]]) -> None:
-    """Set the blinks' thresholds where the eye's lids have closed by ``BLINK_CLOSED`` of its open level,
-    measured from its opening at the pieces' neutral frames; at least the score's ``noise`` floor. The open
+                     noise: Mapping[str, tuple[float, float]]) -> dict[str, float]:
+    """Set the blinks' thresholds where the eye's lids have closed by ``BLINK_BRIEF_CLOSED`` of its open level,
+    measured from its opening at the pieces' neutral frames; at least the score's ``noise`` floor. Returns,
+    per blink, the score of a ``BLINK_CLOSED`` closing, which a segment longer than ``BLINK_BRIEF_FRAMES`` must
+    reach (``keep_blinks``). The open
     level is the larger of the neutral opening and the median over ``p``: a neutral frame's eyes may be
     half lowered (person C's), and a take may keep its eyes shut for long (posed_woman's). Not the other
     actions' ``high``: a small eye's whole closing can be below it (person C's right eye: 0.034 inter-ocular
     distances)."""
     whole = eye_openings(p)
+    deep: dict[str, float] = {}
     for action, eye, open_ in zip(("left_eye_blink", "right_eye_blink"), eye_openings(p[list(refs)]), whole):
         if action in thresholds and np.isfinite(eye).any():
             rest = float(np.nanmedian(eye))
             level = max(rest, float(np.nanmedian(open_)))
             hi, lo = noise[action]
-            thresholds[action] = (max(hi, rest - (1.0 - BLINK_CLOSED[0]) * level),
-                                  max(lo, rest - (1.0 - BLINK_CLOSED[1]) * level))
+            thresholds[action] = (max(hi, rest - (1.0 - BLINK_BRIEF_CLOSED[0]) * level),
+                                  max(lo, rest - (1.0 - BLINK_BRIEF_CLOSED[1]) * level))
+            deep[action] = max(hi, rest - (1.0 - BLINK_CLOSED[0]) * level)
+    return deep
+
+
+def keep_blinks(segments: list[tuple[int, int]], score: np.ndarray, deep: float | None) -> list[tuple[int, int]]:
+    """The blink segments that are brief (``BLINK_BRIEF_FRAMES``) or close the lids by ``BLINK_CLOSED`` (score
+    ``deep``, from ``blink_thresholds``); all of them without a ``deep``."""
+    if deep is None:
+        return segments
+    return [(a, b) for a, b in segments if b - a + 1 <= BLINK_BRIEF_FRAMES or np.nanmax(score[a:b + 1]) >= deep]
 
 
 def _within(ranges: Sequence[tuple[int, int]], n: int) -> np.ndarray:
@@ -85,7 +104,7 @@ def squint(measures: Mapping[str, np.ndarray]) -> np.ndarray:
 
 def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[str, np.ndarray],
                         local: Mapping[str, np.ndarray], thresholds: dict[str, tuple[float, float]],
-                        smooth: int, min_length: int, max_gap: int) -> None:
+                        smooth: int, min_length: int, max_gap: int, deep: Mapping[str, float] | None = None) -> None:
     """Within the proposed annoyed foreheads, a blink counts only the lids' closing beyond the frown's
     ``squint``: a strong frown narrows the eyes as much as shutting them does (posed_woman's). Elsewhere a
     blink is the lids' closing alone: shutting the eyes draws the brows in a little, and subtracting that
@@ -100,9 +119,11 @@ def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[s
         with np.errstate(invalid="ignore"):
             raw = -local[eye] - sq
         scores[action] = smooth_series(raw, brief(action, smooth, 0)[0])
-        labels[action] = hysteresis_segments(scores[action], *thresholds[action],
-                                             brief(action, smooth, min_length)[1], max_gap)
+        labels[action] = keep_blinks(hysteresis_segments(scores[action], *thresholds[action],
+                                                         brief(action, smooth, min_length)[1], max_gap),
+                                     scores[action], (deep or {}).get(action))
 
 
-__all__ = ["BLINK_CLOSED", "BRIEF", "blink_beyond_squint", "blink_thresholds", "brief", "jaw_beyond_wrinkle",
+__all__ = ["BLINK_BRIEF_CLOSED", "BLINK_BRIEF_FRAMES", "BLINK_CLOSED", "BRIEF", "blink_beyond_squint", "blink_thresholds",
+           "brief", "jaw_beyond_wrinkle", "keep_blinks",
            "squint"]
