@@ -4,6 +4,7 @@ separated from the others' (``model.label_overlap``, docs/method.md "Overlapping
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,8 +12,8 @@ import pytest
 from facemap_core.actions import model_action_regions
 from facemap_core.io.labels import frames_mask, read_labels
 from facemap_core.model.action_modes import action_directions, model_regions
-from facemap_core.model.build import load_training_data
-from facemap_core.model.label_overlap import overlapping_labels, separate_effects
+from facemap_core.model.build import label_report, load_training_data
+from facemap_core.model.label_overlap import overlapping_labels, separate_effects, shared_frames
 from facemap_core.model.regions import point_masks
 from facemap_core.model.storage import load_model
 
@@ -52,6 +53,15 @@ def test_only_overlapping_regions_with_shared_frames_count(extended) -> None:
     found = overlapping_labels("jaw_open", over, data.frames, regions, masks)
     # the smile (R2 holds the mouth) counts; the blink, in an eye, does not
     assert len(found) == 1 and (found[0] == frames_mask(over, "smile", data.frames)).all()
+    together = shared_frames(over, data.frames, regions, masks)
+    n_jaw = int(frames_mask(over, "jaw_open", data.frames).sum())
+    assert together["jaw_open"] == {"smile": n_jaw} and together["smile"] == {"jaw_open": n_jaw}
+    assert "left_eye_blink" not in together
+    # and the build's report says so
+    table = {**model.actions, "separated": together}
+    lines = label_report(SimpleNamespace(actions=table))
+    assert any(x.split()[0] == "smile" and f"separated from jaw_open ({n_jaw} frames together)" in x for x in lines)
+    assert not any("separated" in x for x in label_report(model))  # the take's own labels never meet so
 
 
 def test_separate_effects_recovers_an_action_seen_only_with_another() -> None:

@@ -20,6 +20,7 @@ from .appearance import (
     normalise_texture,
     sample_texture,
 )
+from .label_overlap import shared_frames
 from .pca import DEFAULT_VARIANCE, EXTENDED_VARIANCE
 from .regions import artificial_training_set, paper_regions, point_masks, resolve_action_regions, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
@@ -255,6 +256,8 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
                                          realign=beyond)
         table = identify_action_modes(dirs, train_c, columns, opposite)
         table["frames"] = counts
+        table["separated"] = shared_frames(labels, data.frames, {d.name: d.region_key for d in defs},
+                                           point_masks(model.scheme, regions))
         table["columns"] = columns
         table["definitions"] = [{**d.to_json(), "region": d.region_key, "points": regions[d.region_key]}
                                 for d in defs]
@@ -289,6 +292,9 @@ def label_report(model: AppearanceModel) -> list[str]:
             lines.append(f"  {a:<20} not labelled: left out")
         else:
             shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
+            apart = model.actions.get("separated", {}).get(a, {})
+            if apart:  # labelled at once with an action of an overlapping region (label_overlap.py)
+                shared += "; separated from " + ", ".join(f"{b} ({n} frames together)" for b, n in apart.items())
             lines.append(f"  {a:<20} mode {e['mode'] + 1:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
                          f"share {e['share']:.2f}{shared}")
     for a in model.actions.get("left_out", []):

@@ -10,10 +10,8 @@ import numpy as np
 from ..io.labels import frames_mask
 
 
-def overlapping_labels(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
-                       action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[np.ndarray]:
-    """Frame masks of the other labelled actions whose regions share points with ``action``'s and whose
-    frames meet its own (a jaw opening during a smile: the mouth lies inside R2)."""
+def _meeting(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
+             action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
     mine = p_masks.get(action_region[action])
     sel = frames_mask(labels, action, frames)
     out = []
@@ -25,7 +23,27 @@ def overlapping_labels(action: str, labels: dict[str, list[tuple[int, int]]], fr
             continue
         mask = frames_mask(labels, b, frames)
         if (mask & sel).any():
-            out.append(mask)
+            out.append((b, mask))
+    return out
+
+
+def overlapping_labels(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
+                       action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[np.ndarray]:
+    """Frame masks of the other labelled actions whose regions share points with ``action``'s and whose
+    frames meet its own (a jaw opening during a smile: the mouth lies inside R2)."""
+    return [mask for _, mask in _meeting(action, labels, frames, action_region, p_masks)]
+
+
+def shared_frames(labels: dict[str, list[tuple[int, int]]], frames: np.ndarray, action_region: dict[str, str],
+                  p_masks: dict[str, np.ndarray]) -> dict[str, dict[str, int]]:
+    """Per labelled action, the overlapping actions it was separated from and their frames in common."""
+    out: dict[str, dict[str, int]] = {}
+    for a in action_region:
+        if a in labels:
+            sel = frames_mask(labels, a, frames)
+            met = {b: int((sel & m).sum()) for b, m in _meeting(a, labels, frames, action_region, p_masks)}
+            if met:
+                out[a] = met
     return out
 
 
@@ -42,4 +60,4 @@ def separate_effects(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return coef[0]
 
 
-__all__ = ["overlapping_labels", "separate_effects"]
+__all__ = ["overlapping_labels", "separate_effects", "shared_frames"]
