@@ -13,7 +13,7 @@ from facemap_core.actions import model_action_regions
 from facemap_core.io.labels import frames_mask, read_labels
 from facemap_core.model.action_modes import action_directions, model_regions
 from facemap_core.model.build import label_report, load_training_data
-from facemap_core.model.label_overlap import overlapping_labels, separate_effects, shared_frames
+from facemap_core.model.label_overlap import MIN_APART_FRAMES, overlapping_labels, separate_effects, shared_frames
 from facemap_core.model.regions import point_masks
 from facemap_core.model.storage import load_model
 
@@ -53,6 +53,10 @@ def test_only_overlapping_regions_with_shared_frames_count(extended) -> None:
     found = overlapping_labels("jaw_open", over, data.frames, regions, masks)
     # the smile (R2 holds the mouth) counts; the blink, in an eye, does not
     assert len(found) == 1 and (found[0] == frames_mask(over, "smile", data.frames)).all()
+    # labelled on the same frames but one (a smile one frame longer): too few apart to tell them apart
+    (a, b), = over["jaw_open"][:1]
+    same = {**labels, "smile": [(a, b + 1)], "jaw_open": [(a, b)]}
+    assert MIN_APART_FRAMES > 1 and overlapping_labels("jaw_open", same, data.frames, regions, masks) == []
     together = shared_frames(over, data.frames, regions, masks)
     n_jaw = int(frames_mask(over, "jaw_open", data.frames).sum())
     assert together["jaw_open"] == {"smile": n_jaw} and together["smile"] == {"jaw_open": n_jaw}

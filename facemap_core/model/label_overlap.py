@@ -9,6 +9,10 @@ import numpy as np
 
 from ..io.labels import frames_mask
 
+#: Fewest frames that one of two meeting actions must have without the other for their offsets to be told
+#: apart (``separate_effects``); with fewer, the pair is measured as one would without separation.
+MIN_APART_FRAMES = 5
+
 
 def _meeting(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
              action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
@@ -22,7 +26,8 @@ def _meeting(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.n
         if not np.any((mine > 0) & (other > 0)):
             continue
         mask = frames_mask(labels, b, frames)
-        if (mask & sel).any():
+        apart = max(int((sel & ~mask).sum()), int((mask & ~sel).sum()))
+        if (mask & sel).any() and apart >= MIN_APART_FRAMES:
             out.append((b, mask))
     return out
 
@@ -30,7 +35,8 @@ def _meeting(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.n
 def overlapping_labels(action: str, labels: dict[str, list[tuple[int, int]]], frames: np.ndarray,
                        action_region: dict[str, str], p_masks: dict[str, np.ndarray]) -> list[np.ndarray]:
     """Frame masks of the other labelled actions whose regions share points with ``action``'s and whose
-    frames meet its own (a jaw opening during a smile: the mouth lies inside R2)."""
+    frames meet its own (a jaw opening during a smile: the mouth lies inside R2), where either has
+    ``MIN_APART_FRAMES`` without the other (else one frame alone would set the difference)."""
     return [mask for _, mask in _meeting(action, labels, frames, action_region, p_masks)]
 
 
@@ -60,4 +66,4 @@ def separate_effects(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return coef[0]
 
 
-__all__ = ["overlapping_labels", "separate_effects", "shared_frames"]
+__all__ = ["MIN_APART_FRAMES", "overlapping_labels", "separate_effects", "shared_frames"]
