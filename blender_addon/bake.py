@@ -14,8 +14,8 @@ All the mathematics (mapping, sign modes, calibration, retiming) happens in
   any other action is also stashed on a muted NLA track ("[Action Stash]", as
   Blender's own Stash does). If the new action's name is taken, the old action
   is renamed ``<name>.prev``. The result's ``message`` says which happened.
-* :func:`clear_bake` removes a FaceMap bake and restores what was there before (with the head
-  rotation of :mod:`.head_bake`, keyed on the object or a bone).
+* :func:`clear_bake` removes a FaceMap shape-key bake and restores what was there before
+  (:func:`.head_bake.clear_take` clears the head rotation too).
 """
 
 from __future__ import annotations
@@ -297,7 +297,7 @@ def read_baked_weights(obj: bpy.types.Object) -> tuple[np.ndarray, dict[str, np.
 
 
 def clear_bake(obj: bpy.types.Object) -> str:
-    """Remove the FaceMap bake from ``obj`` and restore the previous action and key values."""
+    """Remove the FaceMap shape-key bake from ``obj`` and restore the previous action and key values."""
     key = shape_key_datablock(obj)
     act = facemap_action(obj)
     if act is None:
@@ -334,9 +334,7 @@ def clear_bake(obj: bpy.types.Object) -> str:
                     break
         prev.use_fake_user = prev_fake
         msg += f" Restored the previous action '{prev.name}'."
-    from .head_bake import clear_head  # local: head_bake imports this module
-
-    return msg + clear_head(obj)
+    return msg
 
 
 def evaluated_vertices(obj: bpy.types.Object, frame: float | None = None,

@@ -6,7 +6,7 @@ reads the target's rest orientation and writes ``rotation_euler`` keys in bulk
 (``keyframe_points.add`` + ``foreach_set``), as one Action on the object (or on the bone's armature),
 through the same slotted-action path as the shape keys (:func:`.bake._new_action`). An action that
 was already on that object is kept as the shape-key bake keeps its own (stashed, fake user), and
-:func:`clear_head` (called by ``bake.clear_bake``) restores it with the rest rotation.
+:func:`clear_head` restores it with the rest rotation; :func:`clear_take` clears both bakes.
 """
 
 from __future__ import annotations
@@ -160,3 +160,8 @@ def clear_head(obj: bpy.types.Object, quiet: bool = False) -> str:
         if hasattr(ad, "action_slot") and ad.action_slot is None and len(prev.slots):
             ad.action_slot = prev.slots[0]
     return "" if quiet else f" Removed the head rotation '{name}'."
+
+
+def clear_take(obj: bpy.types.Object) -> str:
+    """Remove ``obj``'s FaceMap bake (``bake.clear_bake``) and its head rotation (``clear_head``)."""
+    return _bake.clear_bake(obj) + clear_head(obj)

@@ -29,13 +29,13 @@ from __future__ import annotations
 from . import bake as _bake
 from .commands import cmd_export, cmd_keyframe, describe_mapping, format_table, parse_frames, parse_resolution
 from .export import export_fbx, export_gltf, export_weights_csv, save_blend
-from .head_bake import bake_head_rotation, bake_take_head, clear_head
+from .head_bake import bake_head_rotation, bake_take_head, clear_head, clear_take
 from .render import ENGINES, render_frames
 from .scene import DEFAULT_HEAD_NAME, find_object, front_camera, make_default_head, quiet_blender
 from .takes import bake_trajectories, load_trajectories, plan_bake, resolve_mapping, scene_fps
 
 BakeResult = _bake.BakeResult
-clear_bake = _bake.clear_bake
+clear_bake = clear_take  # the shape keys' bake and the head rotation's
 evaluated_vertices = _bake.evaluated_vertices
 read_baked_weights = _bake.read_baked_weights
 key_block_coords = _bake.key_block_coords

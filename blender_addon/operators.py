@@ -19,7 +19,7 @@ from . import headless
 from ._core import FaceMapError
 from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
-from .head_bake import bake_take_head, head_target
+from .head_bake import bake_take_head, clear_take, head_target
 from .properties import mapping_from_settings, settings_from_mapping, timing_from_settings
 
 
@@ -278,7 +278,7 @@ class FACEMAP_OT_clear(bpy.types.Operator):
         if obj is None:
             return {"CANCELLED"}
         try:
-            msg = _bake.clear_bake(obj)
+            msg = clear_take(obj)
         except FaceMapError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
