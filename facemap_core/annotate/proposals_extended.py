@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from ..io.labels import frames_mask
 from .baseline import hysteresis_segments, smooth_series
 from .measures import eye_openings
 
@@ -52,10 +53,16 @@ def blink_thresholds(p: np.ndarray, refs: Sequence[int], thresholds: dict[str, t
             rest = float(np.nanmedian(eye))
             level = max(rest, float(np.nanmedian(open_)))
             hi, lo = noise[action]
-            thresholds[action] = (max(hi, rest - (1.0 - BLINK_BRIEF_CLOSED[0]) * level),
-                                  max(lo, rest - (1.0 - BLINK_BRIEF_CLOSED[1]) * level))
-            deep[action] = max(hi, rest - (1.0 - BLINK_CLOSED[0]) * level)
+            at = (rest, level)
+            thresholds[action] = (_closed(*at, BLINK_BRIEF_CLOSED[0], hi), _closed(*at, BLINK_BRIEF_CLOSED[1], lo))
+            deep[action] = _closed(*at, BLINK_CLOSED[0], hi)
     return deep
+
+
+def _closed(rest: float, level: float, fraction: float, floor: float) -> float:
+    """The blink score (how far the eye's opening has fallen from ``rest``) where the lids are closed by
+    ``fraction`` of the open ``level``; at least ``floor``."""
+    return max(floor, rest - (1.0 - fraction) * level)
 
 
 def keep_blinks(segments: list[tuple[int, int]], score: np.ndarray, deep: float | None) -> list[tuple[int, int]]:
@@ -64,14 +71,6 @@ def keep_blinks(segments: list[tuple[int, int]], score: np.ndarray, deep: float 
     if deep is None:
         return segments
     return [(a, b) for a, b in segments if b - a + 1 <= BLINK_BRIEF_FRAMES or np.nanmax(score[a:b + 1]) >= deep]
-
-
-def _within(ranges: Sequence[tuple[int, int]], n: int) -> np.ndarray:
-    """(n,) mask of the frames in the inclusive ``ranges``."""
-    mask = np.zeros(n, dtype=bool)
-    for a, b in ranges:
-        mask[a:b + 1] = True
-    return mask
 
 
 def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[str, np.ndarray],
@@ -85,7 +84,7 @@ def jaw_beyond_wrinkle(labels: dict[str, list[tuple[int, int]]], scores: dict[st
     (compatible actions, so no flag: the score shows what was taken)."""
     if "jaw_open" not in scores or not labels.get("nose_wrinkle"):
         return
-    wrinkle = _within(labels["nose_wrinkle"], len(lip_gap))
+    wrinkle = frames_mask(labels, "nose_wrinkle", np.arange(len(lip_gap)))
     with np.errstate(invalid="ignore"):
         raw = lip_gap - np.where(wrinkle, np.maximum(lip_raise, 0.0), 0.0)
     scores["jaw_open"] = smooth_series(raw, brief("jaw_open", smooth, 0)[0])
@@ -112,7 +111,8 @@ def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[s
     ``jaw_beyond_wrinkle`` (without an annoyed forehead, the scores and labels are already these)."""
     if not labels.get("annoyed_forehead"):
         return
-    sq = np.where(_within(labels["annoyed_forehead"], len(local["brow_distance"])), squint(local), 0.0)
+    frames = np.arange(len(local["brow_distance"]))
+    sq = np.where(frames_mask(labels, "annoyed_forehead", frames), squint(local), 0.0)
     for action, eye in (("left_eye_blink", "left_eye_opening"), ("right_eye_blink", "right_eye_opening")):
         if action not in scores:
             continue

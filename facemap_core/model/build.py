@@ -251,13 +251,12 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         opposite = {d.name: d.opposite for d in defs if d.opposite}
         # re-aligned region samples matter once a region beyond R1-R4 (an eye, the mouth) reads what the
         # others' alignment shift moves; a model of Table 1's regions alone is built as §3.1 does (docs/method.md)
+        action_region = {d.name: d.region_key for d in defs}
         dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels,
-                                         action_region={d.name: d.region_key for d in defs}, regions=regions,
-                                         realign=beyond)
+                                         action_region=action_region, regions=regions, realign=beyond)
         table = identify_action_modes(dirs, train_c, columns, opposite)
         table["frames"] = counts
-        table["separated"] = shared_frames(labels, data.frames, {d.name: d.region_key for d in defs},
-                                           point_masks(model.scheme, regions))
+        table["separated"] = shared_frames(labels, data.frames, action_region, point_masks(model.scheme, regions))
         table["columns"] = columns
         table["definitions"] = [{**d.to_json(), "region": d.region_key, "points": regions[d.region_key]}
                                 for d in defs]
