@@ -479,3 +479,20 @@ def test_lost_policy_round_trips_through_presets(tmp_path: Path) -> None:
     doc["timing"]["lost"] = "sometimes"
     with pytest.raises(FaceMapError, match="lost"):
         M.mapping_from_json(doc, "p.json")
+
+
+def test_actions_that_move_but_map_to_no_shape_key_are_named() -> None:
+    """A take with the jaw and a blink baked onto keys of Table 1's ten only: the plan says which moving
+    channels are not baked; a channel that never moves is not named."""
+    acts = (*ACTIONS, "jaw_open", "left_eye_blink", "right_eye_blink")
+    n = 30
+    v = np.zeros((n, len(acts)))
+    v[:, acts.index("smile")] = np.linspace(0, 1, n)
+    v[:, acts.index("jaw_open")] = np.abs(np.sin(np.arange(n) / 3.0))
+    v[10:13, acts.index("left_eye_blink")] = 1.0
+    plan = M.plan_weights(_traj(v, acts), M.auto_match(list(ACTIONS)), M.Timing(start_frame=0, retime=False))
+    assert plan.unmapped == ["jaw_open", "left_eye_blink"]
+    notes = " ".join(plan.notes)
+    assert "jaw_open, left_eye_blink move but map to no shape key" in notes and "right_eye_blink" not in notes
+    full = M.plan_weights(_traj(v, acts), M.auto_match(list(acts)), M.Timing(start_frame=0, retime=False))
+    assert full.unmapped == [] and "jaw_open" in full.weights

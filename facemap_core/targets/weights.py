@@ -86,6 +86,7 @@ class WeightPlan:
     frames: np.ndarray
     weights: dict[str, np.ndarray]
     empty_actions: list[str] = field(default_factory=list)  # all-NaN columns: no channel
+    unmapped: list[str] = field(default_factory=list)  # actions with values that no entry maps to a shape key
     lost_frames: int = 0
     gaps: int = 0  # stretches with no key
     retimed: tuple[float, float] | None = None  # (from fps, to fps)
@@ -122,7 +123,11 @@ def plan_weights(traj: Trajectories, mapping: Mapping, timing: Timing | None = N
                                           traj.fps), timing)
     full = np.zeros((int(keep.sum()), values_all.shape[1]))
     full[:, cols] = filled[keep] - neutral[None, cols]
-    plan = WeightPlan(np.zeros(0), {}, empty_actions=empty, lost_frames=int(lost.sum()), gaps=len(gaps))
+    no_values = empty_actions(values_all, traj.actions)
+    unmapped = [a for j, a in enumerate(traj.actions) if a not in mapping.actions() and a not in no_values
+                and np.nanmax(np.abs(values_all[:, j])) > 0]
+    plan = WeightPlan(np.zeros(0), {}, empty_actions=empty, unmapped=unmapped, lost_frames=int(lost.sum()),
+                      gaps=len(gaps))
     if scene_fps is not None and timing.retime and abs(float(scene_fps) - float(traj.fps)) > 1e-6:
         offs, vals = retime(times[keep], full, float(scene_fps))
         inside = drop_in_gaps(offs / float(scene_fps), gaps)
@@ -153,6 +158,9 @@ def _notes(plan: WeightPlan, traj: Trajectories, timing: Timing) -> list[str]:
     if plan.empty_actions:
         notes.append(f"no values for {', '.join(plan.empty_actions)} (the model has no such action): "
                      "no channel for them")
+    if plan.unmapped:
+        notes.append(f"the take's {', '.join(plan.unmapped)} move but map to no shape key: not baked (add such shape keys, "
+                     "or map them with --map)")
     if plan.lost_frames:
         what = {"auto": f"no key there; gaps up to {LONG_GAP_S:g} s are bridged, longer ones hold the last value",
                 "gap": "no key there; the curves interpolate across every gap",
