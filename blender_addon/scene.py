@@ -86,10 +86,10 @@ def make_default_head(name: str = DEFAULT_HEAD_NAME, arkit: bool = False, dense:
                       arkit_spelling: str = "underscore", scene: bpy.types.Scene | None = None) -> bpy.types.Object:
     """Create FaceMap's procedural head (``facemap_core.targets.head``) as a mesh object with shape keys.
 
-    ``arkit=False``: 10 targets named after FaceMap's actions (the 6 of Fig. 8
-    plus the 4 single-brow targets). ``arkit=True``: per-side ARKit-style names
-    (``browDown_L``, ``mouthSmile_R``... in ``arkit_spelling``) and a few
-    extra shapes. ``dense=True`` gives about 25,000 vertices instead of 9,000.
+    ``arkit=False``: 13 targets named after FaceMap's actions (the 6 of Fig. 8,
+    the 4 single-brow targets, the jaw and the two blinks). ``arkit=True``:
+    per-side ARKit-style names (``browDown_L``, ``mouthSmile_R``, ``eyeBlink_L``...
+    in ``arkit_spelling``) and two extra shapes. ``dense=True`` gives about 25,000 vertices instead of 9,000.
     The object is linked to ``scene`` (default: the current scene) and made active.
     """
     scene = scene or bpy.context.scene

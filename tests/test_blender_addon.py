@@ -30,6 +30,7 @@ from facemap_core.actions import ACTIONS, OPPOSITE_ACTION  # noqa: E402
 from facemap_core.cli.main import main as cli_main  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
 from facemap_core.io.trajectories import Trajectories, write_trajectories  # noqa: E402
+from facemap_core.targets import head as core_head  # noqa: E402
 from facemap_core.targets import mapping as M  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -573,11 +574,12 @@ def test_cli_export_end_to_end(tmp_path: Path) -> None:
             assert (outdir / f"{stem}{ext}").stat().st_size > 1000, (stem, ext)
         g = _glb_json(outdir / f"{stem}.glb")
         prim = g["meshes"][0]["primitives"][0]
-        assert len(prim["targets"]) == 10
+        assert len(prim["targets"]) == len(core_head.target_names())  # the default head's 13
         anim = g["animations"][0]
         assert any(c["target"]["path"] == "weights" for c in anim["channels"])
         sampler = anim["samplers"][anim["channels"][0]["sampler"]]
-        assert g["accessors"][sampler["output"]]["count"] == 10 * g["accessors"][sampler["input"]]["count"]
+        n_keys = g["accessors"][sampler["input"]]["count"]
+        assert g["accessors"][sampler["output"]]["count"] == len(prim["targets"]) * n_keys
         csv_rows = (outdir / f"{stem}_weights.csv").read_text().strip().splitlines()
         assert csv_rows[0] == "frame," + ",".join(ACTIONS)
         assert len(csv_rows) - 1 == g["accessors"][sampler["input"]]["count"]  # one glTF key per baked frame

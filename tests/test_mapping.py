@@ -337,7 +337,8 @@ def test_weights_csv_and_trajectory_file_round_trip(tmp_path: Path) -> None:
 def test_head_targets_are_local() -> None:
     h = core_head.make_head()
     verts, faces, targets = h
-    assert 5000 < len(verts) < 15000 and list(targets) == list(ACTIONS)
+    assert 5000 < len(verts) < 15000 and list(targets) == list(ACTIONS) + ["jaw_open", "left_eye_blink",
+                                                                          "right_eye_blink"]
     assert all(t.shape == verts.shape for t in targets.values())
     front = verts[:, 1] < -0.3
     forehead = front & (verts[:, 2] > 0.42) & (np.abs(verts[:, 0]) < 0.3)
@@ -346,10 +347,14 @@ def test_head_targets_are_local() -> None:
         d = np.linalg.norm(targets[name] - verts, axis=1)
         assert d[forehead].max() == 0.0, name
         assert d.max() > 0.02, name
-    for name in ("surprised_forehead", "sad_forehead", "annoyed_forehead", "left_brow_raise", "right_brow_lower"):
+    for name in ("surprised_forehead", "sad_forehead", "annoyed_forehead", "left_brow_raise", "right_brow_lower",
+                 "left_eye_blink", "right_eye_blink"):
         d = np.linalg.norm(targets[name] - verts, axis=1)
         assert d[mouth].max() == 0.0, name
         assert d.max() > 0.02, name
+    d = np.linalg.norm(targets["jaw_open"] - verts, axis=1)
+    assert d[forehead].max() == 0.0 and d[front & (verts[:, 2] < core_head.MOUTH_Z - 0.1)].min() >= 0.0
+    assert (targets["jaw_open"] - verts)[:, 2].min() < -0.1  # the chin drops
     left = np.linalg.norm(targets["left_brow_raise"] - verts, axis=1)
     assert left[verts[:, 0] < -0.06].max() == 0.0  # +x is the character's left
     eyes = slice(h.skin_vertex_count, None)
@@ -357,16 +362,38 @@ def test_head_targets_are_local() -> None:
     assert len(h.material_index) == len(faces) and set(np.unique(h.material_index)) == set(range(6))
 
 
+@pytest.mark.parametrize("dense", [False, True])
+def test_head_blinks_close_each_eye_over_its_eyeball(dense: bool) -> None:
+    """Each lid-closing target brings the skin over its own eyeball in front of it; the other eye stays open."""
+    h = core_head.make_head(dense=dense)
+    n = h.skin_vertex_count
+    skin = h.verts[:n]
+    for side, other in (("left", "right"), ("right", "left")):
+        centre = h.landmarks[f"{side}_eye"] + np.array([0.0, core_head.EYE_R, 0.0])
+        r2 = core_head.EYE_R ** 2 - (skin[:, 0] - centre[0]) ** 2 - (skin[:, 2] - centre[2]) ** 2
+        over = (r2 > 0) & (skin[:, 1] < -0.3)
+        ball_front = centre[1] - np.sqrt(np.where(over, r2, 0.0))
+        closed = h.targets[f"{side}_eye_blink"][:n]
+        assert (skin[over, 1] > ball_front[over]).sum() > 20  # open: the eyeball shows through the lids
+        assert (closed[over, 1] < ball_front[over] - 0.002).all()  # closed: skin in front of all of it
+        moved = np.linalg.norm(h.targets[f"{other}_eye_blink"][:n] - skin, axis=1)
+        assert moved[over].max() == 0.0
+    assert np.sign(h.landmarks["left_eye"][0]) == 1.0  # +x is the character's left
+
+
 def test_head_dense_and_arkit_names() -> None:
     h = core_head.make_head(dense=True, naming="arkit", arkit_spelling="apple")
     assert 22000 < len(h.verts) < 28000
     assert list(h.targets) == core_head.target_names("arkit", "apple")
     m = M.auto_match(list(h.targets))
-    assert {e.action for e in m.entries} == set(ACTIONS) | {"jaw_open"}  # cheekPuff, mouthPucker: no action
-    assert [e.action for e in m.entries if e.shape_key == "jawOpen"] == ["jaw_open"]
+    extended = {"jaw_open", "left_eye_blink", "right_eye_blink"}
+    assert {e.action for e in m.entries} == set(ACTIONS) | extended  # cheekPuff, mouthPucker: no action
+    assert {e.shape_key: e.action for e in m.entries if e.action in extended} == {
+        "jawOpen": "jaw_open", "eyeBlinkLeft": "left_eye_blink", "eyeBlinkRight": "right_eye_blink"}
     smile = h.targets["mouthSmileLeft"] - h.verts + h.targets["mouthSmileRight"] - h.verts
     fm = core_head.make_head(dense=True)
     np.testing.assert_allclose(smile, fm.targets["smile"] - fm.verts, atol=1e-12)
+    np.testing.assert_array_equal(h.targets["eyeBlinkLeft"], fm.targets["left_eye_blink"])  # the face's own left
     with pytest.raises(ValueError):
         core_head.make_head(naming="maya")
 

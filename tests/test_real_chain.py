@@ -43,6 +43,9 @@ HALF = 382  # person_c_take1 has 765 frames: the first half is 0-381, the second
 SMILE_KEYS = ("mouthSmile_L", "mouthSmile_R")
 BROW_KEYS = ("browInnerUp", "browOuterUp_L", "browOuterUp_R")
 JAW_KEYS = ("jawOpen",)  # the proposals find the first half's talking (jaw_open, issue 12)
+BLINK_KEYS = ("eyeBlink_L", "eyeBlink_R")  # the face's own left and right, as FaceMap's blinks
+KEYS = (*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS, *BLINK_KEYS)
+BLINK = (425, 431)  # his one blink in the second half (both eyes; the reference lids close by about 40 %)
 MIN_R_SMILE = 0.6
 MIN_R_BROW = 0.85
 
@@ -142,7 +145,7 @@ def test_labels_and_model_come_from_the_first_half(chain: dict) -> None:
 @real
 def test_bake_moves_the_smile_and_brow_keys_where_the_take_smiles_and_raises_its_brows(chain: dict) -> None:
     bake = chain["bake"]
-    assert set(bake["keys"]) == {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS}, chain["keyframe"]
+    assert set(bake["keys"]) == set(KEYS), chain["keyframe"]
     assert "auto-matched by name" in chain["keyframe"] and "smile -> mouthSmile_L + mouthSmile_R" in chain["keyframe"]
     assert bake["fps"] == pytest.approx(25.0) and bake["engine"] == "BLENDER_WORKBENCH"
     frames = np.asarray(bake["frames"])
@@ -161,6 +164,17 @@ def test_bake_moves_the_smile_and_brow_keys_where_the_take_smiles_and_raises_its
 
 
 @real
+def test_bake_closes_the_heads_eyes_where_the_take_blinks(chain: dict) -> None:
+    """The default head's lid closings are keyed, and shut its eyes at his blink only."""
+    bake = chain["bake"]
+    take = np.rint(np.asarray(bake["frames"])).astype(int) - 1 + HALF
+    for key in BLINK_KEYS:
+        v = np.asarray(bake["keys"][key])
+        assert BLINK[0] <= take[np.argmax(v)] <= BLINK[1], (key, take[np.argmax(v)])
+        assert v.max() > 0.5 and np.median(v) < 0.2, (key, v.max(), np.median(v))
+
+
+@real
 def test_rendered_frames_show_a_face_that_smiles(chain: dict) -> None:
     d, bake = chain["dir"] / "head_frames", chain["bake"]
     shown = json.loads((d / "render.json").read_text())["frames"]
@@ -172,7 +186,7 @@ def test_rendered_frames_show_a_face_that_smiles(chain: dict) -> None:
     frames = np.asarray(bake["frames"])
     at = {k: np.interp(shown, frames, np.asarray(v)) for k, v in bake["keys"].items()}  # the animation there
     smile = np.mean([at[k] for k in SMILE_KEYS], axis=0)
-    total = np.sum(list(at.values()), axis=0)
+    total = np.sum([at[k] for k in (*SMILE_KEYS, *BROW_KEYS)], axis=0)  # the jaw and lids rest a little above 0
     smiling, neutral = shown[int(np.argmax(smile))], shown[int(np.argmin(total))]
     assert smile.max() > 0.2 and total.min() < 0.05, (smile.max(), total.min())
     diff = np.abs(images[smiling].astype(int) - images[neutral].astype(int))
@@ -191,11 +205,11 @@ def test_exports_open(chain: dict) -> None:
     gltf = json.loads(glb[20:20 + chunk_length])
     assert gltf["animations"] and any(c["target"]["path"] == "weights" for c in gltf["animations"][0]["channels"])
     names = {n for mesh in gltf["meshes"] for n in mesh.get("extras", {}).get("targetNames", [])}
-    assert {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS} <= names
+    assert set(KEYS) <= names
     assert (ex / "take2.fbx").read_bytes()[:20] == b"Kaydara FBX Binary  "
     lines = (ex / "take2_weights.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[0] == "frame" and set(header[1:]) == {*SMILE_KEYS, *BROW_KEYS, *JAW_KEYS}
+    assert header[0] == "frame" and set(header[1:]) == set(KEYS)
     table = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
     bake = chain["bake"]
     np.testing.assert_allclose(table[:, 0], bake["frames"], atol=1e-3)

@@ -12,11 +12,12 @@ lips with a mouth line, cheeks, chin, and ears. Z is up, the face looks along
 the crown is at z = 1, the chin at z ≈ -0.9, the eyes at z ≈ 0.05.
 
 Targets: the 6 of Fig. 8 (surprised forehead, smile, sad forehead, frown,
-annoyed forehead, nose wrinkle) plus left/right brow raise/lower, named after
-FaceMap's actions, or (``naming="arkit"``) split per side and named like an
-ARKit production rig (``browInnerUp``, ``browDown_L``, ``mouthSmile_R``,
-``noseSneer_L`` ... plus a few distractors such as ``jawOpen``) to exercise
-auto-matching.
+annoyed forehead, nose wrinkle) plus left/right brow raise/lower, and the
+extended set's jaw opening and lid closings, named after FaceMap's actions, or
+(``naming="arkit"``) split per side and named like an ARKit production rig
+(``browInnerUp``, ``browDown_L``, ``mouthSmile_R``, ``jawOpen``,
+``eyeBlink_L`` ... plus distractors: ``cheekPuff``, ``mouthPucker``) to
+exercise auto-matching.
 """
 
 from __future__ import annotations
@@ -42,7 +43,13 @@ from .head_relief import (
     neutral_relief,
     smoothstep,
 )
-from .head_targets import arkit_displacements, arkit_names, target_displacements
+from .head_targets import (
+    EXTENDED_TARGETS,
+    arkit_displacements,
+    arkit_names,
+    extended_displacements,
+    target_displacements,
+)
 
 #: Materials by index in :attr:`HeadMesh.material_index`: (name, linear RGBA viewport colour).
 MATERIALS: tuple[tuple[str, tuple[float, float, float, float]], ...] = (
@@ -236,7 +243,7 @@ def make_head(dense: bool = False, naming: str = "facemap", arkit_spelling: str 
     # Targets for the skin.
     fr = np.concatenate([[0.0], front[1:-1].reshape(-1), [0.0]])
     vx, vz = verts[:, 0], verts[:, 2]
-    disp = target_displacements(vx, vz, fr)
+    disp = target_displacements(vx, vz, fr) | extended_displacements(vx, vz, fr)
     n_skin = len(verts)
 
     # Eyeballs, placed so their fronts sit just behind the neutral lid line.
@@ -295,9 +302,9 @@ def _orient_outward(verts: np.ndarray, faces: list[tuple[int, ...]]) -> list[tup
 def target_names(naming: str = "facemap", arkit_spelling: str = "underscore") -> list[str]:
     """Names of the targets :func:`make_head` makes, in order."""
     if naming == "facemap":
-        return list(ACTIONS)
+        return list(ACTIONS) + list(EXTENDED_TARGETS)
     names = arkit_names(arkit_spelling)
     order = ["browInnerUp", "browDown_L", "browDown_R", "browOuterUp_L", "browOuterUp_R", "mouthSmile_L",
-             "mouthSmile_R", "mouthFrown_L", "mouthFrown_R", "noseSneer_L", "noseSneer_R", "jawOpen", "cheekPuff",
-             "mouthPucker"]
+             "mouthSmile_R", "mouthFrown_L", "mouthFrown_R", "noseSneer_L", "noseSneer_R", "jawOpen", "eyeBlink_L",
+             "eyeBlink_R", "cheekPuff", "mouthPucker"]
     return [names[k] for k in order]

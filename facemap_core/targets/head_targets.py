@@ -2,9 +2,10 @@
 
 numpy + stdlib only (vendored into the Blender add-on with ``head``). The 6
 targets of Fig. 8 plus left/right brow raise/lower are named after FaceMap's
-actions; the ARKit set splits them per side and adds a few distractors (see
-``head``). Every target is a compact displacement: the lower-face targets leave
-the forehead exactly unchanged and vice versa.
+actions, and the extended set's jaw and lid closings after its extended actions;
+the ARKit set splits them per side and adds a few distractors (see ``head``).
+Every target is a compact displacement: the lower-face targets leave the
+forehead exactly unchanged and vice versa, and each lid closing its own eye only.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from .head_relief import (
     MOUTH_HALF_W,
     MOUTH_Z,
     NOSE_TIP_Z,
+    almond,
     blob,
     bump,
     seg_dist,
@@ -132,9 +134,37 @@ def target_displacements(x: np.ndarray, z: np.ndarray, front: np.ndarray) -> dic
     return {a: out[a] for a in ACTIONS}
 
 
+#: The extended actions the head carries a target for, in order.
+EXTENDED_TARGETS: tuple[str, ...] = ("jaw_open", "left_eye_blink", "right_eye_blink")
+
+
+def extended_displacements(x: np.ndarray, z: np.ndarray, front: np.ndarray) -> dict[str, np.ndarray]:
+    """The jaw's opening and each eye's lid closing, as displacements (V, 3) of skin vertices."""
+    n = len(x)
+    out: dict[str, np.ndarray] = {}
+    jaw = _dxyz(n)
+    below = smoothstep(MOUTH_Z + 0.005, MOUTH_Z - 0.05, z) * bump(x / 0.62)
+    jaw[:, 2] -= 0.12 * below
+    jaw[:, 1] += 0.03 * below
+    out["jaw_open"] = jaw
+    for side, sx in (("left", 1.0), ("right", -1.0)):
+        # The lids close over the opening: its skin comes forward past the eyeball and bulges over the
+        # cornea, the upper lid's fold comes down, and a lash line is left where the lids meet.
+        d = _dxyz(n)
+        opening = almond(x, z, sx)
+        cover = blob(x, z, sx * (EYE_X + 0.025), EYE_Z, 0.14, 0.08)
+        d[:, 1] -= 0.09 * opening + 0.085 * cover
+        d[:, 1] += 0.006 * blob(x, z, sx * EYE_X, EYE_Z - 0.012, 0.09, 0.008)
+        d[:, 2] -= 0.02 * blob(x, z, sx * EYE_X, EYE_Z + 0.05, 0.12, 0.035)
+        out[f"{side}_eye_blink"] = d
+    for k in out:
+        out[k] *= front[:, None]
+    return out
+
+
 def arkit_names(spelling: str) -> dict[str, str]:
     base = {"browInnerUp": "", "browDown": "LR", "browOuterUp": "LR", "mouthSmile": "LR", "mouthFrown": "LR",
-            "noseSneer": "LR", "jawOpen": "", "cheekPuff": "", "mouthPucker": ""}
+            "noseSneer": "LR", "jawOpen": "", "eyeBlink": "LR", "cheekPuff": "", "mouthPucker": ""}
     names = {}
     for b, sides in base.items():
         for s in sides or " ":
@@ -153,7 +183,10 @@ def arkit_names(spelling: str) -> dict[str, str]:
 
 def arkit_displacements(fm: dict[str, np.ndarray], x: np.ndarray, z: np.ndarray,
                          front: np.ndarray, spelling: str) -> dict[str, np.ndarray]:
-    """ARKit-style targets: per-side splits of FaceMap's, plus a few unrelated shapes."""
+    """ARKit-style targets: per-side splits of FaceMap's (ten and extended), plus a few unrelated shapes.
+
+    ARKit's Left / Right are the face's own sides, as FaceMap's are: ``eyeBlinkLeft`` is ``left_eye_blink``.
+    """
     names = arkit_names(spelling)
     left = smoothstep(-0.06, 0.06, x)[:, None]
     right = 1.0 - left
@@ -171,11 +204,9 @@ def arkit_displacements(fm: dict[str, np.ndarray], x: np.ndarray, z: np.ndarray,
         names["noseSneer_L"]: fm["nose_wrinkle"] * left,
         names["noseSneer_R"]: fm["nose_wrinkle"] * right,
     }
-    jaw = _dxyz(n)
-    below = smoothstep(MOUTH_Z + 0.005, MOUTH_Z - 0.05, z) * bump(x / 0.62)
-    jaw[:, 2] -= 0.12 * below
-    jaw[:, 1] += 0.03 * below
-    out[names["jawOpen"]] = jaw * front[:, None]
+    out[names["jawOpen"]] = fm["jaw_open"]
+    out[names["eyeBlink_L"]] = fm["left_eye_blink"]
+    out[names["eyeBlink_R"]] = fm["right_eye_blink"]
     puff = _dxyz(n)
     for sx in (-1.0, 1.0):
         puff[:, 1] -= 0.05 * blob(x, z, sx * 0.32, -0.42, 0.16, 0.16)
