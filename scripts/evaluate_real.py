@@ -43,6 +43,7 @@ from facemap_core.io.landmark_formats import write_landmarks  # noqa: E402
 from facemap_core.io.landmark_set import LandmarkSet  # noqa: E402
 from facemap_core.io.video import VideoReader  # noqa: E402
 from facemap_core.model.build import load_training_data, read_any_landmarks  # noqa: E402
+from facemap_core.model.lids import aspect_ratio  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
 PAIRS = (("smile", "mouth_corner_spread"), ("surprised_forehead", "brow_height"))
@@ -53,9 +54,7 @@ EXTENDED_PAIRS = (("jaw_open", "inner_lip_gap", 1.0), ("left_eye_blink", "left_e
 
 def eye_aspect_ratio(points: np.ndarray, first: int) -> np.ndarray:
     """The eye aspect ratio (the lids' two gaps over the eye's width) of the iBUG eye at points first..first+5."""
-    e = points[:, first:first + 6]
-    gap = np.linalg.norm(e[:, 1] - e[:, 5], axis=1) + np.linalg.norm(e[:, 2] - e[:, 4], axis=1)
-    return gap / (2.0 * np.linalg.norm(e[:, 0] - e[:, 3], axis=1))
+    return aspect_ratio(points, list(range(first, first + 6)))
 
 
 def _frames(video: Path, lo: int, hi: int) -> Iterator[np.ndarray]:

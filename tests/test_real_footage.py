@@ -189,10 +189,11 @@ def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
     assert r >= MIN_R
 
 
-def test_the_blinks_peak_at_the_second_halfs_blink(other_take: dict):
+def test_the_blinks_peak_at_the_second_halfs_blink_and_follow_the_eye_aspect_ratio(other_take: dict):
     """Issue 12: the first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
     half, each blink trajectory peaks at his one blink there (frames 425-431, seen in the video), frame by
-    frame; the r against the eye aspect ratio is printed (most of that ratio's variance is not blinks)."""
+    frame, and follows the eye aspect ratio at r >= 0.6 (the issue's bar; most of that ratio's variance is
+    not his blink but narrowings the fitted lids follow: ``model.lids``)."""
     from facemap_core.annotate.measures import eye_aspect_ratio
 
     labels, half = other_take["labels"], other_take["half"]
@@ -205,3 +206,4 @@ def test_the_blinks_peak_at_the_second_halfs_blink(other_take: dict):
               f"r = {_r(v, -ear):.3f} against the eye aspect ratio")
         assert 424 <= peak <= 432
         assert np.nanmax(v) > 0.5 and np.nanmedian(v) < 0.2 * np.nanmax(v)
+        assert _r(v, -ear) >= 0.6

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import FaceMapError
+from ..model.lids import aspect_ratio
 from ..model.schemes import Scheme, load_scheme
 
 #: Points that facial actions hardly move: eye corners (36, 39, 42, 45) and the nose bridge (27-30).
@@ -144,9 +145,7 @@ def eye_openings(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def eye_aspect_ratio(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(left, right), each (F,): the eye aspect ratio, the lids' mean gap over the eye's corner-to-corner width."""
     p = check_points(points)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return (_pair_gap(p, LEFT_LIDS) / np.linalg.norm(p[:, 45] - p[:, 42], axis=1),
-                _pair_gap(p, RIGHT_LIDS) / np.linalg.norm(p[:, 39] - p[:, 36], axis=1))
+    return aspect_ratio(p, list(range(42, 48))), aspect_ratio(p, list(range(36, 42)))
 
 
 #: Measures a neutral frame's brows are checked on, and the words for being above / below the take's rest.

@@ -10,10 +10,12 @@ from ..errors import FaceMapError
 from . import common
 
 FIT_HELP = """\
-Track the face through VIDEO with the person's model and write the 10 action
-trajectories (frame, time_s, the actions of Table 1, quality, lost, and the
-head pose: head_roll, head_yaw, head_pitch in degrees, head_x, head_y,
-head_scale in pixels; NaN on lost frames; docs/formats.md says how).
+Track the face through VIDEO with the person's model and write its action
+trajectories (frame, time_s, the ten actions of Table 1, then the extended and
+your own actions the model was built with, quality, lost, and the head pose:
+head_roll, head_yaw, head_pitch in degrees, head_x, head_y, head_scale in
+pixels; NaN on lost frames; docs/formats.md says how). The blinks are read from
+the model and from the fitted lids (docs/method.md).
 
 The face is found with OpenCV's Haar cascade, the model's mean shape is
 placed in the box, and the model is fitted by a project-out inverse

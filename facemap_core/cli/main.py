@@ -136,7 +136,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         title = f"Fig. 7: action trajectories of {Path(args.trajectories).name}"
     else:
         c = model.params_from_sample(shapes, textures)
-        values = action_values(model, c)
+        values = action_values(model, c, points=shapes)
         times = frames / float(model.info.get("fps", 25.0))
         title = "Fig. 7: action trajectories of the training take"
     truth = None
@@ -193,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_synth)
 
     pr = sub.add_parser("project", help="project an annotated video into a model: action trajectories CSV",
-                        description="Project each frame (image + landmarks) to c and read off the 10 actions (§3.2).")
+                        description="Project each frame (image + landmarks) to c and read off its actions (§3.2).")
     pr.add_argument("model", metavar="MODEL.npz", help="the person's action-specific model (facemap build)")
     pr.add_argument("--video", required=True, help="the video to project")
     pr.add_argument("--landmarks", required=True,

@@ -11,17 +11,24 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import FaceMapError
+from ..io.labels import frames_mask
 from ..model.action_modes import add_tracking_noise
 from ..model.appearance import AppearanceModel
 from ..model.build import TrainingData, build_model, neutral_frames
+from ..model.lids import LID_ACTIONS, add_lid_readout
 from .tracking import fit_video
 
 
 def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict,
                         note: Callable[[str], None] | None = None) -> bool:
-    """Track the training video with ``model``; record the tracker's errors in its action table."""
+    """Track the training video with ``model``; record the tracker's errors in its action table.
+
+    The blinks' open and closed lids are measured on the tracked landmarks too, so that the lids'
+    read-out shares the tracker's own bias (``model.lids``).
+    """
     true_c = model.params_from_sample(data.shapes, data.textures)
     params: dict[int, np.ndarray] = {}
+    points: dict[int, np.ndarray] = {}
     for video, offset in data.takes or [(data.video, 0)]:
         try:
             track = fit_video(model, video, require_face=False, progress=True)
@@ -30,11 +37,19 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
                 note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
             return False
         params.update({offset + int(f): track.params[i] for i, f in enumerate(track.frames)})
+        points.update({offset + int(f): track.landmarks[i] for i, f in enumerate(track.frames)})
     fitted = np.full_like(true_c, np.nan)
+    fitted_points = np.full((len(data.frames), model.scheme.n_points, 2), np.nan)
     for j, f in enumerate(data.frames):
         if int(f) in params:
             fitted[j] = params[int(f)]
-    add_tracking_noise(model.actions, fitted, true_c, neutral=neutral_frames(labels, data.frames))
+            fitted_points[j] = points[int(f)]
+    neutral = neutral_frames(labels, data.frames)
+    add_tracking_noise(model.actions, fitted, true_c, neutral=neutral)
+    if "lids" in model.actions:
+        ok = np.isfinite(fitted_points).all(axis=(1, 2))
+        add_lid_readout(model.actions, model.scheme, fitted_points, neutral & ok,
+                        {a: frames_mask(labels, a, data.frames) & ok for a in LID_ACTIONS})
     return True
 
 

@@ -42,7 +42,7 @@ def project_video(model: AppearanceModel, video: str | Path, frames: np.ndarray,
     if np.isnan(c).any():
         raise FaceMapError(f"video has {reader.frames_read} decodable frames but the landmarks go up to frame {last}",
                            video)
-    values = action_values(model, c, limits)
+    values = action_values(model, c, limits, points=ext)
     stamps = np.asarray(reader.timestamps)
     # container timestamps (variable frame rate safe); frame / fps where the container gives none
     times = stamps[frames] if len(stamps) > last else np.asarray(frames, dtype=np.float64) / reader.fps

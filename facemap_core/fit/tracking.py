@@ -315,7 +315,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
         if smooth:
             c = f_c(c, t)
             pts = f_pts(pts, t)
-        v = action_values(model, c[None], tracked=True)[0] if has_actions else nan_v.copy()
+        v = action_values(model, c[None], tracked=True, points=pts[None])[0] if has_actions else nan_v.copy()
         held = (pts, c, v)
         yield FrameFit(idx, t, pts.copy(), c, v, fit.quality, fit.residual, False, detected, fit.iterations)
 

@@ -18,6 +18,7 @@ import numpy as np
 from ..actions import ACTIONS, OPPOSITE_ACTION, REGIONS, model_action_names, model_opposites
 from ..io.labels import frames_mask
 from .label_overlap import overlapping_labels, separate_effects
+from .lids import with_lids
 
 #: Regions whose actions' directions are measured over further regions too (docs/method.md, "Extended
 #: actions"): R1's forehead actions move both brows and stretch the lids below them, which the eye regions'
@@ -340,14 +341,18 @@ def nonnegative_weights(values: np.ndarray) -> np.ndarray:
 
 
 def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None,
-                  tracked: bool = False) -> np.ndarray:
+                  tracked: bool = False, points: np.ndarray | None = None) -> np.ndarray:
     """The model's normalised action values for parameters c (F, k) -> (F, A), in its column order.
 
     ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
     metric that also allows for the tracker's errors (``add_tracking_noise``), if the model has it.
+    ``points`` (F, n, 2): the frames' landmarks; the blinks are then read from the lids too (``lids``).
     """
     table = for_tracking(model.actions) if tracked else model.actions
-    return normalise_values(raw_action_values(c, table, readout), table, limits, readout)
+    values = normalise_values(raw_action_values(c, table, readout), table, limits, readout)
+    if points is None:
+        return values
+    return with_lids(values, points, table, model_action_names(table))
 
 def readout_noise(table: dict, tracked: bool = True) -> dict[str, float]:
     """Per action, the read-out's noise on a neutral frame in units of the action's training maximum (§3.2).

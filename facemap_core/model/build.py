@@ -21,6 +21,7 @@ from .appearance import (
     sample_texture,
 )
 from .label_overlap import shared_frames
+from .lids import LID_ACTIONS, add_lid_readout
 from .pca import DEFAULT_VARIANCE, EXTENDED_VARIANCE
 from .regions import artificial_training_set, paper_regions, point_masks, resolve_action_regions, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
@@ -266,6 +267,8 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         neutral = neutral_frames(labels, data.frames)
         add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral],
                               signed=signed)
+        add_lid_readout(table, model.scheme, data.image_points, neutral,
+                        {a: frames_mask(labels, a, data.frames) for a in LID_ACTIONS})
         model.actions = table
     return model
 
