@@ -156,7 +156,7 @@ printf '  %-13s %s\n' \
     landmarks "$LANDMARKS" \
     labels "$OUT/labels.json (proposals: review $OUT/label_sheets/*.png; measures $OUT/measures.csv)" \
     model "$OUT/model.npz (report: $OUT/report/)" \
-    trajectories "$OUT/trajectories.csv (frame, time_s, the 10 actions, quality, lost)" \
+    trajectories "$OUT/trajectories.csv (frame, time_s, the model's actions, quality, lost, head pose)" \
     fitted "$OUT/fitted_landmarks.csv" \
     plot "$OUT/report_fit/trajectories.png" \
     blender "$OUT/take.blend (action FaceMap_trajectories on FaceMapHead's ARKit shape keys)" \
