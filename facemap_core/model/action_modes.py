@@ -170,7 +170,7 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
     dw = w_mat @ directions.T  # (k, A)
     cw = np.atleast_2d(c) @ w_mat.T
     out = np.empty((len(cw), len(directions)))
-    pinv = np.linalg.pinv(dw)
+    pinv = None
     for i, ci in enumerate(cw):
         if not np.isfinite(ci).all():  # a lost frame: no value is invented
             out[i] = np.nan
@@ -178,6 +178,7 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
         try:
             out[i] = nnls(dw, ci, maxiter=50 * dw.shape[1])[0]
         except RuntimeError:  # did not converge: fall back to clipped least squares
+            pinv = np.linalg.pinv(dw) if pinv is None else pinv
             out[i] = np.maximum(pinv @ ci, 0.0)
     return out
 
