@@ -11,7 +11,12 @@ from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, reference_points
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
-from facemap_core.annotate.proposals_extended import BLINK_BRIEF_CLOSED, BLINK_BRIEF_FRAMES, BLINK_CLOSED
+from facemap_core.annotate.proposals_extended import (
+    BLINK_BRIEF_CLOSED,
+    BLINK_BRIEF_FRAMES,
+    BLINK_CLOSED,
+    COMPANION_SHARE,
+)
 
 UPPER_LIDS = (37, 38, 43, 44)
 LOWER_LIDS = (40, 41, 46, 47)
@@ -113,6 +118,25 @@ def test_a_shallow_closing_is_a_blink_only_where_it_is_brief():
         assert set(range(142, 158)) <= got, (a, prop.labels[a])
 
 
+def test_the_other_eye_blinks_with_a_brief_blink_but_not_with_a_wink():
+    """The left lids close by 50 % for 5 frames while the right close by 30 % (under the 36 % a brief blink
+    needs alone): both blink. A wink (left 60 %, right 5 %) and a held one (18 frames, right 40 %) leave the
+    right eye unproposed (``companion_blinks``)."""
+    rest, iod = _face(0.1)
+
+    def eyes(left: float, right: float) -> np.ndarray:
+        q = _pose(rest, iod, close=left, opening=0.1)
+        q[36:42] = _pose(rest, iod, close=right, opening=0.1)[36:42]
+        return q
+
+    prop = propose_labels(_take(rest, [(rest, 40), (eyes(0.5, 0.3), 5), (rest, 40), (eyes(0.6, 0.05), 5),
+                                       (rest, 40), (eyes(0.6, 0.4), 18), (rest, 40)]), "ibug68")
+    assert 0.3 < BLINK_BRIEF_CLOSED[0] and 0.3 / 0.5 >= COMPANION_SHARE > 0.4 / 0.6 - 0.1
+    left, right = frames_of(prop.labels["left_eye_blink"]), frames_of(prop.labels["right_eye_blink"])
+    assert {41, 42, 43} <= left and {86, 87, 88} <= left and set(range(133, 145)) <= left, prop.labels
+    assert {41, 42, 43} & right and right <= set(range(39, 46)), prop.labels["right_eye_blink"]
+
+
 needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists()
                                          for c in ("person_c_take1", "posed_man")),
                                  reason=f"reference landmarks not present at {SHARED_DATA}")
@@ -123,7 +147,7 @@ needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").
 def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
     """Person C shuts both eyes at frames 97-115 of his first half (his reference lids close by only 0.048
     and 0.034 inter-ocular distances) and lowers them at 56-61; in his second half his left lids close by
-    40 % at 426-429 (his right by less). posed_man blinks at 94-98 and 186-188; his open smile's squint
+    40 % at 426-429, and his right with them. posed_man blinks at 94-98 and 186-188; his open smile's squint
     (113-155) is no blink. Nothing else in either is a blink."""
     points = reference_points("person_c_take1")
     first = propose_labels(points[:382], "ibug68").labels
@@ -134,4 +158,5 @@ def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
         assert set(range(99, 112)) <= got <= set(range(93, 118)) | set(range(54, 64)), (a, first[a])
         assert {95, 96, 97, 187} <= frames_of(man[a]) <= set(range(92, 101)) | set(range(184, 191)), (a, man[a])
     assert {426, 427, 428} <= {f + 382 for f in frames_of(second["left_eye_blink"])} <= set(range(424, 432))
-    assert not second["right_eye_blink"]
+    # his right lids close with the left, by less than a blink needs alone: proposed with it
+    assert {427, 428} <= {f + 382 for f in frames_of(second["right_eye_blink"])} <= set(range(424, 432))

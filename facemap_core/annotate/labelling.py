@@ -33,6 +33,7 @@ from .proposals_extended import (
     blink_beyond_squint,
     blink_thresholds,
     brief,
+    companion_blinks,
     jaw_beyond_wrinkle,
     keep_blinks,
 )
@@ -335,6 +336,7 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     jaw_beyond_wrinkle(labels, scores, loc["inner_lip_gap"], upper_lip_raise(loc), thresholds, smooth, min_length,
                        max_gap)
     blink_beyond_squint(labels, scores, loc, thresholds, smooth, min_length, max_gap, deep)
+    companion_blinks(labels, scores, thresholds, brief("left_eye_blink", smooth, min_length)[1])
     quiet = _quiet(scores, thresholds, smooth_series(loc["mouth_open"], smooth))
     labels["neutral"] = hysteresis_segments(np.where(quiet, 1.0, 0.0), 0.5, 0.5, min_length, 0)
     peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}

@@ -124,6 +124,40 @@ def blink_beyond_squint(labels: dict[str, list[tuple[int, int]]], scores: dict[s
                                      scores[action], (deep or {}).get(action))
 
 
+#: The other eye's closing, as a share of the blinking eye's, that makes it blink too (``companion_blinks``).
+COMPANION_SHARE = 0.6
+
+
+def companion_blinks(labels: dict[str, list[tuple[int, int]]], scores: Mapping[str, np.ndarray],
+                     thresholds: Mapping[str, tuple[float, float]], min_length: int = 2) -> None:
+    """Where one eye's blink is brief (``BLINK_BRIEF_FRAMES``) and the other eye's lids close within it by its
+    ``low`` threshold and by ``COMPANION_SHARE`` of the first eye's closing, the other eye blinks too: the eyes
+    blink together, and a small or blurred eye's closing can stay under its ``high`` (person C's right eye at
+    426-429). A wink is held, or closes the other eye much less (posed_woman's, with a nose wrinkle, is held
+    for 18 frames and squeezes the other eye by two thirds as much). In place."""
+    pairs = (("left_eye_blink", "right_eye_blink"), ("right_eye_blink", "left_eye_blink"))
+    found = {a: list(labels.get(a, [])) for a, _ in pairs}
+    for action, other in pairs:
+        if other not in scores or other not in thresholds:
+            continue
+        score, low = np.nan_to_num(scores[other], nan=-np.inf), thresholds[other][1]
+        for a, b in found[action]:
+            if b - a + 1 > BLINK_BRIEF_FRAMES or any(s <= b and a <= e for s, e in labels.get(other, [])):
+                continue
+            own = np.nan_to_num(scores[action][a:b + 1], nan=-np.inf).max()
+            peak = a + int(np.argmax(score[a:b + 1]))
+            if not np.isfinite(own) or score[peak] < max(low, COMPANION_SHARE * own):
+                continue
+            lo, hi = peak, peak
+            while lo > a and score[lo - 1] >= low:
+                lo -= 1
+            while hi < b and score[hi + 1] >= low:
+                hi += 1
+            if hi - lo + 1 >= min_length:
+                labels[other] = sorted([*labels.get(other, []), (lo, hi)])
+
+
 __all__ = ["BLINK_BRIEF_CLOSED", "BLINK_BRIEF_FRAMES", "BLINK_CLOSED", "BRIEF", "blink_beyond_squint", "blink_thresholds",
+           "COMPANION_SHARE", "companion_blinks",
            "brief", "jaw_beyond_wrinkle", "keep_blinks",
            "squint"]
