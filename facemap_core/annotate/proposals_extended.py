@@ -1,6 +1,7 @@
 """The extended actions' rules in ``labelling.propose_labels`` (§2's labels beyond Table 1: the jaw, the blinks).
 
-A blink is brief and nearly closes the lids (``BRIEF``, ``BLINK_CLOSED``); a jaw opening is the inner lips
+A blink is brief and nearly closes the lids (``BRIEF``, ``BLINK_CLOSED``), and the eyes blink together
+(``companion_blinks``); a jaw opening is the inner lips
 parted by more than a nose wrinkle's drawn-up upper lip parts them (``jaw_beyond_wrinkle``). docs/method.md,
 "Label proposals".
 """
@@ -157,7 +158,6 @@ def companion_blinks(labels: dict[str, list[tuple[int, int]]], scores: Mapping[s
                 labels[other] = sorted([*labels.get(other, []), (lo, hi)])
 
 
-__all__ = ["BLINK_BRIEF_CLOSED", "BLINK_BRIEF_FRAMES", "BLINK_CLOSED", "BRIEF", "blink_beyond_squint", "blink_thresholds",
-           "COMPANION_SHARE", "companion_blinks",
-           "brief", "jaw_beyond_wrinkle", "keep_blinks",
-           "squint"]
+__all__ = ["BLINK_BRIEF_CLOSED", "BLINK_BRIEF_FRAMES", "BLINK_CLOSED", "BRIEF", "COMPANION_SHARE",
+           "blink_beyond_squint", "blink_thresholds", "brief", "companion_blinks", "jaw_beyond_wrinkle",
+           "keep_blinks", "squint"]
