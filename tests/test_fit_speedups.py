@@ -105,7 +105,7 @@ def test_fast_score_matches_the_direct_residual(standard_model, frames_and_truth
                 step_ref = level.update.astype(np.float64) @ r
                 assert np.abs(score.step - step_ref).max() <= 2e-3 * np.abs(step_ref).max() + 1e-6
                 # the general path (any points) gives the same score
-                assert fitter._evaluate(pyr, qq, points, level)[1] == pytest.approx(err_ref, rel=2e-3, abs=1e-6)
+                assert fitter.residual(pyr, points, level.index) == pytest.approx(err_ref, rel=2e-3, abs=1e-6)
 
 
 def test_alternating_step_products_match_the_direct_ones(standard_model, frames_and_truth) -> None:

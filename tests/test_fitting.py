@@ -129,6 +129,30 @@ def test_fast_projection_equals_model_projection(synth_dir: Path, synth_model):
         assert np.allclose(c, c_ref, atol=1e-3 * max(1.0, np.abs(c_ref).max()))
 
 
+def test_pose_parameters_and_the_residual_of_any_points(synth_dir: Path, synth_model):
+    """The tracker's view of the search: pose <-> (a, b, tx, ty), and the residual of points it did not fit."""
+    from facemap_core.fit.search import get_fitter, pose_from_params, pose_params
+    from facemap_core.io.landmarks import read_landmarks_csv
+    from facemap_core.io.video import VideoReader
+    from facemap_core.model.shapes import Similarity
+
+    fitter = get_fitter(synth_model)
+    pose = Similarity(1.7, 0.3, np.array([120.0, 80.0]))
+    a, b, tx, ty = pose_params(pose)
+    x = fitter.shape_points(Similarity(1.0, 0.0, np.zeros(2)), np.zeros(fitter.n_shape))
+    assert np.allclose(pose.apply(x), x @ np.array([[a, -b], [b, a]]).T + [tx, ty])
+    back = pose_from_params(np.array([a, b, tx, ty]))
+    assert back.scale == pytest.approx(1.7) and back.angle == pytest.approx(0.3)
+    assert np.allclose(back.translation, pose.translation)
+    _, pts = read_landmarks_csv(synth_dir / "perf" / "landmarks.csv")
+    img = next(iter(VideoReader(synth_dir / "perf" / "video.mp4")))
+    fit = fitter.fit(img, *fitter.project_points(synth_model.scheme.extend(pts[0])))
+    pyr = fitter.prepare(img)
+    assert fitter.residual(pyr, fit.points, 0) == pytest.approx(fit.residual, rel=5e-3, abs=1e-5)
+    for level in range(len(fitter.levels)):
+        assert fitter.residual(pyr, fit.points + [6.0, 0.0], level) > fitter.residual(pyr, fit.points, level)
+
+
 def test_search_converges_from_a_displaced_start(synth_dir: Path, synth_model):
     """Pose off by 6 % in scale, 4 degrees and 5 px, mean shape: the search comes back to the truth."""
     from facemap_core.fit.search import get_fitter

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..fit.detect import BoxCalibration, FaceDetector
-from ..fit.search import FitResult, Fitter, get_fitter
+from ..fit.search import FitResult, Fitter, get_fitter, pose_from_params, pose_params
 from ..fit.tracking import DEFAULT_LOST_FACTOR, DEFAULT_LOST_RESIDUAL, DEFAULT_MAX_RESIDUAL, face_inside_image
 from ..model.appearance import AppearanceModel
 from ..model.schemes import Scheme, inter_ocular_distance
@@ -26,15 +26,6 @@ CONTINUE_RESIDUAL = 0.3
 CONTINUE_MAX = 0.6
 #: Placements of the mean shape tried in a detected box: (vertical shift in box widths, zoom).
 PLACEMENTS = ((0.0, 1.0), (-0.05, 1.0), (0.05, 1.0), (0.0, 0.9), (0.0, 1.1))
-
-
-def _q(pose: Similarity) -> np.ndarray:
-    m = pose.matrix
-    return np.array([m[0, 0], m[1, 0], pose.translation[0], pose.translation[1]])
-
-
-def _pose(q: np.ndarray) -> Similarity:
-    return Similarity(float(np.hypot(q[0], q[1])), float(np.arctan2(q[1], q[0])), np.array(q[2:4], dtype=float))
 
 
 def keyframe_calibration(store: FrameStore, keyframes: np.ndarray, points: np.ndarray, scheme: Scheme,
@@ -97,8 +88,8 @@ class _Propagator:
         fitter = self.fitter
         starts: list[tuple[Similarity, np.ndarray | None]] = []
         if last_q is not None:
-            starts.append((_pose(last_q), key_p))
-        starts.append((_pose(key_q), key_p))
+            starts.append((pose_from_params(last_q), key_p))
+        starts.append((pose_from_params(key_q), key_p))
         for box in self.detector.detect(image):
             for shift, zoom in PLACEMENTS:
                 eyes = self.cal.eyes(box)
@@ -117,7 +108,7 @@ class _Propagator:
         """Track from keyframe ``key`` (its extended points) towards ``stop`` (exclusive) in ``step`` (+1/-1)."""
         fitter = self.fitter
         pose, p = fitter.project_points(key_points)
-        key_q, key_p = _q(pose), p.copy()
+        key_q, key_p = pose_params(pose), p.copy()
         prev_q: np.ndarray | None = key_q.copy()
         prev_p = key_p.copy()
         last_good_q: np.ndarray | None = key_q.copy()
@@ -131,7 +122,7 @@ class _Propagator:
             thr = self._threshold(recent, self.floor, self.cap)
             fit = None
             if prev_q is not None:
-                fit = fitter.fit(None, _pose(prev_q + 0.5 * velocity), prev_p, pyramid=pyr)
+                fit = fitter.fit(None, pose_from_params(prev_q + 0.5 * velocity), prev_p, pyramid=pyr)
             recovered = False
             if fit is None or fit.residual > strict or not self._inside(fit.points):
                 # a poor fit: try fresh starts, and keep the best (it may be a drift, not new texture)
@@ -150,7 +141,7 @@ class _Propagator:
                 out.residual.append(fit.residual)
                 out.ok.append(bool(good))
             if good and fit is not None:
-                q = _q(fit.pose)
+                q = pose_params(fit.pose)
                 velocity = (q - prev_q) if prev_q is not None and not recovered else np.zeros(4)
                 prev_q, prev_p, last_good_q = q, fit.p, q
                 recent.append(fit.residual)

@@ -37,6 +37,20 @@ DETECT_LEVELS = (1, 0)
 DEFAULT_TOLERANCE = (0.2, 0.4)
 
 
+def pose_params(pose: Similarity) -> np.ndarray:
+    """The search's linear pose parameters q = (a, b, tx, ty) of ``pose``: image = [[a, -b], [b, a]] @ x + t.
+
+    The search composes its updates in q, and the tracker extrapolates the motion between frames in it.
+    """
+    m = pose.matrix
+    return np.array([m[0, 0], m[1, 0], pose.translation[0], pose.translation[1]])
+
+
+def pose_from_params(q: np.ndarray) -> Similarity:
+    """The similarity of pose parameters q = (a, b, tx, ty) (the inverse of ``pose_params``)."""
+    return Similarity(float(np.hypot(q[0], q[1])), float(np.arctan2(q[1], q[0])), np.array(q[2:4], dtype=float))
+
+
 @dataclass
 class FitResult:
     """One image's fit."""
@@ -119,7 +133,7 @@ class Fitter:
         self.colour = ColourProjector(model)
 
     # ------------------------------------------------------------------ helpers
-    # Pose is kept internally as q = (a, b, tx, ty): image = [[a, -b], [b, a]] @ x + t.
+    # Pose is kept internally as q = (a, b, tx, ty) (``pose_params``): image = [[a, -b], [b, a]] @ x + t.
     def _points(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         x = self.s0 + (self.shape_basis @ p).reshape(-1, 2)
         a, b = q[0], q[1]
@@ -147,23 +161,14 @@ class Fitter:
         np.clip(p, -self.p_limit, self.p_limit, out=p)
         return q, p
 
-    @staticmethod
-    def _similarity(q: np.ndarray) -> Similarity:
-        return Similarity(float(np.hypot(q[0], q[1])), float(np.arctan2(q[1], q[0])), np.array(q[2:4], dtype=float))
-
-    @staticmethod
-    def _q(pose: Similarity) -> np.ndarray:
-        m = pose.matrix
-        return np.array([m[0, 0], m[1, 0], pose.translation[0], pose.translation[1]])
-
     def shape_points(self, pose: Similarity, p: np.ndarray) -> np.ndarray:
         """Image points of pose and shape parameters."""
-        return self._points(self._q(pose), np.asarray(p, dtype=np.float64))
+        return self._points(pose_params(pose), np.asarray(p, dtype=np.float64))
 
     def project_points(self, image_points: np.ndarray) -> tuple[Similarity, np.ndarray]:
         """Pose and shape parameters whose shape best matches ``image_points`` (n, 2)."""
         q, p = self._project(np.asarray(image_points, dtype=np.float64))
-        return self._similarity(q), p
+        return pose_from_params(q), p
 
     def pose_from_eyes(self, eyes: np.ndarray) -> Similarity:
         """Pose that puts the mean shape's inter-ocular points on ``eyes`` (2, 2)."""
@@ -188,7 +193,8 @@ class Fitter:
             pyr.append(cv2.pyrDown(pyr[-1]))
         return pyr
 
-    def _pyramid_level(self, scale: float, level: Level, n_available: int) -> int:
+    @staticmethod
+    def _pyramid_level(level: Level, n_available: int) -> int:
         """Image pyramid level sampled at fitting level ``level``.
 
         The model's textures were sampled from full-resolution frames, so level 0 samples the
@@ -205,7 +211,7 @@ class Fitter:
             pyramid = self.prepare(image)
         p = np.zeros(self.n_shape) if p is None else np.clip(np.asarray(p, dtype=np.float64), -self.p_limit,
                                                                 self.p_limit)
-        q = self._q(pose)
+        q = pose_params(pose)
         points = self._points(q, p)
         order = levels if levels is not None else self.track_levels
         total = 0
@@ -242,7 +248,7 @@ class Fitter:
             total += n
         if not order or order[-1] != 0:
             err = self._score(self._sample(pyramid, q, p, self.levels[0]), self.levels[0]).err
-        return FitResult(points, self._similarity(q), p, err, total)
+        return FitResult(points, pose_from_params(q), p, err, total)
 
     def _refine(self, pyramid: list[np.ndarray], score: Score, q: np.ndarray, p: np.ndarray, points: np.ndarray,
                 level: Level) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -298,7 +304,7 @@ class Fitter:
 
         Positions are ``Level.coord_rows`` combined with (q, p), two small mat-vecs (no per-point warp).
         """
-        pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
+        pl = self._pyramid_level(level, len(pyramid))
         mx, my = self._coords(q * 0.5**pl, p, level)
         return cv2.remap(pyramid[pl], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
 
@@ -315,16 +321,19 @@ class Fitter:
         cx[-1], cy[-1] = tx, ty
         return (cx @ level.coord_rows).reshape(1, -1), (cy @ level.coord_rows).reshape(1, -1)
 
-    def _evaluate(self, pyramid: list[np.ndarray], q: np.ndarray, points: np.ndarray,
-                  level: Level) -> tuple[Score, float]:
-        """Score of any image ``points`` (not only the model's shapes) and its out-of-subspace residual."""
-        pl = self._pyramid_level(float(np.hypot(q[0], q[1])), level, len(pyramid))
-        coords = level.sample_map @ (points * (0.5**pl))
+    def residual(self, pyramid: list[np.ndarray], points: np.ndarray, level: int) -> float:
+        """The residual (as ``FitResult.residual``) of image ``points`` (n_model_points, 2) at fitting level ``level``.
+
+        Any points, not only the model's shapes (another model's fit, say); ``pyramid`` is ``prepare``'s. They are
+        sampled through the level's pixel map, where the search samples its own shapes from (q, p) (``_coords``).
+        """
+        lev = self.levels[level]
+        pl = self._pyramid_level(lev, len(pyramid))
+        coords = lev.sample_map @ (points * (0.5**pl))
         mx = coords[:, 0].astype(np.float32).reshape(1, -1)
         my = coords[:, 1].astype(np.float32).reshape(1, -1)
         t = cv2.remap(pyramid[pl], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1)
-        score = self._score(t, level)
-        return score, score.err
+        return self._score(t, lev).err
 
     @staticmethod
     def _score(t: np.ndarray, level: Level) -> Score:
@@ -368,7 +377,7 @@ class Fitter:
         """
         coords = None
         if fit is not None and self.levels[0].sample_map.shape[0] == self.model.frame.n_pixels:
-            coords = self._coords(self._q(fit.pose), fit.p, self.levels[0])
+            coords = self._coords(pose_params(fit.pose), fit.p, self.levels[0])
         return self.colour.project(image, points, coords)
 
 
@@ -381,4 +390,5 @@ def get_fitter(model: AppearanceModel, **options) -> Fitter:
     return cache[key]
 
 
-__all__ = ["Fitter", "FitResult", "get_fitter", "DEFAULT_APPEARANCE_VARIANCE", "DEFAULT_ITERATIONS"]
+__all__ = ["Fitter", "FitResult", "get_fitter", "pose_from_params", "pose_params", "DEFAULT_APPEARANCE_VARIANCE",
+           "DEFAULT_ITERATIONS"]

@@ -21,7 +21,7 @@ from ..io.video import VideoReader
 from ..model.action_modes import action_values
 from ..model.appearance import AppearanceModel
 from .detect import BoxCalibration, FaceDetector, model_calibration
-from .search import FitResult, Fitter, get_fitter
+from .search import FitResult, Fitter, get_fitter, pose_from_params, pose_params
 from .threads import blas_threads, prefetch
 from .track import FrameFit, Track
 
@@ -149,7 +149,7 @@ class _Tracker:
         fit = None
         if self.prev is not None and self.prev_q is not None:
             q = self.prev_q + 0.5 * self.velocity
-            fit = self.fitter.fit(None, Fitter._similarity(q), self.prev.p, pyramid=pyr)
+            fit = self.fitter.fit(None, pose_from_params(q), self.prev.p, pyramid=pyr)
             if not self._inside(fit, image.shape):
                 fit = None
         self.since_refit += 1
@@ -169,7 +169,7 @@ class _Tracker:
             self.prev_q = None
             self.velocity = np.zeros(4)
             return None, detected
-        q = Fitter._q(fit.pose)
+        q = pose_params(fit.pose)
         self.velocity = (q - self.prev_q) if self.prev_q is not None and not fresh else np.zeros(4)
         self.prev, self.prev_q = fit, q
         self._update_baseline(fit.residual)
@@ -240,10 +240,9 @@ def _polish(reader: Fitter, tracker: Fitter, image: np.ndarray, pyr: list[np.nda
     move = float(np.linalg.norm(polished.points - points, axis=1).mean()) / iod
     if polished.residual > POLISH_MAX_RESIDUAL or move > POLISH_MAX_MOVE:
         return points
-    q = Fitter._q(fit.pose)
-    level = tracker.levels[tracker.track_levels[-1]]
-    before = tracker._evaluate(pyr, q, points, level)[1]
-    after = tracker._evaluate(pyr, q, polished.points, level)[1]
+    finest = tracker.track_levels[-1]
+    before = tracker.residual(pyr, points, finest)
+    after = tracker.residual(pyr, polished.points, finest)
     return polished.points if after <= before else points
 
 
