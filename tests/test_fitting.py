@@ -121,12 +121,38 @@ def test_fast_projection_equals_model_projection(synth_dir: Path, synth_model):
 
     _, pts = read_landmarks_csv(synth_dir / "perf" / "landmarks.csv")
     fitter = get_fitter(synth_model)
-    assert get_fitter(synth_model) is fitter  # cached on the model
+    assert get_fitter(synth_model) is fitter  # kept for the model
     for i, img in zip(range(3), VideoReader(synth_dir / "perf" / "video.mp4")):
         ext = synth_model.scheme.extend(pts[i])
         c_ref, _ = synth_model.project(img, ext)
         c = fitter.project(img, ext)
         assert np.allclose(c, c_ref, atol=1e-3 * max(1.0, np.abs(c_ref).max()))
+
+
+def test_fitters_are_kept_per_model_and_options_and_do_not_keep_the_model(action_model_path: Path):
+    """``get_fitter`` and ``get_refiner`` build once per model object and options, and let the model be freed."""
+    import gc
+    import weakref
+
+    from facemap_core.fit.cache import ModelCache
+    from facemap_core.fit.refine import CombinedRefiner, get_refiner
+    from facemap_core.fit.search import Fitter, get_fitter
+    from facemap_core.model.storage import load_model
+
+    model = load_model(action_model_path)
+    fitter, refiner = get_fitter(model), get_refiner(model)
+    assert get_fitter(model) is fitter and get_refiner(model) is refiner
+    assert get_fitter(model, refine=0) is not fitter and get_fitter(model, refine=0) is get_fitter(model, refine=0)
+    assert get_fitter(load_model(action_model_path)) is not fitter  # an equal model is another object
+    cache: ModelCache[Fitter] = ModelCache(Fitter)
+    assert cache.get(model) is cache.get(model) and len(cache) == 1
+    refiners: ModelCache[CombinedRefiner] = ModelCache(CombinedRefiner)
+    refiners.get(model)
+    alive = weakref.ref(model)
+    del model
+    gc.collect()
+    assert alive() is None  # no cached fitter or refiner refers to its model
+    assert len(cache) == 0 and len(refiners) == 0  # and the freed model's entries are gone
 
 
 def test_pose_parameters_and_the_residual_of_any_points(synth_dir: Path, synth_model):

@@ -320,7 +320,7 @@ class ColourProjector:
     """
 
     def __init__(self, model: AppearanceModel):
-        self.model = model
+        self.channels, self.frame = model.channels, model.frame  # not the model: see ``fit.cache``
         tex = model.texture_pca
         q_x, q_g = model.q_shape, model.q_texture  # (ks, k), (kg, k)
         self.tex_to_c = (tex.components @ q_g).astype(np.float32)  # (D, k)
@@ -350,14 +350,13 @@ class ColourProjector:
     def project(self, image: np.ndarray, points: np.ndarray,
                 coords: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """c of ``image`` with landmarks ``points``; ``coords``: the sample positions (map_x, map_y) if known."""
-        m = self.model
         img = image
-        if m.channels == 1 and img.ndim == 3:
+        if self.channels == 1 and img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        elif m.channels == 3 and img.ndim == 2:
+        elif self.channels == 3 and img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         points = np.asarray(points, dtype=np.float64)
-        mx, my = m.frame.sample_coordinates(points) if coords is None else coords
+        mx, my = self.frame.sample_coordinates(points) if coords is None else coords
         t = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(1, -1)
         t = t.astype(np.float32)
         mean, sd = cv2.meanStdDev(t)

@@ -30,6 +30,7 @@ from scipy.ndimage import distance_transform_edt
 
 from ..model.appearance import AppearanceModel, normalise_texture
 from ..model.shapes import Similarity, fit_similarity
+from .cache import ModelCache
 
 #: Gauss-Newton iterations, step size for the finite differences (in mode sd), prior weight.
 DEFAULT_ITERATIONS = 6
@@ -40,10 +41,12 @@ DEFAULT_OFF_ACTION = 1.0
 
 
 class CombinedRefiner:
+    """The refinement of c for one model (see the module notes); it keeps the parts of the model it uses."""
+
     def __init__(self, model: AppearanceModel, delta: float = DEFAULT_DELTA, prior: float = DEFAULT_PRIOR,
                  refine_pose: bool = False, off_action: float | None = DEFAULT_OFF_ACTION,
                  noise_prior: bool = True):
-        self.model = model
+        self.frame, self.channels, self.mean_shape = model.frame, model.channels, model.mean_shape
         self.noise_prior = noise_prior
         regions = model.scheme.regions
         upper = {i for r in ("forehead", "left_brow", "right_brow") for i in regions.get(r, [])}
@@ -105,13 +108,13 @@ class CombinedRefiner:
         self.shape_basis = (model.shape_pca.components @ model.q_shape / model.shape_weight)  # (2n, k)
 
     def _sample(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
-        mx, my = self.model.frame.sample_coordinates(points)
+        mx, my = self.frame.sample_coordinates(points)
         out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return out.reshape(-1).astype(np.float32)
 
     def _texture(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
         img = image
-        if self.model.channels == 1 and img.ndim == 3:
+        if self.channels == 1 and img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         g, _, _ = normalise_texture(self._sample(img, points) * (1.0 / 255.0))
         return g
@@ -122,7 +125,7 @@ class CombinedRefiner:
 
         Returns (c, the model's landmarks for c in the image, the final mean squared residual).
         """
-        base_pose = fit_similarity(self.model.mean_shape, image_points)  # model frame -> image
+        base_pose = fit_similarity(self.mean_shape, image_points)  # model frame -> image
         p = np.concatenate([np.zeros(4), np.asarray(c0, dtype=np.float64)])
 
         def model_points(pv: np.ndarray) -> np.ndarray:
@@ -161,9 +164,9 @@ def _pose_delta(q: np.ndarray) -> Similarity:
     return Similarity.from_vector(np.asarray(q, dtype=np.float64))
 
 
+_REFINERS: ModelCache[CombinedRefiner] = ModelCache(CombinedRefiner)
+
+
 def get_refiner(model: AppearanceModel) -> CombinedRefiner:
-    """The model's refiner, built on first use and cached on the model object."""
-    cache = model.__dict__.setdefault("_refiner", {})
-    if "r" not in cache:
-        cache["r"] = CombinedRefiner(model)
-    return cache["r"]
+    """The model's refiner, built on first use and kept while the model lives (``fit.cache``)."""
+    return _REFINERS.get(model)

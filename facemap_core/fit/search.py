@@ -16,6 +16,7 @@ import numpy as np
 
 from ..model.appearance import AppearanceModel
 from ..model.shapes import Similarity, fit_similarity
+from .cache import ModelCache
 from .precompute import ColourProjector, Level, build_levels, luminance_subspace, orthonormal
 
 #: Fraction of the luminance texture variance whose modes are projected out.
@@ -78,14 +79,17 @@ class Score(NamedTuple):
 
 
 class Fitter:
-    """Precomputed POIC fitter for one model. Build once per model (``get_fitter``)."""
+    """Precomputed POIC fitter for one model. Build once per model (``get_fitter``).
+
+    It keeps the parts of the model it uses, not the model (``get_fitter``'s cache relies on it).
+    """
 
     def __init__(self, model: AppearanceModel, appearance_variance: float = DEFAULT_APPEARANCE_VARIANCE,
                  prior_weight: float = DEFAULT_PRIOR_WEIGHT, iterations: tuple[int, ...] = DEFAULT_ITERATIONS,
                  tolerance: float | tuple[float, ...] = DEFAULT_TOLERANCE, n_levels: int = 2,
                  track_levels: tuple[int, ...] = TRACK_LEVELS, detect_levels: tuple[int, ...] = DETECT_LEVELS,
                  refine: int = DEFAULT_REFINE, colour: bool = False, border: float = DEFAULT_BORDER):
-        self.model = model
+        self.scheme = model.scheme
         self.iterations = tuple(iterations)
         self.refine = int(refine)
         self.track_levels = tuple(v for v in track_levels if v < n_levels)
@@ -131,6 +135,8 @@ class Fitter:
         self.levels: list[Level] = build_levels(model.frame, stack0, fc, basis, self.shape_precision, n_levels,
                                                 prior_weight, border, s0)
         self.colour = ColourProjector(model)
+        # level 0 samples every reference-frame pixel (no border): the read-out of c can take its positions
+        self._level0_is_frame = self.levels[0].sample_map.shape[0] == model.frame.n_pixels
 
     # ------------------------------------------------------------------ helpers
     # Pose is kept internally as q = (a, b, tx, ty) (``pose_params``): image = [[a, -b], [b, a]] @ x + t.
@@ -172,7 +178,7 @@ class Fitter:
 
     def pose_from_eyes(self, eyes: np.ndarray) -> Similarity:
         """Pose that puts the mean shape's inter-ocular points on ``eyes`` (2, 2)."""
-        i, j = self.model.scheme.inter_ocular
+        i, j = self.scheme.inter_ocular
         return fit_similarity(self.s0[[i, j]], np.asarray(eyes, dtype=np.float64))
 
     def prepare(self, image: np.ndarray, levels: int | None = None) -> list[np.ndarray]:
@@ -376,18 +382,17 @@ class Fitter:
         positions directly (``_coords``), without a per-pixel product with the points.
         """
         coords = None
-        if fit is not None and self.levels[0].sample_map.shape[0] == self.model.frame.n_pixels:
+        if fit is not None and self._level0_is_frame:
             coords = self._coords(pose_params(fit.pose), fit.p, self.levels[0])
         return self.colour.project(image, points, coords)
 
 
+_FITTERS: ModelCache[Fitter] = ModelCache(Fitter)
+
+
 def get_fitter(model: AppearanceModel, **options) -> Fitter:
-    """The model's fitter, built on first use and cached on the model object."""
-    key = tuple(sorted(options.items()))
-    cache = model.__dict__.setdefault("_fitters", {})
-    if key not in cache:
-        cache[key] = Fitter(model, **options)
-    return cache[key]
+    """The model's fitter with these ``Fitter`` options, built on first use and kept while the model lives."""
+    return _FITTERS.get(model, **options)
 
 
 __all__ = ["Fitter", "FitResult", "get_fitter", "pose_from_params", "pose_params", "DEFAULT_APPEARANCE_VARIANCE",
