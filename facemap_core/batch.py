@@ -230,7 +230,7 @@ def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
     n = track.frames_read
     if track.truncated:
         raise FaceMapError(f"the video is corrupt or truncated: decoding stopped after {n} frames", take.video)
-    return n, int(track.stats.get("lost", 0))  # type: ignore[attr-defined]
+    return n, int(track.stats.get("lost", 0))
 
 
 def _bake(take: Take, work: Path, options: dict[str, Any]) -> tuple[int, list[str]]:

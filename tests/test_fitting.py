@@ -244,6 +244,7 @@ def test_lost_frames_are_marked_and_never_invented(synth_dir: Path, synth_model)
     assert nan_track.lost[list(gone)].all() and not nan_track.lost[:15].any() and not nan_track.lost[23:].any()
     assert np.isnan(nan_track.values[list(gone)]).all() and np.isnan(nan_track.landmarks[list(gone)]).all()
     assert (nan_track.quality[list(gone)] == 0).all()
+    assert nan_track.stats["frames"] == len(nan_track) and nan_track.stats["lost"] == nan_track.n_lost
     held = fit_video(synth_model, frames, lost="hold")
     for i in gone:
         assert np.array_equal(held.values[i], held.values[14]) and np.array_equal(held.landmarks[i], held.landmarks[14])

@@ -65,7 +65,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     writer.close()
     dt = time.perf_counter() - t0
     n = track.frames_read
-    lost = track.stats.get("lost", 0)  # type: ignore[attr-defined]
+    lost = track.stats.get("lost", 0)
     print(f"tracked {n - lost} of {n} frames ({lost} lost, {100.0 * lost / max(n, 1):.1f}%), "
           f"{track.detections} detection(s), {n / max(dt, 1e-9):.0f} frames/s -> {out}")
     if no_actions:

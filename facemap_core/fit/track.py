@@ -8,7 +8,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +51,9 @@ class Track:
     detections: int = 0
     lost_mode: str = "nan"
     actions: tuple[str, ...] = ACTIONS  # the model's actions (its trajectory columns)
+    #: ``track_frames``' counters: frames, tracked, lost, detections, boxes (detections that found a face),
+    #: best_residual (a detection's best fit) and lost_threshold (the last one)
+    stats: dict[str, float] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.frames)

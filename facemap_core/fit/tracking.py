@@ -401,10 +401,9 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
         quality=np.asarray(rows["quality"], dtype=np.float64),
         lost=np.asarray(rows["lost"], dtype=bool),
         fps=rate, frames_read=n, truncated=bool(reader.truncated) if reader is not None else False,
-        detections=stats.get("detections", 0), lost_mode=lost, actions=model_action_names(model.actions))
-    track.stats = stats  # type: ignore[attr-defined]
+        detections=stats.get("detections", 0), lost_mode=lost, actions=model_action_names(model.actions),
+        stats=stats)
     return track
-
 
 
 __all__ = ["OneEuroFilter", "track_frames", "fit_video", "check_frame_size", "face_inside_image", "LOST_CHOICES"]
