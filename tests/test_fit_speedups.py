@@ -1,4 +1,4 @@
-"""The tracker's fast paths (issue 13) against the direct formulas they replace.
+"""The tracker's fast paths against the direct formulas they replace.
 
 The search samples from (pose, shape) through precomputed rows, scores a sample with one product,
 forms the alternating step's Q^T SD from a per-model matrix, finds nearest-inside pixels without

@@ -1,4 +1,4 @@
-"""Video fitting and tracking (issue 3): AAM search from detection alone, lost faces, streaming, bad input.
+"""Video fitting and tracking (§3.2): AAM search from detection alone, lost faces, streaming, bad input.
 
 Synthetic tests use identity 11 (no other test uses it); real-data tests use
 person_c_take1 and skip where ../shared/data is absent. No timing assertions:
@@ -218,7 +218,7 @@ def test_synthetic_performance_from_detection(synth_dir: Path, synth_model):
     err = errors_iod(track.landmarks, pts, synth_model.scheme)
     assert np.median(err) <= 0.02, np.median(err)
     assert np.isfinite(track.values).all() and np.isfinite(track.params).all()
-    # every action's trajectory, from detection alone, follows the truth (issue 3's bar)
+    # every action's trajectory, from detection alone, follows the truth
     r_fit = {a: np.corrcoef(track.values[:, i], truth[:, i])[0, 1] for i, a in enumerate(ACTIONS)}
     assert min(r_fit.values()) >= 0.9, r_fit
     # and the fit loses little against the read-out with the true landmarks

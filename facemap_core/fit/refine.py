@@ -1,6 +1,6 @@
 """Final refinement of a fit in the combined model's own parameters c (Cootes et al.'s AAM search).
 
-The project-out fitter (``fitting.py``) finds pose and shape with the texture
+The project-out fitter (``search.py``) finds pose and shape with the texture
 variation projected out. Where an action shows mostly as texture (forehead
 lines) and barely as shape (the forehead points), it can leave those points
 where the mean shape has them, and c read at those landmarks then mixes
