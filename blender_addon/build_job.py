@@ -244,11 +244,11 @@ def _summary(model: object, n_frames: int) -> str:
     """The model's actions and, as facemap build warns, those left out or that will read poorly."""
     cli_build = core("cli.build")
     table = model.actions
-    built = list(table.get("actions", {}))
+    built = list(table.modes)
     out = f"{n_frames} frames, actions: {', '.join(built) or 'none'}."
-    if table.get("missing"):
-        out += f" Not labelled (left out): {', '.join(table['missing'])}."
-    counts = table.get("frames", {})
+    if table.missing:
+        out += f" Not labelled (left out): {', '.join(table.missing)}."
+    counts = table.labelled_frames
     poor = [a for a, noise in core("model.action_modes").readout_noise(table).items()
             if noise > cli_build.NOISY_READOUT or counts.get(a, cli_build.MIN_FRAMES) < cli_build.MIN_FRAMES]
     if poor:

@@ -218,31 +218,6 @@ def check_action_names(names: list[str] | tuple[str, ...], source: str = "",
         raise ValueError(f"{where}unknown action(s) {unknown}; known actions are {list(known)}")
 
 
-def model_action_names(table: dict | None) -> tuple[str, ...]:
-    """The actions of a model's action table, in column order (a model's trajectory columns).
-
-    Models written before actions became data have Table 1's ten.
-    """
-    cols = table.get("columns") if isinstance(table, dict) else None
-    return tuple(cols) if cols else PAPER_ACTIONS
-
-
-def model_opposites(table: dict | None) -> dict[str, str]:
-    """Opposite actions among a model's actions (Table 1's brows by default)."""
-    defs = table.get("definitions") if isinstance(table, dict) else None
-    if not defs:
-        return dict(OPPOSITE_ACTION)
-    return {d["name"]: d["opposite"] for d in defs if d.get("opposite")}
-
-
-def model_action_regions(table: dict | None) -> dict[str, str]:
-    """Each model action's region key (a key of ``model.region_masks``)."""
-    defs = table.get("definitions") if isinstance(table, dict) else None
-    if not defs:
-        return {a: ACTION_REGION[a] for a in PAPER_ACTIONS}
-    return {d["name"]: d["region"] for d in defs}
-
-
 #: User-defined action names met in this session (actions files, models, trajectory files), in order.
 _USER_ACTIONS: list[str] = []
 

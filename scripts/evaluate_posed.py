@@ -23,7 +23,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from facemap_core.actions import model_action_names  # noqa: E402
 from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
@@ -65,7 +64,7 @@ def evaluate(clip: str, mode: str) -> list[str]:
     base = np.nanmean(v[na - end:nb - end], axis=0)
     for name, expected, a, b in stretches:
         rise = np.nanmean(v[a - end:b - end], axis=0) - base
-        have = {a: float(rise[j]) for j, a in enumerate(model_action_names(model.actions)) if np.isfinite(rise[j])}
+        have = {a: float(rise[j]) for j, a in enumerate(model.action_names) if np.isfinite(rise[j])}
         best = max(have, key=have.get) if have else "(none)"
         ok = "yes" if best == expected else "NO"
         top = ", ".join(f"{k} {x:+.2f}" for k, x in sorted(have.items(), key=lambda kv: -kv[1])[:3])

@@ -31,7 +31,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from facemap_core.actions import model_action_names  # noqa: E402
 from facemap_core.annotate.labelling import propose_labels  # noqa: E402
 from facemap_core.annotate.measures import geometric_measures  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
@@ -106,7 +105,7 @@ def evaluate(video: Path, landmarks: Path, split: float, direction: str, every: 
     model = build_tracked_model(load_training_data(video, part / "train.csv", "ibug68", every=every),
                         labels=read_labels(part / "labels.json"))
     track = fit_video(model, _frames(video, *test), fps=VideoReader(video).fps)
-    names = model_action_names(model.actions)
+    names = model.action_names
     np.savez(part / "track.npz", values=track.values, lost=track.lost, landmarks=track.landmarks,
              names=np.array(names), test=np.array(test))
     measures = geometric_measures(points, "ibug68", points[proposal.neutral_frame + t0])

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -30,6 +32,33 @@ def reference_points(name: str):
     from facemap_core.io.landmark_formats import read_landmarks
 
     return read_landmarks(SHARED_DATA / f"{name}.landmarks68.csv").reindex().points
+
+
+def write_v1_model(src: Path, dst: Path, table: Callable[[dict], dict] | None = None,
+                   regions: list[str] | None = None) -> Path:
+    """A version-1 copy of the model file ``src``: the action table as the dict version 1 stored (``{}`` for none).
+
+    Version 2's table has version 1's keys (tests/test_model_versions.py checks them), so the dict is its JSON;
+    ``table`` edits it (to make the layout of an older file), ``regions`` keeps only those region masks.
+    """
+    import numpy as np
+
+    with np.load(src, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(arrays["meta"].tobytes())
+    for m in (meta, meta.get("tracker", {})):
+        if m:
+            m["version"] = 1
+            m["actions"] = m["actions"] if m["actions"] is not None else {}
+    if table is not None:
+        meta["actions"] = table(meta["actions"])
+    if regions is not None:
+        keep = [meta["regions"].index(r) for r in regions]
+        arrays["region_masks"] = arrays["region_masks"][keep]
+        meta["regions"] = list(regions)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    np.savez_compressed(dst, **arrays)
+    return dst
 
 
 @pytest.fixture(scope="session")

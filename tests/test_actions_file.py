@@ -172,15 +172,15 @@ def test_build_reports_and_stores_the_user_actions(user_build: dict) -> None:
     assert "right_mouth_corner_pull not labelled: left out" in user_build["stdout"]
     assert "no labelled frames for right_mouth_corner_pull" in user_build["stderr"]
     m = load_model(user_build["model"])
-    cols = A.model_action_names(m.actions)
+    cols = m.action_names
     assert cols == user_build["columns"]  # unlabelled extended and user actions have no column
-    d = m.actions["definitions"][-1]
-    assert d["name"] == USER and d["points"] == LEFT_CORNER and d["expression"] == "smirk"
-    mask = m.region_masks[d["region"]]  # its own texture mask: the left corner, not the right one
+    d = m.actions.definitions[-1]
+    assert d.name == USER and d.points == tuple(LEFT_CORNER) and d.expression == "smirk"
+    mask = m.region_masks[d.region]  # its own texture mask: the left corner, not the right one
     px = m.frame.pixel_cols
     mid = m.frame.size[0] / 2
     assert mask[px > mid].sum() > 5 * mask[px < mid].sum() > 0
-    assert m.actions["actions"][USER]["mode"] >= 0 and "smile" in m.actions["missing"]
+    assert m.actions.modes[USER].mode >= 0 and "smile" in m.actions.missing
 
 
 def test_a_model_with_regions_beyond_r1_r4_keeps_more_of_the_variance(user_build: dict, action_model_path: Path,
@@ -290,22 +290,26 @@ def test_cli_bad_actions_file_is_one_line(tmp_path: Path, synth_training: Path) 
 
 
 def test_a_model_from_before_actions_files_still_reads_its_ten(tmp_path: Path, user_build: dict) -> None:
-    """Strip a model of its stored definitions (as files written before them) and of the extra masks: it loads and
-    reads Table 1's ten, in order."""
-    from facemap_core.model.action_modes import action_values
-    from facemap_core.model.storage import load_model, save_model
+    """A version-1 file written before actions became data (no columns, definitions, region_points, left_out;
+    Table 1's ten and R1-R4's masks only) loads and reads Table 1's ten, in order, on R1-R4."""
+    from conftest import write_v1_model
 
-    m = load_model(user_build["model"])
-    for k in ("columns", "definitions", "region_points", "left_out"):
-        m.actions.pop(k)
-    for k in ("directions", "direction_max", "direction_max_tracking", "frames", "actions"):
-        for a in set(m.actions.get(k, {})) - set(A.ACTIONS):
-            m.actions[k].pop(a)
-    m.region_masks = {r: m.region_masks[r] for r in A.REGIONS}
-    old = tmp_path / "old.npz"
-    save_model(old, m)
+    from facemap_core.model.action_modes import action_values
+    from facemap_core.model.storage import load_model
+
+    def before_actions_files(t: dict) -> dict:
+        later = ("columns", "definitions", "region_points", "left_out", "separated", "lids")
+        t = {k: v for k, v in t.items() if k not in later}
+        for k in ("directions", "direction_max", "direction_max_tracking", "frames", "actions"):
+            t[k] = {a: v for a, v in t.get(k, {}).items() if a in A.ACTIONS}
+        t["missing"] = [a for a in A.ACTIONS if a not in t["actions"]]
+        return t
+
+    old = write_v1_model(user_build["model"], tmp_path / "old.npz", before_actions_files, list(A.REGIONS))
     back = load_model(old)
-    assert A.model_action_names(back.actions) == A.ACTIONS and list(back.region_masks) == list(A.REGIONS)
+    assert back.action_names == A.ACTIONS and list(back.region_masks) == list(A.REGIONS)
+    assert dict(back.actions.action_regions) == {a: A.ACTION_REGION[a] for a in A.ACTIONS}
+    assert back.actions.opposites == {a: b for a, b in A.OPPOSITE_ACTION.items() if a in A.ACTIONS}
     vals = action_values(back, np.zeros((2, back.n_modes)))
     assert vals.shape == (2, 10)
 

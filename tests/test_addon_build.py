@@ -95,7 +95,7 @@ def test_build_proposes_labels_shows_sheets_and_sets_the_model(first: SimpleName
     model = load_model(out / "person.npz")
     want = labelled(out / "labels.json")
     assert len(want) >= 6  # the take shows most of Table 1's actions; the proposal finds them
-    assert set(model.actions["actions"]) == want
+    assert set(model.actions.modes) == want
     assert model.tracker is not None
     sheets = sorted(p.name for p in (out / "person_sheets").glob("*.png"))
     assert "neutral.png" in sheets and len(sheets) > len(want)
@@ -139,7 +139,7 @@ def test_a_second_build_keeps_the_edited_labels_json(first: SimpleNamespace, tak
     assert "Reused the existing labels.json" in status
     assert (out / "labels.json").read_text() == edited
     model = load_model(out / "person.npz")
-    assert set(model.actions["actions"]) == labelled(first.out / "labels.json") - {dropped}
+    assert set(model.actions.modes) == labelled(first.out / "labels.json") - {dropped}
     sheets = {p.name for p in (out / "person_sheets").glob("*.png")}
     assert not any(n.startswith(dropped) for n in sheets)  # the earlier build's smile sheet is gone
     assert set(sheet_images()) == sheets
@@ -205,7 +205,7 @@ def test_landmarks_from_keyframes_as_facemap_build_makes_them(take: Path, tmp_pa
     assert made.read_text() == (tmp_path / "cli.take1.landmarks.csv").read_text()
     err = np.linalg.norm(read_landmarks(made).points - ls.points, axis=2).mean()
     assert err < 1.0  # pixels: propagated close to the take's true landmarks
-    assert set(load_model(tmp_path / "blender" / "m.npz").actions["actions"]) == labelled(
+    assert set(load_model(tmp_path / "blender" / "m.npz").actions.modes) == labelled(
         tmp_path / "blender" / "labels.json")
 
 

@@ -280,9 +280,9 @@ def test_mode_numbers_are_one_based_as_in_the_figures(tiny: dict[str, Path], tmp
                      tiny["labels"], "-o", tmp_path / "m.npz")
     assert rc == 0
     acts = load_model(tmp_path / "m.npz").actions
-    for a, e in acts["actions"].items():
+    for a, e in acts.modes.items():
         row = next(ln for ln in out.splitlines() if ln.split()[:1] == [a])
-        assert row.split()[1:3] == ["mode", str(e["mode"] + 1)], row
+        assert row.split()[1:3] == ["mode", str(e.mode + 1)], row
 
 
 # --------------------------------------------------------------------------- progress and notes

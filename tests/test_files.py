@@ -109,4 +109,4 @@ def test_model_file_checks(tmp_path: Path, action_model_path: Path):
     m2 = load_model(again)
     c = np.random.default_rng(0).normal(size=model.n_modes)
     np.testing.assert_allclose(m2.shape_from_params(c), model.shape_from_params(c))
-    assert m2.actions == model.actions
+    assert m2.actions.to_json() == model.actions.to_json()

@@ -253,11 +253,10 @@ def test_streaming_sink_without_keeping_arrays(synth_dir: Path, synth_model, tmp
     from facemap_core.io.video import VideoReader
 
     frames = itertools.islice(VideoReader(synth_dir / "perf" / "video.mp4"), 25)
-    from facemap_core.actions import model_action_names
 
     writer = TrackWriter(tmp_path / "t.csv", synth_model.scheme.n_points, synth_model.n_modes,
                          landmarks=tmp_path / "l.csv", params=tmp_path / "c.npz",
-                         actions=model_action_names(synth_model.actions))
+                         actions=synth_model.action_names)
     seen = []
 
     def sink(ff):

@@ -100,7 +100,6 @@ def test_a_model_of_the_proposals_reads_her_second_frown_as_the_annoyed_forehead
     """The bar of scripts/evaluate_posed.py: built from the proposals on her first 200 frames, the model
     tracks the rest, and over her second frown (240-285) the annoyed forehead rises most over the neutral
     stretch (200-230)."""
-    from facemap_core.actions import model_action_names
     from facemap_core.fit.calibrate import build_tracked_model
     from facemap_core.fit.tracking import fit_video
     from facemap_core.io.video import VideoReader
@@ -120,7 +119,7 @@ def test_a_model_of_the_proposals_reads_her_second_frown_as_the_annoyed_forehead
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an action never read in a stretch: its mean is NaN
         rise = np.nanmean(v[240 - WOMAN_TRAIN:285 - WOMAN_TRAIN], axis=0) - np.nanmean(v[0:30], axis=0)
-    names = model_action_names(model.actions)
+    names = model.action_names
     have = {a: float(rise[i]) for i, a in enumerate(names) if np.isfinite(rise[i])}
     assert max(have, key=have.get) == "annoyed_forehead", have
     assert have["annoyed_forehead"] > have.get("nose_wrinkle", -np.inf) + 0.05, have

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facemap_core.model.lids import MIN_CLOSING, add_lid_readout, aspect_ratio, eye_points, with_lids
+from facemap_core.model.lids import MIN_CLOSING, aspect_ratio, eye_points, lid_readout, with_lids
 from facemap_core.model.schemes import load_scheme
 from facemap_core.model.storage import load_model
 
@@ -26,10 +26,6 @@ def _faces(left_gap: np.ndarray, right_gap: np.ndarray, seed: int = 0) -> np.nda
     return pts
 
 
-def _table(signed: bool = False) -> dict:
-    return {"actions": {a: {"mode": i} for i, a in enumerate(COLUMNS)}, "signed": signed}
-
-
 def test_aspect_ratio_of_the_generated_eyes() -> None:
     pts = _faces(np.array([1.0, 0.5]), np.array([0.0, 1.0]))
     np.testing.assert_allclose(aspect_ratio(pts, list(range(42, 48))), [0.3, 0.15])
@@ -39,41 +35,41 @@ def test_aspect_ratio_of_the_generated_eyes() -> None:
 def test_the_closing_is_0_open_1_at_the_labelled_blink_and_below_0_wider() -> None:
     gaps = np.r_[np.ones(20), np.full(5, 0.2), np.ones(5)]
     pts = _faces(gaps, np.ones(30))
-    table = _table()
     neutral = np.r_[np.ones(20, bool), np.zeros(10, bool)]
     blink = np.r_[np.zeros(20, bool), np.ones(5, bool), np.zeros(5, bool)]
-    add_lid_readout(table, load_scheme("ibug68"), pts, neutral, {"left_eye_blink": blink, "right_eye_blink": blink})
-    assert set(table["lids"]) == {"left_eye_blink"}  # the right eye never closed: left to the model
-    e = table["lids"]["left_eye_blink"]
-    assert e["points"] == list(range(42, 48))
-    assert e["open"] == pytest.approx(0.3) and e["closed"] == pytest.approx(0.06)
+    lids = lid_readout(load_scheme("ibug68"), pts, neutral, {"left_eye_blink": blink, "right_eye_blink": blink},
+                       COLUMNS)
+    assert set(lids) == {"left_eye_blink"}  # the right eye never closed: left to the model
+    e = lids["left_eye_blink"]
+    assert e.points == tuple(range(42, 48))
+    assert e.open == pytest.approx(0.3) and e.closed == pytest.approx(0.06)
+    assert not lid_readout(load_scheme("ibug68"), pts, neutral, {"left_eye_blink": blink}, ("smile",))  # no mode
 
     take = _faces(np.array([1.0, 0.2, 0.6, 1.2, 1.0]), np.ones(5), seed=1)
     model = np.array([[0.3, 0.0, 0.1], [0.3, 0.9, 0.1], [0.3, 0.4, 0.1], [0.3, 0.0, 0.1], [0.3, 0.0, 0.1]])
-    out = with_lids(model, take, table, COLUMNS)
+    out = with_lids(model, take, lids, COLUMNS)
     closing = np.array([0.0, 1.0, 0.5, -0.25, 0.0])
     np.testing.assert_allclose(out[:, 1], 0.5 * (model[:, 1] + closing))  # signed: wider than neutral is < 0
     np.testing.assert_array_equal(out[:, [0, 2]], model[:, [0, 2]])  # other columns untouched
     lost = take.copy()
     lost[2] = np.nan
-    assert np.isnan(with_lids(model, lost, table, COLUMNS)[2, 1])  # a lost frame stays lost
+    assert np.isnan(with_lids(model, lost, lids, COLUMNS)[2, 1])  # a lost frame stays lost
     assert with_lids(model, take, {}, COLUMNS) is model  # a model without lids reads as before
 
 
 def test_a_blink_whose_lids_barely_close_or_a_scheme_without_eyes_is_left_to_the_model() -> None:
     gaps = np.r_[np.ones(20), np.full(5, 1 - 0.5 * MIN_CLOSING)]
     pts = _faces(gaps, gaps)
-    table = _table()
     neutral, blink = np.arange(25) < 20, np.arange(25) >= 20
-    add_lid_readout(table, load_scheme("ibug68"), pts, neutral, {"left_eye_blink": blink, "right_eye_blink": blink})
-    assert "lids" not in table
+    assert not lid_readout(load_scheme("ibug68"), pts, neutral, {"left_eye_blink": blink, "right_eye_blink": blink},
+                           COLUMNS)
     assert eye_points(load_scheme("ibug68"), "left_eye") == list(range(42, 48))
     assert eye_points(load_scheme("ibug68"), "third_eye") is None
 
 
 def test_the_extended_model_file_carries_both_blinks_lids(extended_model_path: Path) -> None:
     """Measured on the tracker's own landmarks of the training take, and kept through save and load."""
-    lids = load_model(extended_model_path).actions["lids"]
+    lids = load_model(extended_model_path).actions.lids
     assert set(lids) == {"left_eye_blink", "right_eye_blink"}
     for e in lids.values():
-        assert e["open"] > 0.2 and e["open"] - e["closed"] > 0.3 * e["open"]
+        assert e.open > 0.2 and e.open - e.closed > 0.3 * e.open

@@ -3,13 +3,13 @@ separated from the others' (``model.label_overlap``, docs/method.md "Overlapping
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from facemap_core.actions import model_action_regions
 from facemap_core.io.labels import frames_mask, read_labels
 from facemap_core.model.action_modes import action_directions, model_regions
 from facemap_core.model.build import label_report, load_training_data
@@ -31,7 +31,7 @@ def extended(extended_training: Path, extended_model_path: Path):
 
 def _directions(model, data, labels):
     return action_directions(model, data.shapes, data.textures, data.frames, labels,
-                             action_region=model_action_regions(model.actions), regions=model_regions(model))[0]
+                             action_region=dict(model.actions.action_regions), regions=model_regions(model))[0]
 
 
 def test_a_smile_labelled_over_the_jaw_openings_keeps_its_own_direction(extended) -> None:
@@ -45,7 +45,7 @@ def test_a_smile_labelled_over_the_jaw_openings_keeps_its_own_direction(extended
 
 def test_only_overlapping_regions_with_shared_frames_count(extended) -> None:
     model, data, labels = extended
-    regions = model_action_regions(model.actions)
+    regions = dict(model.actions.action_regions)
     masks = point_masks(model.scheme, model_regions(model))
     assert overlapping_labels("jaw_open", labels, data.frames, regions, masks) == []  # labelled apart
     over = {**labels, "smile": sorted(labels["smile"] + labels["jaw_open"]),
@@ -62,7 +62,7 @@ def test_only_overlapping_regions_with_shared_frames_count(extended) -> None:
     assert together["jaw_open"] == {"smile": n_jaw} and together["smile"] == {"jaw_open": n_jaw}
     assert "left_eye_blink" not in together
     # and the build's report says so
-    table = {**model.actions, "separated": together}
+    table = replace(model.actions, separated=together)
     lines = label_report(SimpleNamespace(actions=table))
     assert any(x.split()[0] == "smile" and f"separated from jaw_open ({n_jaw} frames together)" in x for x in lines)
     assert not any("separated" in x for x in label_report(model))  # the take's own labels never meet so

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,15 +30,15 @@ def test_every_action_has_a_mode(action_model_path: Path):
     model = load_model(action_model_path)
     assert model.kind == "action_specific"
     # the build tracked its own training take once, for the tracked read-out's metric
-    assert model.actions["tracking_frames"] > 100
+    assert model.actions.tracking.frames > 100
     k = model.n_modes
-    assert np.asarray(model.actions["whitener_tracking"]).shape == (k, k)
-    assert set(model.actions["direction_max_tracking"]) == set(ACTIONS)
-    assert set(model.actions["actions"]) == set(ACTIONS)
-    assert model.actions["missing"] == []
+    assert model.actions.tracking.whitener.shape == (k, k)
+    assert set(model.actions.tracking.direction_max) == set(ACTIONS)
+    assert set(model.actions.modes) == set(ACTIONS)
+    assert model.actions.missing == ()
     modes = {}
-    for a, e in model.actions["actions"].items():
-        modes.setdefault(e["mode"], []).append(a)
+    for a, e in model.actions.modes.items():
+        modes.setdefault(e.mode, []).append(a)
     for names in modes.values():  # only a brow's raise and lowering may share a mode
         if len(names) > 1:
             assert len(names) == 2 and names[0].rsplit("_", 1)[0] == names[1].rsplit("_", 1)[0], names
@@ -54,20 +55,20 @@ def test_trajectories_follow_the_truth(action_model_path: Path, synth_performanc
     # the non-negative read-out lies in [0, 1]: 1 is the action's training maximum, and a face beyond it reads 1
     assert np.nanmax(traj.values) <= 1.0 and np.nanmin(traj.values) >= 0.0
     table = model.actions
-    c0 = np.asarray(table["neutral_c"])
+    c0 = table.neutral_c
     for a in ("smile", "surprised_forehead", "left_brow_lower"):
-        d, hi = np.asarray(table["directions"][a]), table["direction_max"][a]
+        d, hi = table.directions[a], table.metric.direction_max[a]
         got = action_values(model, c0 + np.outer([0.5, 1.0, 2.0, 3.0, -1.0], hi * d))[:, ACTIONS.index(a)]
         np.testing.assert_allclose(got, [0.5, 1.0, 1.0, 1.0, 0.0], atol=0.02, err_msg=a)
     # the paper's one-mode read-out gives values in [-1, 1] too: the mode's training max (or |min|) reads 1 (-1),
     # beyond it is clipped; a mode shared by a brow's raise and lowering gives each only its own side
     by_mode = action_values(model, c, readout="mode")
     assert np.nanmax(np.abs(by_mode)) <= 1.0
-    for a, e in table["actions"].items():
+    for a, e in table.modes.items():
         probe = np.zeros((4, model.n_modes))
-        probe[:, e["mode"]] = e["sign"] * np.array([0.5 * e["max"], 2.0 * e["max"], 0.5 * e["min"], 2.0 * e["min"]])
+        probe[:, e.mode] = e.sign * np.array([0.5 * e.max, 2.0 * e.max, 0.5 * e.min, 2.0 * e.min])
         got = action_values(model, probe, readout="mode")[:, ACTIONS.index(a)]
-        want = [0.5, 1.0, 0.0, 0.0] if e.get("shared_with") else [0.5, 1.0, -0.5, -1.0]
+        want = [0.5, 1.0, 0.0, 0.0] if e.shared_with else [0.5, 1.0, -0.5, -1.0]
         np.testing.assert_allclose(got, want, atol=1e-9, err_msg=a)
     with_lost = c.copy()
     with_lost[5] = np.nan  # a lost frame stays NaN: no value is invented
@@ -100,7 +101,7 @@ def test_partial_labels_leave_actions_out(training):
     data, labels = training
     partial = {k: v for k, v in labels.items() if k not in ("frown", "left_brow_lower")}
     model = build_tracked_model(data, labels=partial)
-    assert sorted(model.actions["missing"]) == ["frown", "left_brow_lower"]
+    assert sorted(model.actions.missing) == ["frown", "left_brow_lower"]
     c = model.params_from_sample(data.shapes[:5], data.textures[:5])
     vals = action_values(model, c)
     assert np.isnan(vals[:, ACTIONS.index("frown")]).all()
@@ -143,15 +144,15 @@ def test_neutral_reads_zero_and_weak_actions_are_not_clipped(training, action_mo
     data, labels = training
     model = load_model(action_model_path)
     table = model.actions
-    assert table["signed"] is False and len(table["neutral_c"]) == model.n_modes
-    assert len(table["neutral_c_tracking"]) == model.n_modes  # the tracker's own reading of neutral
+    assert table.signed is False and len(table.neutral_c) == model.n_modes
+    assert len(table.tracking.neutral_c) == model.n_modes  # the tracker's own reading of neutral
     c = model.params_from_sample(data.shapes, data.textures)
     neutral = _neutral_mask(labels, data.frames)
     vals = action_values(model, c[neutral])
     assert np.median(np.abs(vals)) < 0.02 and np.percentile(vals, 95) < 0.1
-    c0 = np.asarray(table["neutral_c"])
+    c0 = table.neutral_c
     for a in ("smile", "surprised_forehead", "left_brow_raise"):
-        d, hi = np.asarray(table["directions"][a]), table["direction_max"][a]
+        d, hi = table.directions[a], table.metric.direction_max[a]
         for s in (0.05, 0.1, 0.3):
             got = action_values(model, c0 + s * hi * d)[0]
             assert abs(got[ACTIONS.index(a)] - s) < 0.02, (a, s, got)
@@ -166,7 +167,7 @@ def test_signed_readout_keeps_the_mix_and_reads_the_opposite_side(training):
     table = model.actions
     c = model.params_from_sample(data.shapes, data.textures)
     signed = raw_action_values(c, table)
-    plain = raw_action_values(c, {**table, "signed": False})
+    plain = raw_action_values(c, replace(table, signed=False))
     # wherever the non-negative mix has an action, the signed read-out has the same value
     on = plain > 0
     np.testing.assert_array_equal(signed[on], plain[on])
@@ -176,14 +177,14 @@ def test_signed_readout_keeps_the_mix_and_reads_the_opposite_side(training):
         assert (signed[:, ACTIONS.index(a)] >= 0).all(), a
     # a face on the far side of neutral from the smile: a negative smile, and no other action invented
     c0 = c[_neutral_mask(labels, data.frames)].mean(axis=0)
-    d = np.asarray(table["directions"]["smile"])
-    hi = table["direction_max"]["smile"]
+    d = table.directions["smile"]
+    hi = table.metric.direction_max["smile"]
     frames = c0 + np.outer([0.0, 0.2, 0.4], -hi * d)
     vals = action_values(model, frames)
     smile = vals[:, ACTIONS.index("smile")]
     assert smile[2] < smile[1] < smile[0] + 1e-9 and smile[2] < -0.15, smile
     assert np.abs(np.delete(vals[2] - vals[0], ACTIONS.index("smile"))).max() < 0.5 * abs(smile[2] - smile[0])
     # the non-negative read-out clips the same frames' smile to 0
-    plain_table = {**table, "signed": False}
+    plain_table = replace(table, signed=False)
     flat = normalise_values(raw_action_values(frames, plain_table), plain_table)
     np.testing.assert_allclose(flat[:, ACTIONS.index("smile")], 0.0, atol=1e-9)

@@ -6,7 +6,8 @@ tests use 3 and 4 and independent checks 11.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -113,11 +114,10 @@ def test_inverse_of_the_paper_mode_readout_is_exact(world: dict):
     model = world["B"]
     rng = np.random.default_rng(0)
     vals = rng.uniform(-1, 1, (30, len(ACTIONS)))
-    for a, e in model.actions["actions"].items():  # a shared mode's pair never goes negative
-        if e.get("shared_with"):
+    for a, e in model.actions.modes.items():  # a shared mode's pair never goes negative
+        if e.shared_with:
             vals[:, ACTIONS.index(a)] = np.abs(vals[:, ACTIONS.index(a)])
-    shared_pairs = {tuple(sorted((a, e["shared_with"]))) for a, e in model.actions["actions"].items()
-                    if e.get("shared_with")}
+    shared_pairs = {tuple(sorted((a, e.shared_with))) for a, e in model.actions.modes.items() if e.shared_with}
     for a, b in shared_pairs:  # one side of a shared mode at a time
         vals[::2, ACTIONS.index(a)] = 0.0
         vals[1::2, ACTIONS.index(b)] = 0.0
@@ -254,9 +254,14 @@ def bad_models(world: dict) -> dict:
 
     root = world["root"]
     lacking = load_model(world["B_path"])
-    for key in ("actions", "directions", "direction_max"):
-        lacking.actions[key].pop("nose_wrinkle", None)
-    lacking.actions["missing"] = ["nose_wrinkle"]
+    t = lacking.actions
+
+    def drop(d: Mapping) -> dict:
+        return {a: v for a, v in d.items() if a != "nose_wrinkle"}
+
+    lacking.actions = replace(t, modes=drop(t.modes), directions=drop(t.directions),
+                              metric=replace(t.metric, direction_max=drop(t.metric.direction_max)))
+    assert lacking.actions.missing == ("nose_wrinkle",)
     save_model(root / "lacking.npz", lacking)
     other = load_model(world["B_path"])
     other.scheme = load_scheme("ibug68")  # same model point count (68 + 9 derived), another scheme

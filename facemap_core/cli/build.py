@@ -183,17 +183,17 @@ def cmd_build(args: argparse.Namespace) -> int:
     if labels:
         print("action modes (mode 1 = the first mode, as in modes*.png):")
         print("\n".join(label_report(model)))
-        missing = model.actions.get("missing", [])
+        missing = model.actions.missing
         if missing:
             print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",
                   file=sys.stderr)
-        left_user = [a for a in model.actions.get("left_out", []) if a in args.user_actions]
+        left_user = [a for a in model.actions.left_out if a in args.user_actions]
         if left_user:
             print(f"warning: no labelled frames for {', '.join(left_user)} (from {args.actions}): left out of the "
                   "model's actions", file=sys.stderr)
         from ..model.action_modes import readout_noise
 
-        counts = model.actions.get("frames", {})
+        counts = model.actions.labelled_frames
         for a, noise in readout_noise(model.actions).items():
             if noise > NOISY_READOUT or counts.get(a, MIN_FRAMES) < MIN_FRAMES:
                 print(f"warning: {a} will read poorly (noise {noise:.0%} of its full strength on a neutral frame, "

@@ -53,7 +53,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     common.check_distinct(out, lm, pc)
     common.check_outputs(args.force, out, lm, pc)
     reader = VideoReader(args.video)
-    no_actions = not (model.actions and model.actions.get("actions"))
+    no_actions = not model.has_action_modes
     writer = TrackWriter.for_model(out, model, reader.size, landmarks=lm, params=pc)
     t0 = time.perf_counter()
     try:

@@ -81,7 +81,6 @@ def cmd_project(args: argparse.Namespace) -> int:
 
 # --- report ------------------------------------------------------------------
 def cmd_report(args: argparse.Namespace) -> int:
-    from ..actions import model_action_names
     from ..evaluate import report as rp
     from ..evaluate.metrics import mean_off_diagonal, trajectory_correlations
     from ..fit.projection import check_model_has_actions
@@ -106,9 +105,9 @@ def cmd_report(args: argparse.Namespace) -> int:
                            f"{model.scheme.name}", args.landmarks)
     shapes, textures = samples_for_model(model, args.video, frames, points, args.landmarks)
     ortho = rp.orthogonality_for(model, shapes, textures, frames, labels)
-    names = list(model_action_names(model.actions))
+    names = list(model.action_names)
     result: dict = {"actions": names, "model_kind": model.kind, "orthogonality": ortho,
-                    "mean_off_diagonal": mean_off_diagonal(ortho), "action_modes": model.actions}
+                    "mean_off_diagonal": mean_off_diagonal(ortho), "action_modes": model.actions.to_json()}
     matrices = {f"{model.kind.replace('_', '-')} model": ortho}
     other = None
     if model.kind != "standard":

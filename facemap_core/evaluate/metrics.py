@@ -51,9 +51,9 @@ def isolation(model: AppearanceModel, action: str) -> tuple[np.ndarray, np.ndarr
     The mode is set to its training-set extreme in the action's direction; the
     mean shape and texture are subtracted.
     """
-    e = model.actions["actions"][action]
+    e = model.actions.modes[action]
     c = np.zeros(model.n_modes)
-    c[e["mode"]] = e["sign"] * e["max"]
+    c[e.mode] = e.sign * e.max
     shape = model.shape_from_params(c) - model.shape_from_params(np.zeros(model.n_modes))
     tex = model.texture_from_params(c) - model.mean_texture
     tex = np.abs(tex.reshape(model.frame.n_pixels, model.channels)).sum(axis=1)
@@ -62,10 +62,8 @@ def isolation(model: AppearanceModel, action: str) -> tuple[np.ndarray, np.ndarr
 
 def region_isolation(model: AppearanceModel, action: str) -> float:
     """Share of an action mode's texture change that falls inside the action's own region (0..1)."""
-    from ..actions import model_action_regions
-
     _, tex = isolation(model, action)
-    mask = model.region_masks[model_action_regions(model.actions)[action]]
+    mask = model.region_masks[model.actions.action_regions[action]]
     return float((tex * mask).sum() / max(tex.sum(), 1e-12))
 
 

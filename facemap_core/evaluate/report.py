@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..actions import ACTIONS, DEFAULT_ACTIONS, model_action_names  # noqa: E402
+from ..actions import ACTIONS, DEFAULT_ACTIONS  # noqa: E402
 from ..io.files import atomic_path, write_text_atomic  # noqa: E402
 from ..model.action_modes import action_directions  # noqa: E402
 from ..model.appearance import AppearanceModel  # noqa: E402
@@ -60,7 +60,7 @@ def orthogonality_for(model: AppearanceModel, shapes: np.ndarray, textures: np.n
     Rows: the model's actions (Table 1's ten first; ``.names``), NaN where unlabelled.
     """
     dirs, _ = action_directions(model, shapes, textures, frames, labels, region_specific=True)
-    cols = model_action_names(model.actions)
+    cols = model.action_names
     return orthogonality_matrix(dirs, cols + tuple(a for a in dirs if a not in cols))
 
 
@@ -92,7 +92,7 @@ def plot_orthogonality(matrices: dict[str, np.ndarray], path: Path, names: list[
 
 def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
     """Fig. 10: texture change (heat) and shape offsets (arrows) per action mode at its limit, for every action."""
-    names = model_action_names(model.actions)
+    names = model.action_names
     rows = int(np.ceil(len(names) / 5))
     fig, axes = plt.subplots(rows, 5, figsize=(13, 3.2 * rows))
     for ax in axes.ravel()[len(names):]:
@@ -100,7 +100,8 @@ def plot_isolation(model: AppearanceModel, path: Path) -> dict[str, float]:
     shares = {}
     mean_pts = model.to_frame_points(model.shape_from_params(np.zeros(model.n_modes)))
     scale = model.frame.shape_to_frame[0]
-    texs = {a: isolation(model, a) for a in names if a in model.actions.get("actions", {})}
+    modes = model.actions.modes if model.actions is not None else {}
+    texs = {a: isolation(model, a) for a in names if a in modes}
     vmax = max((t.max() for _, t in texs.values()), default=1.0)
     im = None
     for ax, a in zip(axes.ravel(), names):

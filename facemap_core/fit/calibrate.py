@@ -1,27 +1,28 @@
 """The tracked read-out: a model tracks its own training video once (§3.2, beyond the paper).
 
 The tracker's errors on its training take, against the annotated landmarks, widen the read-out's
-metric for tracked takes (``model.action_modes.add_tracking_noise``).
+metric for tracked takes (``model.action_modes.tracked_readout``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from ..errors import FaceMapError
 from ..io.labels import frames_mask
-from ..model.action_modes import add_tracking_noise
+from ..model.action_modes import neutral_frames, tracked_readout
 from ..model.appearance import AppearanceModel
-from ..model.build import TrainingData, build_model, neutral_frames
-from ..model.lids import LID_ACTIONS, add_lid_readout
+from ..model.build import TrainingData, build_model
+from ..model.lids import LID_ACTIONS, lid_readout
 from .tracking import fit_video
 
 
 def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict,
                         note: Callable[[str], None] | None = None) -> bool:
-    """Track the training video with ``model``; record the tracker's errors in its action table.
+    """Track the training video with ``model``; give it an action table with the tracker's errors.
 
     The blinks' open and closed lids are measured on the tracked landmarks too, so that the lids'
     read-out shares the tracker's own bias (``model.lids``).
@@ -45,11 +46,13 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
             fitted[j] = params[int(f)]
             fitted_points[j] = points[int(f)]
     neutral = neutral_frames(labels, data.frames)
-    add_tracking_noise(model.actions, fitted, true_c, neutral=neutral)
-    if "lids" in model.actions:
+    table = model.actions
+    lids = table.lids
+    if lids:
         ok = np.isfinite(fitted_points).all(axis=(1, 2))
-        add_lid_readout(model.actions, model.scheme, fitted_points, neutral & ok,
-                        {a: frames_mask(labels, a, data.frames) & ok for a in LID_ACTIONS})
+        lids = lid_readout(model.scheme, fitted_points, neutral & ok,
+                           {a: frames_mask(labels, a, data.frames) & ok for a in LID_ACTIONS}, table.modes)
+    model.actions = replace(table, tracking=tracked_readout(table, fitted, true_c, neutral=neutral), lids=lids)
     return True
 
 
@@ -71,7 +74,7 @@ def build_tracked_model(data: TrainingData, labels: dict | None = None, *, track
         # the annoyed forehead it was trained with) it cannot track
         model.tracker = build_model(data, standard=True, min_shape_modes=model.shape_pca.n_modes,
                                     **opts)  # type: ignore[arg-type]
-    if labels and tracking_noise and model.actions:
+    if labels and tracking_noise and model.actions is not None:
         add_tracked_readout(model, data, labels, note)
     return model
 

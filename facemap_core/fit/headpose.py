@@ -97,8 +97,7 @@ class HeadPose:
     def from_model(cls, model, size: tuple[int, int]) -> HeadPose:
         """The pose against ``model``'s neutral face, for frames of ``size`` (width, height) pixels."""
         n = model.scheme.n_points
-        table = model.actions or {}
-        nc = table.get("neutral_c")
+        nc = model.actions.neutral_c if model.actions is not None else None
         shape = model.shape_from_params(np.asarray(nc, dtype=np.float64)) if nc is not None else model.mean_shape
         return cls(np.asarray(shape)[:n], tuple(model.scheme.inter_ocular), size)
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import model_action_names
 from ..errors import FaceMapError
 from ..io.trajectories import Trajectories
 from ..io.video import VideoReader, iter_selected
@@ -17,7 +16,7 @@ from .headpose import HeadPose
 
 
 def check_model_has_actions(model: AppearanceModel, path: str | Path = "model") -> None:
-    if not model.actions.get("actions"):
+    if not model.has_action_modes:
         raise FaceMapError("model has no action modes (it was built without labels); rebuild it with --labels",
                            path)
 
@@ -47,5 +46,5 @@ def project_video(model: AppearanceModel, video: str | Path, frames: np.ndarray,
     # container timestamps (variable frame rate safe); frame / fps where the container gives none
     times = stamps[frames] if len(stamps) > last else np.asarray(frames, dtype=np.float64) / reader.fps
     head = HeadPose.from_model(model, reader.size).columns(np.asarray(points, dtype=np.float64))
-    return Trajectories(np.asarray(frames), times, values, model_action_names(model.actions), fps=reader.fps,
+    return Trajectories(np.asarray(frames), times, values, model.action_names, fps=reader.fps,
                         extra=head), c

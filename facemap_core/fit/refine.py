@@ -78,11 +78,11 @@ class CombinedRefiner:
         # cheap along the action directions and ``off_action`` times as costly elsewhere, so texture
         # evidence of an action (forehead lines) moves c along that action rather than along another.
         cov = np.diag(sd**2)
-        table = model.actions or {}
-        if table.get("directions") and off_action is not None:
-            d = np.array([np.asarray(table["directions"][a]) * table["direction_max"][a] for a in table["directions"]])
-            if table.get("whitener") and self.noise_prior:
-                w = np.asarray(table["whitener"])
+        table = model.actions
+        if table is not None and table.directions and off_action is not None:
+            d = np.array([table.directions[a] * table.metric.direction_max[a] for a in table.directions])
+            if table.metric.whitener is not None and self.noise_prior:
+                w = table.metric.whitener
                 off = np.linalg.inv(w.T @ w)  # the neutral frames' scatter of c
             else:
                 off = np.diag(sd**2)

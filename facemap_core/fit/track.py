@@ -192,11 +192,10 @@ class TrackWriter:
                   params: str | Path | None = None) -> TrackWriter:
         """``facemap fit``'s writer for ``model`` on frames of ``size`` (width, height): its actions' columns
         and the head pose (``fit.headpose``); the CLI, ``facemap batch`` and the add-on's Track all use it."""
-        from ..actions import model_action_names
         from .headpose import HeadPose
 
         return cls(trajectories, model.scheme.n_points, model.n_modes, landmarks=landmarks, params=params,
-                   head=HeadPose.from_model(model, size), actions=model_action_names(model.actions))
+                   head=HeadPose.from_model(model, size), actions=model.action_names)
 
     @property
     def reads_params(self) -> bool:
@@ -218,7 +217,7 @@ class TrackWriter:
     def __call__(self, ff: FrameFit) -> None:
         if len(ff.values) != len(self._actions):
             raise ValueError(f"the model gives {len(ff.values)} action values but the writer's columns are "
-                             f"{len(self._actions)}: pass the model's actions (actions=model_action_names(...))")
+                             f"{len(self._actions)}: pass the model's actions (actions=model.action_names)")
         row = [ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}", int(ff.lost)]
         if self._head is None:
             self._traj.row(row)

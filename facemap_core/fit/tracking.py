@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import model_action_names
 from ..errors import FaceMapError
 from ..io.video import VideoReader
 from ..model.action_modes import action_values
@@ -266,7 +265,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
     fitter = get_fitter(tracking_model, **(fitter_options or {}))
     reader = fitter if tracking_model is model else get_fitter(model)  # reads c in the model at the fit
     refiner = None
-    if refine and model.actions and model.actions.get("actions"):
+    if refine and model.has_action_modes:
         from .refine import get_refiner  # imported only where c is refined (scipy.ndimage)
 
         refiner = get_refiner(model)
@@ -275,10 +274,10 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
                        lost_residual, lost_factor, max_residual)
     n_stored = model.scheme.n_points
     k = model.n_modes
-    has_actions = bool(model.actions and model.actions.get("actions"))
+    has_actions = model.has_action_modes
     nan_pts = np.full((n_stored, 2), np.nan)
     nan_c = np.full(k, np.nan)
-    nan_v = np.full(len(model_action_names(model.actions)), np.nan)
+    nan_v = np.full(len(model.action_names), np.nan)
     held: tuple[np.ndarray, np.ndarray, np.ndarray] = (nan_pts, nan_c, nan_v)
     f_c, f_pts = OneEuroFilter(), OneEuroFilter()
     stats = stats if stats is not None else {}
@@ -370,7 +369,7 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
 
     source, reader, rate = _frame_source(frames, fps)
     if sink is not None and hasattr(sink, "set_actions"):  # the trajectory columns are the model's actions
-        sink.set_actions(model_action_names(model.actions))
+        sink.set_actions(model.action_names)
     if reader is not None:
         check_frame_size(model, reader.width, reader.height, str(reader.path))
     timestamps = reader.timestamps if reader is not None else None
@@ -398,11 +397,11 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
         time_s=np.asarray(rows["time_s"], dtype=np.float64),
         landmarks=np.asarray(rows["landmarks"], dtype=np.float64).reshape(-1, n_pts, 2),
         params=np.asarray(rows["params"], dtype=np.float64).reshape(-1, k),
-        values=np.asarray(rows["values"], dtype=np.float64).reshape(-1, len(model_action_names(model.actions))),
+        values=np.asarray(rows["values"], dtype=np.float64).reshape(-1, len(model.action_names)),
         quality=np.asarray(rows["quality"], dtype=np.float64),
         lost=np.asarray(rows["lost"], dtype=bool),
         fps=rate, frames_read=n, truncated=bool(reader.truncated) if reader is not None else False,
-        detections=stats.get("detections", 0), lost_mode=lost, actions=model_action_names(model.actions))
+        detections=stats.get("detections", 0), lost_mode=lost, actions=model.action_names)
     track.stats = stats  # type: ignore[attr-defined]
     return track
 

@@ -1,7 +1,7 @@
 """Action modes and the read-out (§3.2): which mode of c carries each action, and its value.
 
-The actions are the model's own (``table["columns"]``: Table 1's ten, then any extended or user
-actions it was built with; ``actions.model_action_names``); values come in that column order.
+The actions are the model's own (``ActionTable.columns``: Table 1's ten, then any extended or user
+actions it was built with); values come in that column order.
 
 Identification finds each action's direction d_a (mean offset of its region samples, §3.1, from the
 neutral frames) and its mode; the default read-out is the non-negative mix of the directions that best
@@ -12,11 +12,13 @@ action. Design notes: docs/notes/readout.md.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import replace
 
 import numpy as np
 
-from ..actions import ACTIONS, OPPOSITE_ACTION, REGIONS, model_action_names, model_opposites
+from ..actions import ACTION_REGION, OPPOSITE_ACTION, PAPER_ACTIONS, REGIONS
 from ..io.labels import frames_mask
+from .action_table import ActionTable, ModeEntry, ReadoutMetric, TrackedReadout, whitener_matrix
 from .label_overlap import overlapping_labels, separate_effects
 from .lids import with_lids
 
@@ -47,19 +49,12 @@ def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: n
     from .regions import anchor_shapes, expand_mask, point_masks, realign_shapes, region_sample
 
     if action_region is None:
-        from ..actions import model_action_regions
-
-        action_region = model_action_regions(model.actions)
+        action_region = (dict(model.actions.action_regions) if model.actions is not None
+                         else {a: ACTION_REGION[a] for a in PAPER_ACTIONS})
     p_masks = point_masks(model.scheme, regions if regions is not None else model_regions(model))
     mean_shape = model.shape_pca.mean.reshape(-1, 2)
     mean_tex = model.texture_pca.mean
-    neutral = frames_mask(labels, "neutral", frames)
-    any_action = np.zeros(len(frames), dtype=bool)
-    for a in labels:
-        if a != "neutral":
-            any_action |= frames_mask(labels, a, frames)
-    if not neutral.any():
-        neutral = ~any_action  # unlabelled frames stand in for neutral
+    neutral = neutral_frames(labels, frames)
     dirs: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
     for a, region in action_region.items():
@@ -91,21 +86,29 @@ def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: n
     return dirs, counts
 
 
+def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
+    """Mask of the neutral frames; where no range is labelled neutral, the frames with no action label."""
+    neutral = frames_mask(labels, "neutral", frames)
+    if not neutral.any():
+        neutral = ~np.any([frames_mask(labels, a, frames) for a in labels if a != "neutral"] or
+                          [np.zeros(len(frames), dtype=bool)], axis=0)
+    return neutral
+
+
 def model_regions(model) -> dict[str, list[int]]:
     """A model's regions as point indices: R1-R4 from its scheme, plus those its action table stores."""
     out = {r: list(model.scheme.regions[r]) for r in REGIONS}
-    out.update({k: list(v) for k, v in (model.actions or {}).get("region_points", {}).items()})
+    if model.actions is not None:
+        out.update({k: list(v) for k, v in model.actions.region_points.items()})
     return out
 
 
 def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndarray,
-                          columns: tuple[str, ...] | list[str] = ACTIONS,
-                          opposite: dict[str, str] | None = None) -> dict:
+                          opposite: dict[str, str] | None = None) -> dict[str, ModeEntry]:
     """Assign a mode and sign to each action; record the modes' training limits.
 
-    ``training_c`` (M, k) are the parameters of the model's training samples; ``columns`` the
-    model's actions, ``opposite`` its opposite pairs (default Table 1's brows).
-    Returns a JSON-ready table ``{"actions": {name: {...}}, "missing": [...]}``.
+    ``training_c`` (M, k) are the parameters of the model's training samples; ``opposite`` the
+    model's opposite pairs (default Table 1's brows). Returns {action: its mode entry}.
     """
     opposite = OPPOSITE_ACTION if opposite is None else opposite
     shares = {a: d**2 / max(float(d @ d), 1e-300) for a, d in directions.items()}
@@ -124,16 +127,15 @@ def identify_action_modes(directions: dict[str, np.ndarray], training_c: np.ndar
                 continue
         assigned[a] = k
         owner.setdefault(k, []).append(a)
-    table: dict[str, dict] = {}
+    modes: dict[str, ModeEntry] = {}
     for a, k in assigned.items():
         sign = 1.0 if directions[a][k] >= 0 else -1.0
         v = sign * training_c[:, k]
         hi = float(max(v.max(), 1e-9))
         lo = float(min(v.min(), -1e-9))
-        table[a] = {"mode": int(k), "sign": sign, "max": hi, "min": lo, "share": float(shares[a][k]),
-                    "shared_with": next((b for b in owner[k] if b != a), None),
-                    "direction_norm": float(np.linalg.norm(directions[a]))}
-    return {"actions": table, "missing": [a for a in columns if a not in table]}
+        modes[a] = ModeEntry(int(k), sign, hi, lo, float(shares[a][k]), next((b for b in owner[k] if b != a), None),
+                             float(np.linalg.norm(directions[a])))
+    return modes
 
 
 def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0.03) -> np.ndarray:
@@ -152,12 +154,6 @@ def noise_whitener(neutral_c: np.ndarray, mode_sd: np.ndarray, shrink: float = 0
     return np.linalg.cholesky(np.linalg.inv(cov)).T
 
 
-def _whitener_matrix(whitener: np.ndarray) -> np.ndarray:
-    """W (k, k); a (k,) vector is taken as the modes' sd, W = diag(1 / sd)."""
-    w_mat = np.asarray(whitener, dtype=np.float64)
-    return np.diag(1.0 / np.maximum(w_mat, 1e-12)) if w_mat.ndim == 1 else w_mat
-
-
 def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray) -> np.ndarray:
     """Generalised non-negative least squares: alpha >= 0 minimising |W (c - D^T alpha)|.
 
@@ -166,7 +162,7 @@ def unmix_directions(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray
     """
     from scipy.optimize import nnls
 
-    w_mat = _whitener_matrix(whitener)
+    w_mat = whitener_matrix(whitener)
     dw = w_mat @ directions.T  # (k, A)
     cw = np.atleast_2d(c) @ w_mat.T
     out = np.empty((len(cw), len(directions)))
@@ -194,7 +190,7 @@ def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, 
     (§3.2). Only actions flagged in ``two_sided`` (A,) get one; the others (a brow's
     raise and lowering, whose opposite side is the other action) stay >= 0.
     """
-    w_mat = _whitener_matrix(whitener)
+    w_mat = whitener_matrix(whitener)
     dw = directions @ w_mat.T  # (A, k)
     residual = (np.atleast_2d(c) - alpha @ directions) @ w_mat.T
     beta = residual @ dw.T / np.maximum(np.sum(dw**2, axis=1), 1e-300)
@@ -202,74 +198,65 @@ def opposite_sides(c: np.ndarray, directions: np.ndarray, whitener: np.ndarray, 
     return np.where(alpha > 0, alpha, negative)
 
 
-def two_sided_actions(names: list[str], opposite: dict[str, str] | None = None) -> np.ndarray:
-    """Which of ``names`` get a negative side: those whose opposite action is not among them."""
-    opposite = OPPOSITE_ACTION if opposite is None else opposite
-    return np.array([opposite.get(a) not in names for a in names])
-
-
-def raw_action_values(c: np.ndarray, table: dict, readout: str | None = None) -> np.ndarray:
-    """Raw action values (F, A), A = the model's actions (``model_action_names``); NaN for those it lacks.
+def raw_action_values(c: np.ndarray, table: ActionTable, readout: str | None = None,
+                      metric: ReadoutMetric | None = None) -> np.ndarray:
+    """Raw action values (F, A), A = the table's columns; NaN for those it has no mode for.
 
     ``readout``: "directions" (default where the table has them) or "mode" (sign * c[mode]).
     With directions, values are signed (``opposite_sides``) where the table says so
-    (``"signed"``: ``facemap build --signed``), else >= 0.
+    (``signed``: ``facemap build --signed``), else >= 0; ``metric``: default the table's own.
     """
     c = np.atleast_2d(c)
-    columns = model_action_names(table)
-    out = np.full((len(c), len(columns)), np.nan)
-    readout = readout or table.get("readout", "mode")
-    if readout == "directions" and table.get("directions"):
-        names = [a for a in columns if a in table["directions"]]
-        d = np.array([table["directions"][a] for a in names])
-        whitener = np.asarray(table.get("whitener", table["mode_sd"]))
-        if table.get("neutral_c") is not None:  # the directions are offsets from neutral: so is c
-            c = c - np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
-        alpha = unmix_directions(c, d, whitener)
-        if table.get("signed", False):
-            alpha = opposite_sides(c, d, whitener, alpha, two_sided_actions(names, model_opposites(table)))
-        for j, a in enumerate(names):
-            out[:, columns.index(a)] = alpha[:, j]
+    out = np.full((len(c), len(table.columns)), np.nan)
+    if table.reads_directions(readout):
+        metric = metric or table.metric
+        d, w = table.direction_matrix, metric.weights
+        if metric.neutral_c is not None:  # the directions are offsets from neutral: so is c
+            c = c - metric.neutral_c[None, :]
+        alpha = unmix_directions(c, d, w)
+        if table.signed:
+            alpha = opposite_sides(c, d, w, alpha, table.two_sided)
+        out[:, table.direction_columns] = alpha
         return out
-    for i, a in enumerate(columns):
-        e = table["actions"].get(a)
+    for i, a in enumerate(table.columns):
+        e = table.modes.get(a)
         if e is not None:
-            out[:, i] = e["sign"] * c[:, e["mode"]]
+            out[:, i] = e.sign * c[:, e.mode]
     return out
 
 
-def add_direction_readout(table: dict, directions: dict[str, np.ndarray], mode_sd: np.ndarray,
-                          training_c: np.ndarray, neutral_c: np.ndarray | None = None, signed: bool = False,
-                          ) -> None:
-    """Store the action directions, the noise whitener and the training limits in ``table``; make them the read-out.
+def readout_metric(mode_sd: np.ndarray, neutral_c: np.ndarray | None = None) -> ReadoutMetric:
+    """The read-out's metric from the neutral training frames' c (N, k): W (``noise_whitener``) and their mean.
 
-    ``signed``: values below 0 say how far a frame lies on an action's opposite side (``opposite_sides``).
+    Its action maxima are measured by ``with_training_limits`` once the table has it. Without ``neutral_c``
+    the metric is the modes' sd, read from c = 0 (as models from before the neutral offset).
     """
-    table["directions"] = {a: np.asarray(d).tolist() for a, d in directions.items()}
-    table["mode_sd"] = np.asarray(mode_sd).tolist()
-    if neutral_c is not None:
-        table["whitener"] = noise_whitener(neutral_c, mode_sd).tolist()
-        table["neutral_c"] = np.asarray(neutral_c).mean(axis=0).tolist()
-    table["signed"] = bool(signed)
-    table.update(_direction_limits(raw_action_values(training_c, {**table, "readout": "directions"}), directions,
-                                   model_action_names(table)))
-    table["readout"] = "directions"
+    if neutral_c is None:
+        return ReadoutMetric(None, None, {}, mode_sd=mode_sd)
+    return ReadoutMetric(noise_whitener(neutral_c, mode_sd), np.asarray(neutral_c).mean(axis=0), {}, mode_sd=mode_sd)
 
 
-def _direction_limits(alpha: np.ndarray, names: Iterable[str], columns: tuple[str, ...] = ACTIONS,
-                      suffix: str = "") -> dict:
-    """``direction_max``: each action's largest value over the training frames (the §3.2 normalisation limit,
-    for both sides: a signed value is normalised by it too, so the read-out stays linear along d_a)."""
-    return {"direction_max" + suffix: {a: float(max(np.nanmax(alpha[:, columns.index(a)]), 1e-9)) for a in names}}
+def with_training_limits(table: ActionTable, training_c: np.ndarray) -> ActionTable:
+    """``table`` with each direction's largest value over the training frames ``training_c`` (F, k) in its metric."""
+    alpha = raw_action_values(training_c, table, "directions")
+    limits = _direction_limits(alpha, table.directions, table.columns)
+    return replace(table, metric=replace(table.metric, direction_max=limits))
+
+
+def _direction_limits(alpha: np.ndarray, names: Iterable[str], columns: tuple[str, ...]) -> dict[str, float]:
+    """Each action's largest value over the training frames (the §3.2 normalisation limit, for both sides: a
+    signed value is normalised by it too, so the read-out stays linear along d_a)."""
+    return {a: float(max(np.nanmax(alpha[:, columns.index(a)]), 1e-9)) for a in names}
 
 
 #: Weight of the tracker's own errors (measured on the training take) in the tracked read-out's metric.
 TRACKING_NOISE_WEIGHT = 0.15
 
 
-def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
-                       weight: float = TRACKING_NOISE_WEIGHT, neutral: np.ndarray | None = None) -> None:
-    """Store a read-out metric for tracked frames: the neutral scatter plus the tracker's own errors.
+def tracked_readout(table: ActionTable, fitted_c: np.ndarray, true_c: np.ndarray,
+                    weight: float = TRACKING_NOISE_WEIGHT, neutral: np.ndarray | None = None,
+                    ) -> TrackedReadout | None:
+    """A read-out metric for tracked frames: the neutral scatter plus the tracker's own errors (None: too few frames).
 
     ``fitted_c`` and ``true_c`` (N, k) are c of the same training frames from the
     tracker and from the annotated landmarks. Where the tracker confuses two
@@ -278,59 +265,51 @@ def add_tracking_noise(table: dict, fitted_c: np.ndarray, true_c: np.ndarray,
     and the generalised least squares then trusts that direction less.
     """
     ok = np.isfinite(fitted_c).all(axis=1) & np.isfinite(true_c).all(axis=1)
-    if ok.sum() < 10 or "whitener" not in table:
-        return
-    w = np.asarray(table["whitener"])
+    if ok.sum() < 10 or table.metric is None or table.metric.whitener is None:
+        return None
+    w = table.metric.whitener
     cov = np.linalg.inv(w.T @ w) + weight * np.cov((fitted_c[ok] - true_c[ok]).T)
     whitener = np.linalg.cholesky(np.linalg.inv(cov)).T
-    alpha = raw_action_values(true_c, {**table, "whitener": whitener.tolist()})
-    table["whitener_tracking"] = whitener.tolist()
-    table.update(_direction_limits(alpha, table["directions"], model_action_names(table), "_tracking"))
-    table["tracking_frames"] = int(ok.sum())
-    if neutral is not None and "neutral_c" in table:
+    alpha = raw_action_values(true_c, table, metric=replace(table.metric, whitener=whitener))
+    neutral_c = None
+    if neutral is not None and table.metric.neutral_c is not None:
         sel = ok & np.asarray(neutral, dtype=bool)
         if sel.sum() >= 5:  # the tracker's own reading of the neutral face
-            table["neutral_c_tracking"] = fitted_c[sel].mean(axis=0).tolist()
+            neutral_c = fitted_c[sel].mean(axis=0)
+    return TrackedReadout(whitener, _direction_limits(alpha, table.directions, table.columns), int(ok.sum()),
+                          neutral_c)
 
 
-def for_tracking(table: dict) -> dict:
-    """The action table with the tracked read-out's metric, where the model has one."""
-    if "whitener_tracking" not in table:
-        return table
-    out = {**table, "whitener": table["whitener_tracking"], "direction_max": table["direction_max_tracking"]}
-    if "neutral_c_tracking" in table:
-        out["neutral_c"] = table["neutral_c_tracking"]
-    return out
-
-
-def normalise_values(raw: np.ndarray, table: dict, limits: str = "training", readout: str | None = None
-                     ) -> np.ndarray:
+def normalise_values(raw: np.ndarray, table: ActionTable, limits: str = "training", readout: str | None = None,
+                     metric: ReadoutMetric | None = None) -> np.ndarray:
     """Normalise raw values to [-1, 1] (§3.2), dividing by the max or |min|.
 
     ``limits="training"`` uses the mode's limits over the training set, so takes
     are comparable; ``limits="take"`` uses this take's own max and min, as the
     paper's Fig. 7 does. Shared (paired) modes keep only their own side.
+    ``metric``: whose action maxima (default the table's own).
     """
     out = np.full_like(raw, np.nan)
-    by_directions = (readout or table.get("readout", "mode")) == "directions" and table.get("directions")
-    for i, a in enumerate(model_action_names(table)):
-        e = table["actions"].get(a)
+    by_directions = table.reads_directions(readout)
+    direction_max = (metric or table.metric).direction_max if by_directions else {}
+    for i, a in enumerate(table.columns):
+        e = table.modes.get(a)
         if e is None:
             continue
         v = raw[:, i]
         if by_directions:
             finite = v[np.isfinite(v)]
-            hi = float(max(finite.max(), 1e-9)) if limits == "take" and len(finite) else table["direction_max"][a]
-            out[:, i] = np.clip(v / hi, -1.0 if table.get("signed") else 0.0, 1.0)
+            hi = float(max(finite.max(), 1e-9)) if limits == "take" and len(finite) else direction_max[a]
+            out[:, i] = np.clip(v / hi, -1.0 if table.signed else 0.0, 1.0)
             continue
         if limits == "take":
             finite = v[np.isfinite(v)]
             hi = float(max(finite.max(), 1e-9)) if len(finite) else 1.0
             lo = float(min(finite.min(), -1e-9)) if len(finite) else -1.0
         else:
-            hi, lo = e["max"], e["min"]
+            hi, lo = e.max, e.min
         n = np.where(v >= 0, v / hi, v / abs(lo))
-        if e.get("shared_with"):
+        if e.shared_with:
             n = np.maximum(n, 0.0)
         out[:, i] = np.clip(n, -1.0, 1.0)
     return out
@@ -346,34 +325,34 @@ def action_values(model, c: np.ndarray, limits: str = "training", readout: str |
     """The model's normalised action values for parameters c (F, k) -> (F, A), in its column order.
 
     ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
-    metric that also allows for the tracker's errors (``add_tracking_noise``), if the model has it.
+    metric that also allows for the tracker's errors (``tracked_readout``), if the model has it.
     ``points`` (F, n, 2): the frames' landmarks; the blinks are then read from the lids too (``lids``).
     """
-    table = for_tracking(model.actions) if tracked else model.actions
-    values = normalise_values(raw_action_values(c, table, readout), table, limits, readout)
+    table: ActionTable = model.actions
+    metric = table.metric_for(tracked)
+    values = normalise_values(raw_action_values(c, table, readout, metric), table, limits, readout, metric)
     if points is None:
         return values
-    return with_lids(values, points, table, model_action_names(table))
+    return with_lids(values, points, table.lids, table.columns)
 
-def readout_noise(table: dict, tracked: bool = True) -> dict[str, float]:
+
+def readout_noise(table: ActionTable, tracked: bool = True) -> dict[str, float]:
     """Per action, the read-out's noise on a neutral frame in units of the action's training maximum (§3.2).
 
     The standard error of each coefficient of the mix, in the metric of the neutral scatter (with the
     tracker's errors when ``tracked``): above ~0.15 an action reads poorly (too few, or too mixed, labels).
     """
-    acts = [a for a in table.get("directions", {}) if a in table.get("actions", {})]
+    acts = [a for a in table.directions if a in table.modes]
     if not acts:
         return {}
-    key = "_tracking" if tracked and "whitener_tracking" in table else ""
-    w = np.asarray(table["whitener" + key], dtype=np.float64)
-    dmax = table["direction_max" + key]
-    d = np.stack([np.asarray(table["directions"][a], dtype=np.float64) * float(dmax[a]) for a in acts], axis=1)
-    wd = (w[:, None] * d) if w.ndim == 1 else w @ d
+    metric = table.metric_for(tracked)
+    d = np.stack([table.directions[a] * float(metric.direction_max[a]) for a in acts], axis=1)
+    wd = metric.weights @ d
     cov = np.linalg.pinv(wd.T @ wd)
     return {a: float(np.sqrt(max(cov[i, i], 0.0))) for i, a in enumerate(acts)}
 
 
-__all__ = ["readout_noise", "REGIONS", "model_regions", "action_directions", "identify_action_modes", "raw_action_values", "normalise_values",
-           "nonnegative_weights", "action_values", "unmix_directions", "noise_whitener",
-           "add_direction_readout", "opposite_sides", "two_sided_actions",
-           "add_tracking_noise", "for_tracking"]
+__all__ = ["REGIONS", "SPANS", "TRACKING_NOISE_WEIGHT", "action_directions", "action_values", "identify_action_modes",
+           "model_regions", "neutral_frames", "noise_whitener", "nonnegative_weights", "normalise_values",
+           "opposite_sides", "raw_action_values", "readout_metric", "readout_noise", "tracked_readout",
+           "unmix_directions", "with_training_limits"]

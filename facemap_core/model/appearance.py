@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..actions import PAPER_ACTIONS
+from .action_table import ActionTable
 from .pca import DEFAULT_VARIANCE, PCA, fit_pca
 from .schemes import Scheme
 from .shapes import Similarity, align_to_mean
@@ -60,9 +62,20 @@ class AppearanceModel:
     shape_weight: float  # W
     combined_pca: PCA  # over b = [W b_x, b_g]; c are its parameters
     region_masks: dict[str, np.ndarray] = field(default_factory=dict)  # soft (P,) masks
-    actions: dict = field(default_factory=dict)  # filled by action_modes.identify_action_modes
+    actions: ActionTable | None = None  # the action table (model.build), None for a model built without labels
     info: dict = field(default_factory=dict)
     tracker: AppearanceModel | None = None  # a standard model of the same frames, that tracks for this one
+
+    # --- actions -------------------------------------------------------
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """The model's actions, in its trajectory column order; Table 1's ten for a model without an action table."""
+        return self.actions.columns if self.actions is not None else PAPER_ACTIONS
+
+    @property
+    def has_action_modes(self) -> bool:
+        """Whether the model reads any action: it has an action table with at least one labelled action."""
+        return self.actions is not None and bool(self.actions.modes)
 
     # --- sizes ---------------------------------------------------------
     @property

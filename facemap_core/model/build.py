@@ -12,7 +12,14 @@ from ..errors import FaceMapError
 from ..io.labels import frames_mask
 from ..io.video import VideoReader, iter_selected
 from ..progress import Progress, note
-from .action_modes import action_directions, add_direction_readout, identify_action_modes
+from .action_modes import (
+    action_directions,
+    identify_action_modes,
+    neutral_frames,
+    readout_metric,
+    with_training_limits,
+)
+from .action_table import ActionTable, ModelAction
 from .appearance import (
     DEFAULT_TEXTURE_WIDTH,
     AppearanceModel,
@@ -21,7 +28,7 @@ from .appearance import (
     sample_texture,
 )
 from .label_overlap import shared_frames
-from .lids import LID_ACTIONS, add_lid_readout
+from .lids import LID_ACTIONS, lid_readout
 from .pca import DEFAULT_VARIANCE, EXTENDED_VARIANCE
 from .regions import artificial_training_set, paper_regions, point_masks, resolve_action_regions, texture_masks
 from .schemes import Scheme, load_scheme, scheme_for_points
@@ -255,56 +262,45 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         action_region = {d.name: d.region_key for d in defs}
         dirs, counts = action_directions(model, data.shapes, data.textures, data.frames, labels,
                                          action_region=action_region, regions=regions, realign=beyond)
-        table = identify_action_modes(dirs, train_c, columns, opposite)
-        table["frames"] = counts
-        table["separated"] = shared_frames(labels, data.frames, action_region, point_masks(model.scheme, regions))
-        table["columns"] = columns
-        table["definitions"] = [{**d.to_json(), "region": d.region_key, "points": regions[d.region_key]}
-                                for d in defs]
-        table["region_points"] = {k: v for k, v in regions.items() if k not in REGIONS}
-        table["left_out"] = left_out
+        modes = identify_action_modes(dirs, train_c, opposite)
         full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
         neutral = neutral_frames(labels, data.frames)
-        add_direction_readout(table, dirs, np.sqrt(model.combined_pca.variances), full_c, full_c[neutral],
-                              signed=signed)
-        add_lid_readout(table, model.scheme, data.image_points, neutral,
-                        {a: frames_mask(labels, a, data.frames) for a in LID_ACTIONS})
-        model.actions = table
+        lids = lid_readout(model.scheme, data.image_points, neutral,
+                           {a: frames_mask(labels, a, data.frames) for a in LID_ACTIONS}, modes)
+        table = ActionTable(
+            definitions=tuple(ModelAction(d.name, d.region_key, tuple(regions[d.region_key]), d.expression,
+                                          d.opposite, d.table1) for d in defs),
+            modes=modes, labelled_frames=counts,
+            separated=shared_frames(labels, data.frames, action_region, point_masks(model.scheme, regions)),
+            left_out=tuple(left_out), directions=dirs,
+            metric=readout_metric(np.sqrt(model.combined_pca.variances), full_c[neutral]),
+            signed=signed, readout="directions", lids=lids)
+        model.actions = with_training_limits(table, full_c)
     return model
-
-
-def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
-    """Mask of the neutral frames; where no range is labelled neutral, the frames with no action label."""
-    neutral = frames_mask(labels, "neutral", frames)
-    if not neutral.any():
-        neutral = ~np.any([frames_mask(labels, a, frames) for a in labels if a != "neutral"] or
-                          [np.zeros(len(frames), dtype=bool)], axis=0)
-    return neutral
 
 
 def label_report(model: AppearanceModel) -> list[str]:
     """Human-readable lines on the action table (which mode, 1-based as in the figures; sign; share)."""
-    from ..actions import model_action_names
-
+    table = model.actions
+    if table is None:
+        return []
     lines = []
-    acts = model.actions.get("actions", {})
-    for a in model_action_names(model.actions):
-        e = acts.get(a)
+    for a in table.columns:
+        e = table.modes.get(a)
         if e is None:
             lines.append(f"  {a:<20} not labelled: left out")
         else:
-            shared = f", shared with {e['shared_with']}" if e.get("shared_with") else ""
-            apart = model.actions.get("separated", {}).get(a, {})
+            shared = f", shared with {e.shared_with}" if e.shared_with else ""
+            apart = table.separated.get(a, {})
             if apart:  # labelled at once with an action of an overlapping region (label_overlap.py)
                 shared += "; separated from " + ", ".join(f"{b} ({n} frames together)" for b, n in apart.items())
-            lines.append(f"  {a:<20} mode {e['mode'] + 1:>3}  sign {'+' if e['sign'] > 0 else '-'}  "
-                         f"share {e['share']:.2f}{shared}")
-    for a in model.actions.get("left_out", []):
+            lines.append(f"  {a:<20} mode {e.mode + 1:>3}  sign {'+' if e.sign > 0 else '-'}  "
+                         f"share {e.share:.2f}{shared}")
+    for a in table.left_out:
         lines.append(f"  {a:<20} not labelled: left out")
-    if model.actions.get("signed"):
+    if table.signed:
         lines.append("trajectories: signed, in [-1, 1] (--signed): below 0 on an action's opposite side")
     return lines
 
 
-__all__ = ["TrainingData", "load_training_data", "build_model", "model_actions_for", "neutral_frames",
-           "label_report", "REGIONS"]
+__all__ = ["TrainingData", "load_training_data", "build_model", "model_actions_for", "label_report", "REGIONS"]

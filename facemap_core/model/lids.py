@@ -9,8 +9,11 @@ closings (a squint, lowered lids) that the eye's opening shows. Design notes: do
 
 from __future__ import annotations
 
+from collections.abc import Collection, Mapping
+
 import numpy as np
 
+from .action_table import LidReadout
 from .schemes import Scheme
 
 #: The lid-read actions and the eye whose six points (corner, two upper, corner, two lower) they read.
@@ -35,36 +38,34 @@ def aspect_ratio(points: np.ndarray, eye: list[int]) -> np.ndarray:
         return gap / (2.0 * np.linalg.norm(p[:, 3] - p[:, 0], axis=1))
 
 
-def add_lid_readout(table: dict, scheme: Scheme, points: np.ndarray, neutral: np.ndarray,
-                    labelled: dict[str, np.ndarray]) -> None:
-    """Store each blink's open and closed eye aspect ratio (medians over ``points``' neutral and labelled frames).
+def lid_readout(scheme: Scheme, points: np.ndarray, neutral: np.ndarray, labelled: dict[str, np.ndarray],
+                modes: Collection[str]) -> dict[str, LidReadout]:
+    """Each blink's open and closed eye aspect ratio (medians over ``points``' neutral and labelled frames).
 
-    ``labelled``: {action: (F,) bool}. A blink whose labelled frames close the lids by less than
-    ``MIN_CLOSING`` of their open gap is left to the model's read-out alone.
+    ``labelled``: {action: (F,) bool}; ``modes``: the actions the model has a mode for. A blink whose
+    labelled frames close the lids by less than ``MIN_CLOSING`` of their open gap is left to the
+    model's read-out alone.
     """
     lids = {}
     for action, eye in LID_ACTIONS.items():
         idx = eye_points(scheme, eye)
         sel = labelled.get(action)
-        if idx is None or sel is None or not sel.any() or not neutral.any() or action not in table.get("actions", {}):
+        if idx is None or sel is None or not sel.any() or not neutral.any() or action not in modes:
             continue
         ear = aspect_ratio(points, idx)
         open_, closed = float(np.nanmedian(ear[neutral])), float(np.nanmedian(ear[sel]))
         if np.isfinite(open_) and np.isfinite(closed) and open_ - closed >= MIN_CLOSING * open_:
-            lids[action] = {"points": idx, "open": open_, "closed": closed}
-    if lids:
-        table["lids"] = lids
-    else:
-        table.pop("lids", None)
+            lids[action] = LidReadout(tuple(idx), open_, closed)
+    return lids
 
 
-def with_lids(values: np.ndarray, points: np.ndarray, table: dict, columns: tuple[str, ...]) -> np.ndarray:
+def with_lids(values: np.ndarray, points: np.ndarray, lids: Mapping[str, LidReadout],
+              columns: tuple[str, ...]) -> np.ndarray:
     """``values`` (F, A) with each lid-read blink replaced by the mean of its value and its lids' closing.
 
     The closing is 0 at the open ratio and 1 at the labelled blink's. A blink's value is signed in
     every model: below 0 the eye is open wider than at neutral (a bake keys its positive part).
     """
-    lids = table.get("lids")
     if not lids:
         return values
     out = np.array(values, dtype=np.float64, copy=True)
@@ -74,9 +75,9 @@ def with_lids(values: np.ndarray, points: np.ndarray, table: dict, columns: tupl
         if action not in columns:
             continue
         j = columns.index(action)
-        closing = (e["open"] - aspect_ratio(pts, e["points"])) / (e["open"] - e["closed"])
+        closing = (e.open - aspect_ratio(pts, list(e.points))) / (e.open - e.closed)
         out[:, j] = np.clip(0.5 * (out[:, j] + closing), -1.0, 1.0)
     return out
 
 
-__all__ = ["LID_ACTIONS", "MIN_CLOSING", "add_lid_readout", "aspect_ratio", "eye_points", "with_lids"]
+__all__ = ["LID_ACTIONS", "MIN_CLOSING", "lid_readout", "aspect_ratio", "eye_points", "with_lids"]

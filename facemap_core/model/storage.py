@@ -3,6 +3,8 @@
 Loaded with ``allow_pickle=False`` only. The metadata carries
 ``"format": "facemap-model"`` and ``"version"``; the loader refuses other
 formats and versions, and checks every array's shape against the metadata.
+Version 2 stores the action table as ``ActionTable.to_json`` writes it; version-1
+files (the table as a dict whose keys grew over time) still load (``ActionTable.from_v1``).
 """
 
 from __future__ import annotations
@@ -15,13 +17,16 @@ import numpy as np
 
 from ..errors import FaceMapError
 from ..io.files import atomic_path
+from .action_table import ActionTable
 from .appearance import AppearanceModel
 from .pca import PCA
-from .schemes import scheme_from_json
+from .schemes import Scheme, scheme_from_json
 from .warp import ReferenceFrame
 
 FORMAT = "facemap-model"
-VERSION = 1
+VERSION = 2
+#: The versions this FaceMap reads.
+READABLE = (1, 2)
 
 
 TRACKER_PREFIX = "tracker__"
@@ -49,7 +54,8 @@ def _parts(model: AppearanceModel) -> tuple[dict, dict[str, np.ndarray]]:
         "scheme": model.scheme.to_json(), "frame_size": list(model.frame.size),
         "shape_to_frame": [model.frame.shape_to_frame[0], list(map(float, model.frame.shape_to_frame[1])),
                            model.frame.shape_to_frame[2]],
-        "shape_weight": model.shape_weight, "actions": model.actions, "info": model.info,
+        "shape_weight": model.shape_weight,
+        "actions": model.actions.to_json() if model.actions is not None else None, "info": model.info,
         "totals": {"shape": model.shape_pca.total_variance, "texture": model.texture_pca.total_variance,
                    "combined": model.combined_pca.total_variance},
         "regions": regions,
@@ -91,17 +97,17 @@ def load_model(path: str | Path) -> AppearanceModel:
         raise FaceMapError("not a FaceMap model: metadata is not JSON", p) from None
     if meta.get("format") != FORMAT:
         raise FaceMapError(f"not a FaceMap model (format {meta.get('format')!r})", p)
-    if meta.get("version") != VERSION:
+    if meta.get("version") not in READABLE:
         raise FaceMapError(f"model format version {meta.get('version')!r} is not supported; this FaceMap reads "
-                           f"version {VERSION} (rebuild the model with `facemap build`)", p)
-    model = _model_from(meta, data, p)
+                           f"versions {', '.join(map(str, READABLE))} (rebuild the model with `facemap build`)", p)
+    model = _model_from(meta, data, p, meta["version"])
     if "tracker" in meta:  # files written before the tracker have none: the model tracks for itself
         sub = {k[len(TRACKER_PREFIX):]: v for k, v in data.items() if k.startswith(TRACKER_PREFIX)}
-        model.tracker = _model_from(meta["tracker"], sub, p, "the tracker's ")
+        model.tracker = _model_from(meta["tracker"], sub, p, meta["version"], "the tracker's ")
     return model
 
 
-def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, what: str = "") -> AppearanceModel:
+def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, version: int, what: str = "") -> AppearanceModel:
     need = ["mean_shape", "frame_points", "triangles", "shape_mean", "shape_components", "shape_variances",
             "texture_mean", "texture_components", "texture_variances", "combined_components", "combined_variances"]
     missing = [k for k in need if k not in data]
@@ -137,7 +143,8 @@ def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, what: str = ""
         shape_weight=float(meta["shape_weight"]),
         combined_pca=PCA(np.zeros(ks + kg), data["combined_components"], data["combined_variances"],
                          tot.get("combined", 1.0)),
-        actions=meta.get("actions", {}), info=meta.get("info", {}))
+        actions=_action_table(meta.get("actions"), version, scheme, data["combined_components"].shape[1], p, what),
+        info=meta.get("info", {}))
     if "region_masks" in data and data["region_masks"].size:
         names = meta.get("regions", [])
         if len(names) != len(data["region_masks"]):
@@ -148,20 +155,24 @@ def _model_from(meta: dict, data: dict[str, np.ndarray], p: Path, what: str = ""
     return model
 
 
-def _check_actions(model: AppearanceModel, p: Path, what: str) -> None:
-    """A model's stored action definitions must name its columns and regions it has masks for."""
-    from ..actions import is_well_formed, model_action_names, model_action_regions
+def _action_table(d: object, version: int, scheme: Scheme, n_modes: int, p: Path, what: str) -> ActionTable | None:
+    """The metadata's action table: version 2's ``ActionTable.to_json``, or version 1's dict (``{}``: none)."""
+    try:
+        if version == 1:
+            return ActionTable.from_v1({} if d is None else d, scheme, n_modes)
+        return None if d is None else ActionTable.from_json(d, n_modes)
+    except (KeyError, TypeError, ValueError) as e:
+        raise FaceMapError(f"{what}model's action table is invalid ({e})", p) from None
 
-    table = model.actions or {}
-    if not table.get("definitions"):
-        return  # written before actions became data: Table 1's ten on R1-R4
-    names = model_action_names(table)
-    bad = [a for a in names if not is_well_formed(a)]
-    if bad or [d.get("name") for d in table["definitions"]] != list(names):
-        raise FaceMapError(f"{what}model's action definitions are inconsistent with its columns {list(names)}", p)
-    lacking = sorted({r for r in model_action_regions(table).values() if r not in model.region_masks})
+
+def _check_actions(model: AppearanceModel, p: Path, what: str) -> None:
+    """A model's actions must have the texture masks of their regions; they are known by name from now on."""
+    table = model.actions
+    if table is None:
+        return
+    lacking = sorted({r for r in table.action_regions.values() if r not in model.region_masks})
     if lacking and model.region_masks:
         raise FaceMapError(f"{what}model lacks the texture masks of region(s) {lacking}", p)
     from ..actions import register_user_actions
 
-    register_user_actions(names)  # a model's own actions are known by name from now on
+    register_user_actions(table.columns)  # a model's own actions are known by name from now on

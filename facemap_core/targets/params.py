@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import model_action_names, model_action_regions
 from ..errors import FaceMapError
 from ..io.trajectories import Trajectories
 from ..model.appearance import AppearanceModel
@@ -25,7 +24,7 @@ READOUTS = ("directions", "mode")
 # ----------------------------------------------------------------------------- checks
 def check_target_model(model: AppearanceModel, path: str | Path = "target model") -> None:
     """The target must have an action table (it was built with labels)."""
-    if not model.actions.get("actions"):
+    if not model.has_action_modes:
         raise FaceMapError("the target model has no action modes (it was built without labels): rebuild it "
                            "with `facemap build --labels`", path)
 
@@ -45,9 +44,9 @@ def check_actions(traj: Trajectories, model: AppearanceModel, readout: str, traj
                   model_path: str | Path = "target model") -> None:
     """Every action in the trajectories must have a mode (and, for directions, a direction) in the target."""
     table = model.actions
-    have = set(table.get("actions", {}))
-    if readout == "directions":
-        have &= set(table.get("directions", {})) & set(table.get("direction_max", {}))
+    have = set(table.modes) if table is not None else set()
+    if readout == "directions" and table is not None:
+        have &= set(table.directions) & set(table.metric.direction_max if table.metric is not None else ())
     lacking = [a for a in traj.actions if a not in have and np.isfinite(traj.column(a)).any()]  # all-NaN: no action
     if lacking:
         raise FaceMapError(f"the target model {model_path} has no action mode for {', '.join(lacking)} (no labelled "
@@ -58,10 +57,10 @@ def check_actions(traj: Trajectories, model: AppearanceModel, readout: str, traj
 
 def resolve_readout(model: AppearanceModel, readout: str | None) -> str:
     table = model.actions
-    r = readout or table.get("readout", "mode")
+    r = readout or (table.readout if table is not None else "mode")
     if r not in READOUTS:
         raise FaceMapError(f"unknown read-out {r!r}; use one of {', '.join(READOUTS)}")
-    if r == "directions" and not table.get("directions"):
+    if r == "directions" and (table is None or not table.directions):
         raise FaceMapError("the target model has no action directions (it has only the paper's one-mode read-out): "
                            "use --readout mode")
     return r
@@ -94,33 +93,32 @@ def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str,
                        names: tuple[str, ...] | None = None) -> tuple[np.ndarray, int]:
     """c (F, k) from values (F, A) whose columns are ``names`` (default: the model's actions)."""
     table = model.actions
-    names = model_action_names(table) if names is None else tuple(names)
+    names = model.action_names if names is None else tuple(names)
     k = model.n_modes
     c = np.zeros((len(values), k))
     clipped = 0
     if readout == "directions":
-        if table.get("neutral_c") is not None:  # no action = the target's neutral face, not its mean sample
-            c += np.asarray(table["neutral_c"], dtype=np.float64)[None, :]
+        if table.neutral_c is not None:  # no action = the target's neutral face, not its mean sample
+            c += table.neutral_c[None, :]
         for j, a in enumerate(names):
             v = values[:, j]
-            if a not in table["directions"] or np.isnan(v).all():
+            if a not in table.directions or np.isnan(v).all():
                 continue
             lo_hi = np.clip(v, 0.0, 1.0)
             clipped += int(np.sum(v > 1.0 + 1e-9))  # negative values are "absent", not an error
-            d = np.asarray(table["directions"][a], dtype=np.float64)
-            c += np.outer(lo_hi * float(table["direction_max"][a]), d)
+            c += np.outer(lo_hi * table.metric.direction_max[a], table.directions[a])
         return c, clipped
     for j, a in enumerate(names):
-        e = table["actions"].get(a)
+        e = table.modes.get(a)
         v = values[:, j]
         if e is None or np.isnan(v).all():
             continue
         clipped += int(np.sum(np.abs(v) > 1.0 + 1e-9))
         n = np.clip(v, -1.0, 1.0)
-        if e.get("shared_with"):
+        if e.shared_with:
             n = np.maximum(n, 0.0)  # each of a shared pair drives its own side of the mode
-        raw = np.where(n >= 0, n * float(e["max"]), n * abs(float(e["min"])))
-        c[:, int(e["mode"])] += float(e["sign"]) * raw
+        raw = np.where(n >= 0, n * e.max, n * abs(e.min))
+        c[:, e.mode] += e.sign * raw
     return c, clipped
 
 
@@ -134,19 +132,19 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
     """
     sd = np.sqrt(np.asarray(model.combined_pca.variances, dtype=np.float64))
     lo, hi = -PARAM_LIMIT_SD * sd, PARAM_LIMIT_SD * sd
-    table = model.actions or {}
-    for e in table.get("actions", {}).values():
-        m, sign = int(e["mode"]), float(e["sign"])
-        a, b = sorted((sign * float(e["max"]), sign * float(e["min"])))
-        lo[m], hi[m] = min(lo[m], a), max(hi[m], b)
-    dirs = table.get("directions") or {}
+    table = model.actions
+    if table is None:
+        return np.stack([lo, hi], axis=1)
+    for e in table.modes.values():
+        a, b = sorted((e.sign * e.max, e.sign * e.min))
+        lo[e.mode], hi[e.mode] = min(lo[e.mode], a), max(hi[e.mode], b)
+    dirs = table.directions
     if dirs:
-        dmax = table.get("direction_max") or {}
-        region_of = model_action_regions(table)
+        dmax = table.metric.direction_max
+        region_of = table.action_regions
 
         def reach(region: str) -> tuple[np.ndarray, np.ndarray]:
-            peaks = [float(dmax.get(a, 0.0)) * np.asarray(d, dtype=np.float64)
-                     for a, d in dirs.items() if region_of.get(a) == region]
+            peaks = [float(dmax.get(a, 0.0)) * d for a, d in dirs.items() if region_of.get(a) == region]
             if not peaks:
                 return np.zeros_like(sd), np.zeros_like(sd)
             return np.minimum(np.min(peaks, axis=0), 0.0), np.maximum(np.max(peaks, axis=0), 0.0)
@@ -155,7 +153,7 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
         # the forehead region holds both brows: a forehead action, or a left- and a right-brow action
         up_lo = np.minimum(fore[0], left[0] + right[0])
         up_hi = np.maximum(fore[1], left[1] + right[1])
-        base = np.asarray(table.get("neutral_c", np.zeros_like(sd)), dtype=np.float64)  # actions start from neutral
+        base = table.neutral_c if table.neutral_c is not None else np.zeros_like(sd)  # actions start from neutral
         lo, hi = np.minimum(lo, base + up_lo + lower[0]), np.maximum(hi, base + up_hi + lower[1])
     return np.stack([lo, hi], axis=1)
 
@@ -172,13 +170,13 @@ def trajectories_to_params(traj: Trajectories, target_model: AppearanceModel, re
     check_target_model(target_model)
     r = resolve_readout(target_model, readout)
     check_actions(traj, target_model, r)
-    names = model_action_names(target_model.actions)
+    names = target_model.action_names
     values, n_nan = action_matrix(traj, names)
     c, clipped = params_from_values(values, target_model, r, names)
     lim = param_limits(target_model)
     c_clipped = np.clip(c, lim[:, 0], lim[:, 1])
     if stats is not None:
-        have = target_model.actions["actions"]
+        have = target_model.actions.modes
         stats.update(nan_values=n_nan, clipped_values=clipped,
                      clipped_params=int(np.sum(np.abs(c_clipped - c) > 1e-12)), readout=r,
                      actions=[a for a in names if a in traj.actions],
