@@ -146,3 +146,23 @@ def test_the_table_is_frozen(extended_model_path: Path) -> None:
         t.modes["smile"] = t.modes["frown"]  # type: ignore[index]
     with pytest.raises(ValueError):
         t.directions["smile"][0] = 1.0
+
+
+def test_a_table_made_in_memory_reads_bit_for_bit_as_its_file(extended_model_path: Path, probe) -> None:
+    """A freshly built table (whose whitener comes out of a Cholesky factor in Fortran order) and the same table
+    read back from JSON give identical values frame by frame, as the tracker reads them (one row at a time)."""
+    from facemap_core.model.action_table import ActionTable, ReadoutMetric
+
+    model = load_model(extended_model_path)
+    table = model.actions
+    w = table.metric.weights
+    fortran = ReadoutMetric(np.asfortranarray(w), table.metric.neutral_c, table.metric.direction_max,
+                            table.metric.mode_sd)
+    assert fortran.weights.flags.c_contiguous and fortran.whitener.flags.c_contiguous
+    c, points = probe
+    in_memory = replace(table, metric=fortran)
+    model.actions = in_memory
+    a = np.stack([action_values(model, ci[None], tracked=True, points=pi[None])[0] for ci, pi in zip(c, points)])
+    model.actions = ActionTable.from_json(json.loads(json.dumps(in_memory.to_json())))
+    b = np.stack([action_values(model, ci[None], tracked=True, points=pi[None])[0] for ci, pi in zip(c, points)])
+    assert np.array_equal(a, b, equal_nan=True)

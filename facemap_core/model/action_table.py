@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 
 def _array(x: object, ndim: int, what: str, n_modes: int | None = None) -> np.ndarray:
     """A read-only float64 copy of ``x``, checked to have ``ndim`` dimensions of ``n_modes`` each (if given)."""
-    a = np.array(x, dtype=np.float64)
+    a = np.array(x, dtype=np.float64, order="C")  # C order: products match those of a file's arrays bit for bit
     if a.ndim != ndim or (n_modes is not None and a.shape != (n_modes,) * ndim):
         want = "x".join([str(n_modes if n_modes is not None else "k")] * ndim)
         raise ValueError(f"{what} has shape {a.shape}, not {want}")
