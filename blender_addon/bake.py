@@ -219,7 +219,8 @@ def bake_weights(obj: bpy.types.Object, frames: np.ndarray, weights: dict[str, n
                         f"'{stashed}' and kept with a fake user; Clear restores it.")
     previous = " ".join(said)
 
-    # Remember the key values and slider ranges so that Clear can restore them.
+    # Remember the key values and slider ranges so that Clear can restore them; then widen each slider range
+    # to its weights (to hundredths). check_weights keeps them in Blender's [-10, 10], so no key is clipped.
     saved = {kb.name: [kb.value, kb.slider_min, kb.slider_max] for kb in key.key_blocks if kb.name in weights}
     for k, w in weights.items():
         kb = key.key_blocks[k]
@@ -228,8 +229,6 @@ def bake_weights(obj: bpy.types.Object, frames: np.ndarray, weights: dict[str, n
             kb.slider_min = max(-_SLIDER_LIMIT, math.floor(lo * 100) / 100)
         if hi > kb.slider_max:
             kb.slider_max = min(_SLIDER_LIMIT, math.ceil(hi * 100) / 100)
-        if lo < kb.slider_min - 1e-9 or hi > kb.slider_max + 1e-9:
-            notes.append(f"'{k}' weights clipped to its slider range.")
 
     act, fcurves = _new_action(key, name)
     act["facemap_take"] = take_name or "take"

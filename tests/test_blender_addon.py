@@ -302,6 +302,24 @@ def test_progress_callback_and_bulk_bake() -> None:
         np.testing.assert_allclose(got[k], weights[k], rtol=0, atol=1e-6, err_msg=k)
 
 
+def test_a_weight_on_a_hundredth_is_baked_whole_and_not_called_clipped() -> None:
+    """The slider range opens to the weights' hundredths: a key there (1.03, -0.35) is not clipped, and the bake
+    says nothing of clipping (the keys and the slider range are both float32)."""
+    me = bpy.data.meshes.new("tri")
+    me.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    obj = bpy.data.objects.new("tri", me)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.shape_key_add(name="Basis")
+    obj.shape_key_add(name="k", from_mix=False)
+    weights = np.array([0.0, 1.03, -0.35])
+    res = fm_bake.bake_weights(obj, np.array([1.0, 2.0, 3.0]), {"k": weights}, "hundredths")
+    assert not any("clip" in n for n in res.notes) and "clip" not in res.message, res.message
+    kb = obj.data.shape_keys.key_blocks["k"]
+    for frame, w in zip((1, 2, 3), weights):
+        bpy.context.scene.frame_set(frame)
+        assert kb.value == pytest.approx(float(np.float32(w)), abs=0), frame  # the key's own value, whole
+
+
 # --------------------------------------------------------------------------- Eq. 1 through the depsgraph
 
 
