@@ -13,22 +13,25 @@ from bpy.props import (
     StringProperty,
 )
 
+from ._core import FaceMapError
 from ._core import actions as core_actions
 from ._core import mapping as core_mapping
 
-_ACTION_ITEMS = [(a, a.replace("_", " ").title(), f"FaceMap action '{a}' (Table 1)") for a in core_actions.ACTIONS]
-_ACTION_ENUM: list[tuple[str, str, str, int]] = []  # kept alive: Blender needs the strings of dynamic enum items
+
+def action_candidates(s: FaceMapSettings | None = None) -> list[tuple[str, str]]:
+    """The actions a mapping row offers by name: the built-in ones, the user actions of files read in
+    this session (trajectories, models, actions files), and those the rows of ``s`` already name."""
+    names = list(core_actions.DEFAULT_ACTIONS) + list(core_actions.user_actions())
+    names += [it.action for it in (s.mapping if s is not None else ()) if it.action and it.action not in names]
+    return [(a, "Table 1" if a in core_actions.PAPER_ACTIONS else "built in" if a in core_actions.DEFAULT_ACTIONS
+             else "user action") for a in names]
 
 
-def _action_items(_self: object, _context: object) -> list[tuple[str, str, str, int]]:
-    """Every known action: Table 1's, the built-in extended ones, then user actions met this session (by name).
+def _search_actions(item: FaceMapMappingItem, _context: object, _edit_text: str) -> list[tuple[str, str]]:
+    """The Action field's search list (Blender filters it by what is typed; any other name may be typed)."""
+    return action_candidates(getattr(item.id_data, "facemap", None))  # id_data: the object the row is on
 
-    Numbers are positions in ``known_actions()``, which only grows, so stored rows keep their action.
-    """
-    names = core_actions.known_actions()
-    if len(_ACTION_ENUM) != len(names):
-        _ACTION_ENUM[:] = [(a, a.replace("_", " ").title(), f"FaceMap action '{a}'", i) for i, a in enumerate(names)]
-    return _ACTION_ENUM
+
 _SIDE_ITEMS = [
     ("positive", "+", "Driven by the positive part of the action (or |value| in Positive mode)"),
     ("negative", "-", "Driven by the negative part of the action (Signed mode only)"),
@@ -52,7 +55,8 @@ _LOST_ITEMS = [
 
 
 class FaceMapMappingItem(bpy.types.PropertyGroup):
-    action: EnumProperty(name="Action", items=_action_items, description="Trajectory column (FaceMap action)")
+    action: StringProperty(name="Action", default=core_actions.DEFAULT_ACTIONS[0], search=_search_actions,
+                           description="Trajectory column: a FaceMap action, or a user action, by name")
     shape_key: StringProperty(name="Shape Key", description="Shape key this action drives")
     gain: FloatProperty(name="Gain", default=1.0, soft_min=-4.0, soft_max=4.0, description="w = gain * x + offset")
     offset: FloatProperty(name="Offset", default=0.0, soft_min=-1.0, soft_max=1.0)
@@ -122,13 +126,47 @@ class FaceMapSettings(bpy.types.PropertyGroup):
 CLASSES = (FaceMapMappingItem, FaceMapSettings)
 
 
+def _stored_position(item: FaceMapMappingItem) -> object:
+    """A row's stored ``action`` before Blender reads it as a string (an int in a file that stored positions)."""
+    props = item.bl_system_properties_get() if hasattr(item, "bl_system_properties_get") else item  # 5.0+ / 4.2
+    return props.get("action") if props is not None else None
+
+
+@bpy.app.handlers.persistent
+def names_from_positions(*_args: object) -> None:
+    """Give every mapping row that stored its action as a number the action's name.
+
+    Such a row stored the action's position in the session's list of known actions: built-in
+    actions first, in their fixed order, then the user actions in the order that session met them.
+    A built-in action is read back by its position; a user action's position says nothing in
+    another session, so that row is left without an action and the object's status says so.
+    Runs after every file load (``load_post``) and on ``register``.
+    """
+    for obj in getattr(bpy.data, "objects", ()):  # none while Blender starts up (load_post runs later)
+        s = obj.facemap
+        lost = 0
+        for it in s.mapping:
+            pos = _stored_position(it)
+            if isinstance(pos, int) and not isinstance(pos, bool):
+                known = 0 <= pos < len(core_actions.DEFAULT_ACTIONS)
+                it.action = core_actions.DEFAULT_ACTIONS[pos] if known else ""
+                lost += not known
+        if lost:
+            s.status = (f"{lost} mapping row(s) stored a user action as a number, which named it only in the "
+                        "session that saved the file: choose their action again")
+
+
 def register() -> None:
     for c in CLASSES:
         bpy.utils.register_class(c)
     bpy.types.Object.facemap = PointerProperty(type=FaceMapSettings)
+    bpy.app.handlers.load_post.append(names_from_positions)
+    names_from_positions()  # the file already open when the add-on is enabled
 
 
 def unregister() -> None:
+    if names_from_positions in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(names_from_positions)
     if hasattr(bpy.types.Object, "facemap"):
         del bpy.types.Object.facemap
     for c in reversed(CLASSES):
@@ -145,6 +183,18 @@ def timing_from_settings(s: FaceMapSettings) -> core_mapping.Timing:
 
 
 def mapping_from_settings(s: FaceMapSettings) -> core_mapping.Mapping:
+    """The panel's table, sign mode and timing as a Mapping; a FaceMapError names a row without an action name.
+
+    A row names its action: a well-formed name is enough, and it is known by that name from here on
+    (``register_user_actions``, as a trajectories file's declared actions are), so that a saved .blend
+    bakes its rows in a session that has read no file with those actions (absent ones are skipped).
+    """
+    for i, it in enumerate(s.mapping):
+        if not core_actions.is_well_formed(it.action):
+            raise FaceMapError(f"mapping row {i + 1} ({it.shape_key or 'no shape key'}): "
+                               + (f"{it.action!r} is not an action name (lower-case letters, digits and _)"
+                                  if it.action else "it has no action: choose one"))
+    core_actions.register_user_actions([it.action for it in s.mapping])
     entries = [core_mapping.MappingEntry(it.action, it.shape_key, it.gain, it.offset, it.clamp_min, it.clamp_max,
                                          it.side) for it in s.mapping]
     return core_mapping.Mapping(entries, s.sign_mode, timing_from_settings(s))
