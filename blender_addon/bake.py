@@ -29,6 +29,7 @@ import bpy
 import numpy as np
 
 from ._core import FaceMapError
+from ._core import mapping as core_mapping
 
 STASH_TRACK = "[Action Stash]"
 ACTION_PREFIX = "FaceMap_"
@@ -47,6 +48,7 @@ class BakeResult:
     frame_range: tuple[float, float]
     previous: str = ""  # what happened to previous animation ("" if there was none)
     notes: list[str] = field(default_factory=list)
+    mapping: core_mapping.Mapping | None = None  # what ``takes.bake_take`` baked (None: a Live Link Face take)
 
     @property
     def message(self) -> str:

@@ -1,8 +1,9 @@
 """The Capture section: track a video with a person's model inside Blender (§3.2), then bake (§3.3).
 
 ``bpy.ops.facemap.track(video=..., model=...)`` runs ``facemap_core.fit.tracking.fit_video`` with
-the CLI's own sink (``TrackWriter``), so the trajectories file is the one ``facemap fit`` writes;
-then the Bake operator bakes it with the panel's mapping, so the curves are ``facemap keyframe``'s.
+the CLI's own sink (``TrackWriter``), so the trajectories file is the one ``facemap fit`` writes,
+and keeps the take in memory as that file holds it; then it bakes that take with the panel's mapping
+(``takes.bake_take``, as the Bake operator does), so the curves are ``facemap keyframe``'s.
 Invoked from the panel (not in background mode) the fit runs in a background thread that only
 runs core code; a timer polls it, drives ``wm.progress_*`` and Esc cancels it. Called from a script
 (``execute``, or any call in background mode) it runs synchronously. A cancelled or failed track
@@ -12,6 +13,7 @@ writes no file and changes nothing but the panel's status. Design: docs/blender.
 from __future__ import annotations
 
 import importlib
+import math
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -23,8 +25,10 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from . import bake as _bake
 from ._core import FaceMapError, actions
 from ._core import mapping as core_mapping
+from ._core import trajectories as core_traj
 from .jobs import Job, JobOperator
-from .properties import settings_from_mapping
+from .properties import mapping_from_settings, options_from_settings, settings_from_mapping, timing_from_settings
+from .takes import bake_take
 
 FIT_IMAGE = "FaceMap Fit"
 _LOST_ITEMS = [("nan", "NaN", "Lost frames get no value (no key)"),
@@ -41,8 +45,59 @@ def core(name: str) -> object:
                            "zip for your platform, facemap-<version>-<platform>.zip") from None
 
 
+def _rounded(v: float, decimals: int) -> float:
+    return float(f"{v:.{decimals}f}") if math.isfinite(v) else math.nan
+
+
+class _KeptTake:
+    """The take as ``facemap fit``'s trajectories file holds it, kept from the frames its writer is given.
+
+    ``TrackWriter`` rounds what it writes (time to 6 decimals, the actions to 5, quality and the head
+    pose to 4, the pose solved for ``HEAD_BATCH`` frames at a time); the take kept here has the same
+    numbers and the frame rate ``read_trajectories`` infers from them, so baking it is baking the file
+    (``facemap keyframe``), without reading it back (``tests/test_addon_track.py``).
+    """
+
+    def __init__(self, model: object, size: tuple[int, int]):
+        self._head = core("fit.headpose").HeadPose.from_model(model, size)
+        self._batch = core("fit.track").HEAD_BATCH
+        self.actions: tuple[str, ...] = ()
+        self._rows: list[tuple[int, float, list[float], float, float]] = []
+        self._points: list[np.ndarray | None] = []
+        self._pose: list[np.ndarray] = []
+
+    def add(self, ff: object) -> None:
+        self._rows.append((int(ff.index), _rounded(ff.time_s, 6), [_rounded(float(v), 5) for v in ff.values],
+                           _rounded(ff.quality, 4), float(int(ff.lost))))
+        self._points.append(None if ff.lost else np.array(ff.points, dtype=np.float64))
+        if len(self._points) >= self._batch:
+            self._solve_pose()
+
+    def _solve_pose(self) -> None:
+        if self._points:
+            n = self._head.n
+            pts = np.stack([np.full((n, 2), np.nan) if p is None else p[:n] for p in self._points])
+            self._pose.append(self._head.frames(pts))
+            self._points.clear()
+
+    def trajectories(self) -> object:
+        """The kept take, a ``Trajectories``."""
+        self._solve_pose()
+        frames = np.array([r[0] for r in self._rows], dtype=np.int64)
+        time_s = np.array([r[1] for r in self._rows], dtype=np.float64)
+        values = np.array([r[2] for r in self._rows], dtype=np.float64).reshape(len(self._rows), len(self.actions))
+        pose = np.concatenate(self._pose) if self._pose else np.zeros((0, len(core_traj.HEAD_COLUMNS)))
+        pose = np.vectorize(lambda v: _rounded(float(v), 4), otypes=[np.float64])(pose)
+        extra = {"quality": np.array([r[3] for r in self._rows]), "lost": np.array([r[4] for r in self._rows]),
+                 **{k: pose[:, j] for j, k in enumerate(core_traj.HEAD_COLUMNS)}}
+        fps = float((frames[-1] - frames[0]) / (time_s[-1] - time_s[0])) if len(frames) > 1 and \
+            time_s[-1] > time_s[0] else 25.0
+        return core_traj.Trajectories(frames, time_s, values, self.actions, fps, extra)
+
+
 class TrackJob(Job):
-    """One ``fit_video`` of a video into a trajectories CSV and a landmarks CSV, as ``facemap fit`` does."""
+    """One ``fit_video`` of a video into a trajectories CSV and a landmarks CSV, as ``facemap fit`` does;
+    ``take`` is then the trajectories as that file holds them."""
 
     thread_name = "facemap-track"
 
@@ -55,6 +110,7 @@ class TrackJob(Job):
         self.total = max(self.reader.frame_count, 1)
         self.frames = 0
         self.truncated = False
+        self.take: object = None
 
     @property
     def fraction(self) -> float:
@@ -67,6 +123,7 @@ class TrackJob(Job):
         """Fit every frame (synchronously); sets ``error`` / ``cancelled``; files exist only on success."""
         self._writer = core("fit.track").TrackWriter.for_model(self.output, self.model, self.reader.size,
                                                                landmarks=self.landmarks)  # facemap fit's own writer
+        self._kept = _KeptTake(self.model, self.reader.size)
         try:
             super().run(progress)
         finally:
@@ -76,27 +133,35 @@ class TrackJob(Job):
         writer = self._writer
         try:
             track = core("fit.tracking").fit_video(self.model, self.reader, lost=self.lost, smooth=self.smooth,
-                                                   keep=False, sink=_Sink(self, writer, progress))
+                                                   keep=False, sink=_Sink(self, writer, self._kept, progress))
             writer.close()
         except Exception:  # cancelled or failed: no file
             writer.abort()
             raise
         self.truncated = track.truncated
+        self.take = self._kept.trajectories()
 
 
 running_job = TrackJob.running  # the track in progress (a script or another thread may ``cancel()`` it), or None
 
 
 class _Sink:
-    """The writer as ``fit_video``'s sink, counting frames and stopping on cancel; the writer's other
-    methods (e.g. ``set_actions``, which ``fit_video`` calls first) pass through, as the CLI's sink has them."""
+    """The writer as ``fit_video``'s sink, keeping the take, counting frames and stopping on cancel; the
+    writer's other methods (e.g. ``reads_params``) pass through, as the CLI's sink has them."""
 
-    def __init__(self, job: TrackJob, writer: object, progress: Callable[[float], None] | None = None):
-        self._job, self._writer, self._progress = job, writer, progress
+    def __init__(self, job: TrackJob, writer: object, kept: _KeptTake,
+                 progress: Callable[[float], None] | None = None):
+        self._job, self._writer, self._kept, self._progress = job, writer, kept, progress
+
+    def set_actions(self, names: tuple[str, ...] | list[str]) -> None:
+        """The take's columns, the model's actions (``fit_video`` calls this before the first frame)."""
+        self._writer.set_actions(names)
+        self._kept.actions = tuple(names)
 
     def __call__(self, ff: object) -> None:
         self._job.check_cancel()
         self._writer(ff)
+        self._kept.add(ff)
         self._job.frames += 1
         if self._progress is not None:
             self._progress(self._job.fraction)
@@ -159,7 +224,8 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
         return True
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
-        """Bake the written take with the Bake operator, or report why not; the scene changes only on success."""
+        """Bake the tracked take with the panel's mapping, or report why not; the scene and panel change only
+        on success."""
         job = self._job
         obj = bpy.data.objects.get(self._obj_name)
         if obj is None:
@@ -172,23 +238,21 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
         if job.error:
             self._fail(s, job.error)
             return {"CANCELLED"}
-        before = (s.filepath, s.take_name, s.traj_info)
-        s.filepath, s.take_name = str(job.output), Path(self._video).stem
+        take = Path(self._video).stem
+        try:  # the table's mapping, or the auto-match as the table will hold it
+            m = mapping_from_settings(s) if self._auto is None else core_mapping.Mapping(
+                list(self._auto.entries), self._auto.sign_mode, timing_from_settings(s))
+            result = bake_take(obj, job.take, options_from_settings(s, m, take), scene=context.scene)
+        except FaceMapError as e:
+            self._fail(s, f"tracked into {job.output}, but the bake failed: {e}")
+            return {"CANCELLED"}
+        s.filepath, s.take_name = str(job.output), take
         if self._auto is not None:
             settings_from_mapping(s, self._auto, with_timing=False)
-        try:
-            with context.temp_override(object=obj, active_object=obj):
-                bpy.ops.facemap.bake()
-        except RuntimeError as e:  # the Bake operator reported an error and changed nothing
-            s.filepath, s.take_name, s.traj_info = before
-            if self._auto is not None:
-                s.mapping.clear()
-            self._fail(s, f"tracked into {job.output}, but the bake failed: {str(e).strip().removeprefix('Error: ')}")
-            return {"CANCELLED"}
         s.capture_landmarks = str(job.landmarks)
         s.capture_video, s.capture_model = self._video, self._model
         s.traj_info = f"{job.frames} frames tracked from {Path(self._video).name}"
-        s.status = (f"Tracked {job.frames} frames into {job.output.name}. {s.status}"
+        s.status = (f"Tracked {job.frames} frames into {job.output.name}. {result.message}"
                     + (" The video stopped at a decoding fault: the frames before it were tracked." if job.truncated else ""))
         self.report({"INFO"}, s.status)
         return {"FINISHED"}

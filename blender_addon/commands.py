@@ -10,14 +10,12 @@ from pathlib import Path
 import bpy
 
 from ._core import FaceMapError
-from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from .bake import BakeResult
 from .export import check_output, export_fbx, export_gltf, export_weights_csv, save_blend
-from .head_bake import bake_take_head, head_target
 from .render import render_frames
 from .scene import DEFAULT_HEAD_NAME, find_object, open_scene, ready_to_render
-from .takes import bake_trajectories, load_trajectories, resolve_mapping
+from .takes import BakeOptions, bake_take, load_trajectories
 
 
 def parse_frames(text: str) -> range:
@@ -43,21 +41,13 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _timing_from_args(args: argparse.Namespace, base: core_mapping.Timing) -> core_mapping.Timing:
-    t = core_mapping.Timing(base.neutral, base.neutral_frame, base.neutral_range, base.start_frame, base.retime,
-                            base.lost)
-    if getattr(args, "lost", None):
-        t.lost = args.lost
-    if getattr(args, "start_frame", None) is not None:
-        t.start_frame = args.start_frame
-    if getattr(args, "neutral_frame", None) is not None:
-        t.neutral, t.neutral_frame = "frame", args.neutral_frame
-    if getattr(args, "neutral_range", None):
-        fr = parse_frames(args.neutral_range)
-        t.neutral, t.neutral_range = "range", (fr.start, fr.stop - 1)
-    if getattr(args, "no_retime", False):
-        t.retime = False
-    return t
+def bake_options(args: argparse.Namespace, take_name: str) -> BakeOptions:
+    """The bake flags of ``facemap keyframe`` / ``facemap export`` (``facemap_core.cli.blender._common``)."""
+    fr = parse_frames(args.neutral_range) if args.neutral_range else None
+    return BakeOptions(mapping=args.map or None, sign_mode=args.sign_mode, lost=args.lost,
+                       start_frame=args.start_frame, neutral_frame=args.neutral_frame,
+                       neutral_range=(fr.start, fr.stop - 1) if fr else None, retime=False if args.no_retime else None,
+                       head=not args.no_head, head_bone=args.head_bone, take_name=take_name)
 
 
 def describe_mapping(m: core_mapping.Mapping, title: str = "mapping") -> str:
@@ -91,20 +81,13 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
         core_mapping.load_mapping(args.map)
     open_scene(args.blend, args.head, fps=traj.fps)
     obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
-    llf = isinstance(traj, core_llf.LiveLinkFaceTake)  # ARKit columns drive same-named keys: no mapping
-    m = None if llf else resolve_mapping(obj, args.map, args.sign_mode)
-    timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
-    take = args.take or Path(args.traj).stem
+    options = bake_options(args, args.take or Path(args.traj).stem)
     t0 = time.perf_counter()
-    no_head, bone = getattr(args, "no_head", False), getattr(args, "head_bone", "")
-    if not no_head:
-        head_target(obj, bone)  # a wrong --head-bone fails before anything is baked
-    result = bake_trajectories(obj, traj, m, timing=timing, take_name=take)
-    head = "" if no_head else bake_take_head(obj, traj, timing, take, bone)
+    result = bake_take(obj, traj, options)
     dt = time.perf_counter() - t0
-    print(result.message + (f" {head}" if head else ""))
-    if m is not None and not args.map:
-        print(describe_mapping(m, "auto-matched by name"))
+    print(result.message)
+    if result.mapping is not None and not args.map:
+        print(describe_mapping(result.mapping, "auto-matched by name"))
     for n in ready_to_render(bpy.context.scene, obj):
         print(f"note: {n}, so that the saved .blend renders with F12")
     save_blend(out, force=args.force)
@@ -117,27 +100,21 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
     return 0
 
 
-def export_take(traj_path: str | Path, outdir: Path, stem: str, args: argparse.Namespace) -> tuple[BakeResult, list[Path]]:
-    """One take of ``facemap export``: bake it into a fresh scene (or ``args.blend``), then save
-    ``outdir/<stem>.blend``, ``.glb``, ``.fbx`` and ``<stem>_weights.csv``; returns the bake and the files."""
+def export_take(traj_path: str | Path, outdir: Path, stem: str, options: BakeOptions, *, blend: str | None = None,
+                object_name: str | None = None, head: str = "default", force: bool = False,
+                ) -> tuple[BakeResult, list[Path]]:
+    """One take of ``facemap export`` (and of ``facemap batch``): bake it into ``blend`` (read only) or a fresh
+    scene with the default ``head``, then save ``outdir/<stem>.blend``, ``.glb``, ``.fbx`` and
+    ``<stem>_weights.csv``; returns the bake and the files."""
     traj = load_trajectories(traj_path)
-    open_scene(args.blend, args.head, fps=traj.fps)
-    obj = find_object(args.object or (None if args.blend else DEFAULT_HEAD_NAME))
-    m = None if isinstance(traj, core_llf.LiveLinkFaceTake) else resolve_mapping(obj, args.map, args.sign_mode)
-    timing = _timing_from_args(args, m.timing if m else core_mapping.Timing())
-    no_head, bone = getattr(args, "no_head", False), getattr(args, "head_bone", "")
-    if not no_head:
-        head_target(obj, bone)
-    result = bake_trajectories(obj, traj, m, timing=timing, take_name=stem)
-    if not no_head:
-        head = bake_take_head(obj, traj, timing, stem, bone)
-        if head:
-            result.notes.append(head)
+    open_scene(blend, head, fps=traj.fps)
+    obj = find_object(object_name or (None if blend else DEFAULT_HEAD_NAME))
+    result = bake_take(obj, traj, options)
     ready_to_render(bpy.context.scene, obj)
-    files = [save_blend(outdir / f"{stem}.blend", args.force),
-             export_gltf(outdir / f"{stem}.glb", take_name=stem, force=args.force),
-             export_fbx(outdir / f"{stem}.fbx", force=args.force),
-             export_weights_csv(outdir / f"{stem}_weights.csv", obj, force=args.force)]
+    files = [save_blend(outdir / f"{stem}.blend", force),
+             export_gltf(outdir / f"{stem}.glb", take_name=stem, force=force),
+             export_fbx(outdir / f"{stem}.fbx", force=force),
+             export_weights_csv(outdir / f"{stem}_weights.csv", obj, force=force)]
     return result, files
 
 
@@ -161,7 +138,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         row = {"take": stem, "status": "ok", "frames": "", "keys": "", "seconds": "", "detail": ""}
         try:
-            result, files = export_take(traj_path, outdir, stem, args)
+            result, files = export_take(traj_path, outdir, stem, bake_options(args, stem), blend=args.blend,
+                                        object_name=args.object, head=args.head, force=args.force)
             row.update(frames=str(result.n_frames), keys=str(len(result.shape_keys)),
                        detail=" ".join(f.name for f in files))
         except FaceMapError as e:

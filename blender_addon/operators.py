@@ -19,8 +19,9 @@ from . import headless
 from ._core import FaceMapError
 from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
-from .head_bake import bake_take_head, clear_take, head_target
-from .properties import mapping_from_settings, settings_from_mapping, timing_from_settings
+from .head_bake import clear_take
+from .properties import mapping_from_settings, options_from_settings, settings_from_mapping
+from .takes import bake_take
 
 
 def _mesh_poll(context: bpy.types.Context) -> bool:
@@ -243,16 +244,8 @@ class FACEMAP_OT_bake(bpy.types.Operator):
             if wm is not None:
                 wm.progress_begin(0, max(1, len(m.shape_keys())))
                 started = True
-            if s.head_rotation:
-                head_target(obj, s.head_bone)  # a wrong bone name fails before anything is baked
-            take = s.take_name or Path(path).stem
-            result = headless.bake_trajectories(
-                obj, traj, m, timing=timing_from_settings(s), take_name=take,
-                scene=context.scene, progress=(lambda i, n: wm.progress_update(i)) if started else None)
-            if s.head_rotation:
-                head = bake_take_head(obj, traj, timing_from_settings(s), take, s.head_bone, context.scene)
-                if head:
-                    result.notes.append(head)
+            result = bake_take(obj, traj, options_from_settings(s, m, s.take_name or Path(path).stem),
+                               scene=context.scene, progress=(lambda i, n: wm.progress_update(i)) if started else None)
         except FaceMapError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -16,6 +16,7 @@ from bpy.props import (
 from ._core import FaceMapError
 from ._core import actions as core_actions
 from ._core import mapping as core_mapping
+from .takes import BakeOptions
 
 
 def action_candidates(s: FaceMapSettings | None = None) -> list[tuple[str, str]]:
@@ -198,6 +199,14 @@ def mapping_from_settings(s: FaceMapSettings) -> core_mapping.Mapping:
     entries = [core_mapping.MappingEntry(it.action, it.shape_key, it.gain, it.offset, it.clamp_min, it.clamp_max,
                                          it.side) for it in s.mapping]
     return core_mapping.Mapping(entries, s.sign_mode, timing_from_settings(s))
+
+
+def options_from_settings(s: FaceMapSettings, mapping: core_mapping.Mapping, take_name: str) -> BakeOptions:
+    """The panel's bake: ``mapping`` (the table's, or an auto-match), its timing and head rotation settings."""
+    return BakeOptions(mapping=mapping, lost=s.lost, start_frame=s.start_frame,
+                       neutral_frame=s.neutral_frame if s.neutral == "frame" else None,
+                       neutral_range=(s.neutral_first, s.neutral_last) if s.neutral == "range" else None,
+                       retime=s.retime, head=s.head_rotation, head_bone=s.head_bone, take_name=take_name)
 
 
 def settings_from_mapping(s: FaceMapSettings, m: core_mapping.Mapping, with_timing: bool = True) -> None:

@@ -1,10 +1,15 @@
 """A take onto a mesh: trajectories read and checked, the mapping resolved, the weights planned and baked (Eq. 1).
 
-The arithmetic is ``facemap_core.targets.mapping``'s; :mod:`.bake` writes the keyframes.
+:func:`bake_take` is the one bake that every caller runs (``facemap keyframe``, ``facemap export``,
+``facemap batch``, the panel's Bake and Track), with a :class:`BakeOptions`: the shape keys
+(:func:`bake_trajectories`), then the head rotation (:mod:`.head_bake`). The arithmetic is
+``facemap_core.targets.mapping``'s; :mod:`.bake` writes the keyframes.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
@@ -15,6 +20,7 @@ from ._core import arkit as core_arkit
 from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from ._core import trajectories as core_traj
+from .head_bake import bake_take_head, head_target
 
 Take = core_traj.Trajectories | core_llf.LiveLinkFaceTake
 
@@ -113,4 +119,67 @@ def bake_trajectories(obj: bpy.types.Object, traj: str | Path | Take,
     settings = getattr(obj, "facemap", None)  # the add-on's panel state, when it is registered
     if settings is not None and hasattr(settings, "status"):
         settings.status = result.message
+    return result
+
+
+@dataclass(frozen=True)
+class BakeOptions:
+    """How :func:`bake_take` bakes a take. ``None`` leaves a setting to the mapping (its preset's timing).
+
+    ``mapping``: a ``Mapping``, a mapping preset (JSON path), or None to auto-match the shape keys by
+    name (a Live Link Face take needs none: its ARKit columns name the keys). The timing fields override
+    the mapping's ``Timing`` (the command line's ``--lost``, ``--start-frame``, ``--neutral-frame``,
+    ``--neutral-range A:B`` as ``(A, B)``, ``--no-retime`` as ``retime=False``). ``head``: also key
+    the head rotation, onto ``head_bone`` of the mesh's armature or the mesh object itself.
+    ``take_name``: the action is ``FaceMap_<take_name>`` (default: the file's stem, or "take").
+    """
+
+    mapping: core_mapping.Mapping | str | Path | None = None
+    sign_mode: str | None = None
+    lost: str | None = None
+    start_frame: int | None = None
+    neutral_frame: int | None = None
+    neutral_range: tuple[int, int] | None = None
+    retime: bool | None = None
+    head: bool = True
+    head_bone: str = ""
+    take_name: str | None = None
+
+    def timing(self, base: core_mapping.Timing | None = None) -> core_mapping.Timing:
+        """``base`` (the mapping's timing; default ``Timing()``) with these overrides."""
+        t = dataclasses.replace(base or core_mapping.Timing())
+        if self.lost:
+            t.lost = self.lost
+        if self.start_frame is not None:
+            t.start_frame = self.start_frame
+        if self.neutral_frame is not None:
+            t.neutral, t.neutral_frame = "frame", self.neutral_frame
+        if self.neutral_range is not None:
+            t.neutral, t.neutral_range = "range", (int(self.neutral_range[0]), int(self.neutral_range[1]))
+        if self.retime is not None:
+            t.retime = self.retime
+        return t
+
+
+def bake_take(obj: bpy.types.Object, take: str | Path | Take, options: BakeOptions = BakeOptions(), *,
+              scene: bpy.types.Scene | None = None, progress: _bake.ProgressFn | None = None) -> _bake.BakeResult:
+    """Bake a take (a trajectories file or one read) onto ``obj``: its shape keys, then its head rotation.
+
+    Everything is checked before the scene changes (the mapping against the mesh, a head bone by
+    name); a bad input is a ``FaceMapError``. The result's ``mapping`` is the mapping baked (None for
+    a Live Link Face take); the head rotation's summary is its last note.
+    """
+    scene = scene or bpy.context.scene
+    t, source = _as_trajectories(take)
+    m = None if isinstance(t, core_llf.LiveLinkFaceTake) else resolve_mapping(obj, options.mapping, options.sign_mode)
+    timing = options.timing(m.timing if m is not None else None)
+    name = options.take_name or (Path(source).stem if source else "take")
+    if options.head:
+        head_target(obj, options.head_bone)  # a wrong bone name fails before anything is baked
+    result = bake_trajectories(obj, t, m, timing=timing, take_name=name, scene=scene, progress=progress)
+    result.mapping = m
+    if options.head:
+        head = bake_take_head(obj, t, timing, name, options.head_bone, scene)
+        if head:
+            result.notes.append(head)
     return result

@@ -6,14 +6,12 @@ A job writes into a hidden folder beside ``OUTDIR/<take>`` and renames it into p
 
 from __future__ import annotations
 
-import argparse
 import csv
 import glob
 import importlib
 import json
 import os
 import shutil
-import signal
 import sys
 import threading
 import time
@@ -29,11 +27,16 @@ from .errors import FaceMapError
 COLUMNS = ("video", "model", "blend", "object", "map", "take")
 #: Written last into a take's folder: the take is complete when it is there.
 MARKER = "take.json"
-#: Test-only: ``<take>=<marker file>`` makes that take's job kill its own worker once (the first time).
-KILL_ENV = "FACEMAP_BATCH_TEST_KILL"
-#: The bake options a batch passes to every take (as ``facemap export`` takes them).
-BAKE_DEFAULTS: dict[str, Any] = {"head": "default", "sign_mode": None, "lost": None, "start_frame": None,
-                                 "neutral_frame": None, "neutral_range": None, "no_retime": False}
+
+
+@dataclass(frozen=True)
+class BatchOptions:
+    """What a batch passes to every take's bake: the default head for rows without a .blend, and the
+    overrides of ``facemap export``'s ``--sign-mode`` and ``--lost`` (None: the mapping's)."""
+
+    head: str = "default"
+    sign_mode: str | None = None
+    lost: str | None = None
 
 
 @dataclass(frozen=True)
@@ -200,14 +203,6 @@ def _blender() -> ModuleType:
     return _BLENDER
 
 
-def _test_kill(name: str) -> None:
-    spec = os.environ.get(KILL_ENV, "")
-    target, _, marker = spec.partition("=")
-    if target == name and marker and not Path(marker).exists():
-        Path(marker).write_text(str(os.getpid()))
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
 def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
     """``facemap fit``'s tracking and writer: ``work/trajectories.csv``; returns (frames, lost)."""
     from .fit.threads import set_threads
@@ -233,21 +228,21 @@ def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
     return n, int(track.stats.get("lost", 0))  # type: ignore[attr-defined]
 
 
-def _bake(take: Take, work: Path, options: dict[str, Any]) -> tuple[int, list[str]]:
+def _bake(take: Take, work: Path, options: BatchOptions) -> tuple[int, list[str]]:
     """``facemap export``'s per-take bake and exports into ``work``; returns (keys, file names)."""
     commands = _blender()
-    args = argparse.Namespace(**{**BAKE_DEFAULTS, **options, "blend": take.blend, "object": take.object,
-                                 "map": take.map, "force": False})
+    bake = commands.BakeOptions(mapping=take.map, sign_mode=options.sign_mode, lost=options.lost, take_name=take.name)
     with _BLENDER_LOCK:
         try:
-            result, files = commands.export_take(work / "trajectories.csv", work, take.name, args)
+            result, files = commands.export_take(work / "trajectories.csv", work, take.name, bake, blend=take.blend,
+                                                 object_name=take.object, head=options.head)
         except RuntimeError as e:  # a Blender exporter failed
             text = str(e).strip()
             raise FaceMapError(f"Blender: {text.splitlines()[-1] if text else e}") from None
     return len(result.shape_keys), [f.name for f in files]
 
 
-def run_take(take: Take, outdir: str, options: dict[str, Any] | None = None, threads: int | None = 1) -> dict:
+def run_take(take: Take, outdir: str, options: BatchOptions = BatchOptions(), threads: int | None = 1) -> dict:
     """Fit, bake and export one take into ``OUTDIR/<take>/``; the summary row (failures are rows, not raises)."""
     t0 = time.perf_counter()
     row = {"take": take.name, "row": take.row, "status": "ok", "frames": "", "lost": "", "seconds": "", "detail": ""}
@@ -257,8 +252,7 @@ def run_take(take: Take, outdir: str, options: dict[str, Any] | None = None, thr
     try:
         frames, lost = _fit(take, work, threads)
         row.update(frames=frames, lost=lost)
-        _test_kill(take.name)
-        keys, files = _bake(take, work, options or {})
+        keys, files = _bake(take, work, options)
         info = {"take": asdict(take), "frames": frames, "lost": lost, "keys": keys,
                 "files": ["trajectories.csv", *files], "seconds": round(time.perf_counter() - t0, 3)}
         (work / f".{MARKER}.tmp").write_text(json.dumps(info, indent=1) + "\n")
@@ -273,5 +267,5 @@ def run_take(take: Take, outdir: str, options: dict[str, Any] | None = None, thr
     return row
 
 
-__all__ = ["COLUMNS", "KILL_ENV", "MARKER", "Problem", "Take", "is_complete", "read_takes", "run_take",
+__all__ = ["COLUMNS", "MARKER", "BatchOptions", "Problem", "Take", "is_complete", "read_takes", "run_take",
            "sweep_partials"]

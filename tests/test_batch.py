@@ -4,12 +4,16 @@ against their line, and a take whose worker is killed is redone with nothing hal
 from __future__ import annotations
 
 import importlib.util
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
-from facemap_core.batch import KILL_ENV, MARKER, is_complete, read_takes
+from facemap_core.batch import MARKER, is_complete, read_takes
 from facemap_core.cli.main import main
 
 pytest.importorskip("distributed")
@@ -19,6 +23,7 @@ pytestmark = [pytest.mark.blender,
               pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="needs the bpy module")]
 
 SEEDS = (1, 2, 5)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -105,23 +110,63 @@ def test_bad_rows_are_reported_against_their_line(takes_dir: Path, tmp_path: Pat
     assert is_complete(out, "perf1_video")
 
 
-def test_a_killed_worker_is_redone_and_leaves_nothing_half_written(takes_dir: Path, tmp_path: Path,
-                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    marker = tmp_path / "killed"
-    monkeypatch.setenv(KILL_ENV, f"perf2={marker}")  # the job kills its worker once, after the fit
-    (tmp_path / "takes.csv").write_text(f"video,model,take\n{takes_dir}/perf2/video.mp4,{takes_dir}/model.npz,perf2\n")
+def _kill_the_worker_writing(proc: subprocess.Popen, out: Path, take: str) -> int:
+    """Wait until one of ``proc``'s processes (a dask worker) has ``take``'s half-written trajectories open in its
+    hidden work folder, then SIGKILL that process; returns its pid."""
+    import psutil
+
+    deadline = time.monotonic() + 600  # a guard against a hung batch, not a measure of speed
+    while time.monotonic() < deadline and proc.poll() is None:
+        partial = {str(p.resolve()) for p in out.glob(f".{take}.*.partial/.trajectories.csv.partial")}
+        for child in psutil.Process(proc.pid).children(recursive=True) if partial else ():
+            try:
+                if any(f.path in partial for f in child.open_files()):
+                    os.kill(child.pid, signal.SIGKILL)
+                    return child.pid
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                continue
+        time.sleep(0.02)
+    raise AssertionError(f"no worker was seen writing {take}")
+
+
+def _alive(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def test_a_killed_worker_is_redone_and_leaves_nothing_half_written(takes_dir: Path, tmp_path: Path) -> None:
+    """The test kills the worker process in the middle of a take (its fit is writing the take's trajectories):
+    the scheduler runs the take again on a new worker, every take finishes and no work folder is left."""
+    (tmp_path / "takes.csv").write_text("video,model,take\n" + "".join(
+        f"{takes_dir}/perf{s}/video.mp4,{takes_dir}/model.npz,perf{s}\n" for s in (1, 2)))
     out = tmp_path / "out"
-    assert main(["--quiet", "batch", str(tmp_path / "takes.csv"), "-o", str(out), "--workers", "1"]) == 0
-    assert marker.exists(), "the job did not kill its worker"
-    assert is_complete(out, "perf2")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), FACEMAP_PROGRESS="0")
+    with open(tmp_path / "stdout", "w") as so, open(tmp_path / "stderr", "w") as se:
+        proc = subprocess.Popen([sys.executable, "-m", "facemap_core.cli", "--quiet", "batch",
+                                 str(tmp_path / "takes.csv"), "-o", str(out), "--workers", "1"], env=env, stdout=so,
+                                stderr=se)
+        try:
+            killed = _kill_the_worker_writing(proc, out, "perf2")
+            proc.wait(timeout=600)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    stdout, stderr = (tmp_path / "stdout").read_text(), (tmp_path / "stderr").read_text()
+    assert proc.returncode == 0, stdout + stderr
+    assert not _alive(killed)
+    assert "2 take(s) done, 0 skipped (complete), 0 failed or invalid" in stdout
+    for name in ("perf1", "perf2"):
+        assert is_complete(out, name)
+        assert _files(out)[f"{name}/trajectories.csv"].decode().count("\n") == 17
     _no_leftovers(out)
-    assert _files(out)["perf2/trajectories.csv"].decode().count("\n") == 17
 
 
 def _blend_without_shape_keys(path: Path) -> None:
     """A .blend whose object 'Plain' is a mesh with no shape keys (written by a separate bpy process)."""
-    import subprocess
-
     code = ("import bpy\nbpy.ops.wm.read_factory_settings(use_empty=True)\n"
             "me = bpy.data.meshes.new('plain'); me.from_pydata([(0,0,0),(1,0,0),(0,1,0)], [], [(0,1,2)])\n"
             "ob = bpy.data.objects.new('Plain', me); bpy.context.scene.collection.objects.link(ob)\n"
@@ -149,8 +194,6 @@ def test_runs_on_an_existing_scheduler(takes_dir: Path, tmp_path: Path) -> None:
     """``--scheduler tcp://...``: a real ``dask scheduler`` and ``dask worker`` in their own processes."""
     import shutil
     import socket
-    import subprocess
-    import time
 
     dask = Path(sys.executable).with_name("dask")
     if not dask.exists():

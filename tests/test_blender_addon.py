@@ -320,6 +320,59 @@ def test_a_weight_on_a_hundredth_is_baked_whole_and_not_called_clipped() -> None
         assert kb.value == pytest.approx(float(np.float32(w)), abs=0), frame  # the key's own value, whole
 
 
+def _head_take(path: Path, n: int = 40) -> Path:
+    """A take with the head pose columns (as `facemap fit` writes them) and a lost stretch."""
+    vals = smooth_values(n, seed=4)
+    vals[12:16] = np.nan
+    t = np.arange(n) / 25.0
+    extra = {"head_roll": 4 * np.sin(t), "head_yaw": 9 * np.sin(2 * t), "head_pitch": -3 * np.cos(t)}
+    extra["head_roll"][12:16] = np.nan
+    write_trajectories(path, Trajectories(np.arange(n), t, vals, ACTIONS, 25.0, extra))
+    return path
+
+
+def _curves(obj: bpy.types.Object) -> dict[str, list]:
+    """Every baked key of ``obj``: its shape keys' and its head rotation's, by data path."""
+    out = {}
+    for owner in (obj.data.shape_keys, obj):
+        for fc in fm_bake._action_fcurves(owner) if owner.animation_data and owner.animation_data.action else ():
+            out[f"{fc.data_path}[{fc.array_index}]"] = [tuple(k.co) for k in fc.keyframe_points]
+    return out
+
+
+def test_bake_take_with_options_bakes_what_the_command_line_bakes(tmp_path: Path) -> None:
+    """``bake_take`` with ``BakeOptions`` is the command line's bake: a preset's timing, overridden by the options
+    (``--start-frame``, ``--lost``, ``--neutral-range``, ``--sign-mode``), then the head rotation."""
+    from blender_addon.scene import open_scene
+
+    take = _head_take(tmp_path / "take.csv")
+    preset = tmp_path / "preset.json"
+    m = M.auto_match(core_head.target_names(), "signed")
+    m.entries[0] = M.MappingEntry(m.entries[0].action, m.entries[0].shape_key, gain=1.4, offset=0.05)
+    m.timing = M.Timing(neutral="frame", neutral_frame=3, start_frame=20, retime=False, lost="neutral")
+    M.save_mapping(preset, m)
+    r = _run_cli(["keyframe", str(take), "-o", str(tmp_path / "cli.blend"), "--map", str(preset), "--start-frame",
+                  "7", "--lost", "hold", "--neutral-range", "2:5", "--sign-mode", "positive", "--take", "opts"],
+                 tmp_path)
+    assert r.returncode == 0, r.stderr
+    open_scene(None, fps=25.0)  # the scene facemap keyframe bakes into
+    obj = bpy.data.objects[fm.DEFAULT_HEAD_NAME]
+    options = fm.BakeOptions(mapping=str(preset), sign_mode="positive", start_frame=7, lost="hold",
+                             neutral_range=(2, 5), take_name="opts")
+    assert options.timing(m.timing) == M.Timing("range", 3, (2, 5), 7, False, "hold")
+    result = fm.bake_take(obj, take, options)
+    assert result.action_name == "FaceMap_opts" and result.frame_range[0] == 7.0
+    assert result.mapping.sign_mode == "positive" and result.mapping.entries[0].gain == pytest.approx(1.4)
+    assert "Keyed head rotation" in result.notes[-1]
+    mine = _curves(obj)
+    with fm.quiet_blender():
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "cli.blend"))
+    cli = _curves(bpy.data.objects[fm.DEFAULT_HEAD_NAME])
+    assert sorted(mine) == sorted(cli) and any(k.startswith("rotation_euler") for k in cli)
+    for k in cli:
+        assert mine[k] == cli[k], k
+
+
 # --------------------------------------------------------------------------- Eq. 1 through the depsgraph
 
 

@@ -11,11 +11,14 @@ import sys
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import FaceMapError
 from ..targets.mapping import LOST_POLICIES, SIGN_MODES
 from . import common
+
+if TYPE_CHECKING:
+    from ..batch import BatchOptions
 
 BATCH_HELP = """\
 Run every take of TAKES.csv through `facemap fit` and `facemap export` on a
@@ -55,7 +58,7 @@ def _failed(name: str, row: int, detail: str) -> dict:
     return {"take": name, "row": row, "status": "FAILED", "frames": "", "lost": "", "seconds": "", "detail": detail}
 
 
-def _run(args: argparse.Namespace, todo: list, outdir: Path, options: dict) -> list[dict]:
+def _run(args: argparse.Namespace, todo: list, outdir: Path, options: BatchOptions) -> list[dict]:
     from distributed import KilledWorker, as_completed
     from tqdm import tqdm
 
@@ -84,7 +87,7 @@ def _run(args: argparse.Namespace, todo: list, outdir: Path, options: dict) -> l
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    from ..batch import MARKER, is_complete, read_takes, sweep_partials
+    from ..batch import MARKER, BatchOptions, is_complete, read_takes, sweep_partials
 
     if args.workers is not None and args.workers < 1:
         raise FaceMapError(f"--workers must be at least 1, got {args.workers}")
@@ -109,7 +112,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
             rows.append(_failed(t.name, t.row, f"{final} exists but is not a complete take; pass --force to redo it"))
         else:
             todo.append(t)
-    options = {"head": args.head, "sign_mode": args.sign_mode, "lost": args.lost}
+    options = BatchOptions(head=args.head, sign_mode=args.sign_mode, lost=args.lost)
     if todo:
         outdir.mkdir(parents=True, exist_ok=True)
         sweep_partials(outdir, [t.name for t in todo])

@@ -127,7 +127,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     outdir = Path(args.output)
     if outdir.exists() and not outdir.is_dir():
         raise FaceMapError("the output must be a folder", outdir)
-    fmt = getattr(args, "format", "blender")
+    fmt = args.format
     names = [p.name for p in export_files(outdir, args.trajs, fmt)]
     common.check_outputs(args.force, folders={outdir: names})
     if fmt == "livelinkface":
@@ -156,7 +156,7 @@ def _export_livelinkface(args: argparse.Namespace, outputs: list[Path]) -> int:
     for traj_path, out in zip(args.trajs, outputs, strict=True):
         try:
             curves = arkit.write_take_livelinkface(out, read_trajectories(traj_path), m, timing, args.sign_mode,
-                                                   head=not getattr(args, "no_head", False))
+                                                   head=not args.no_head)
         except FaceMapError as e:
             failed += 1
             print(f"{Path(traj_path).stem}: FAILED - {e}", flush=True)
