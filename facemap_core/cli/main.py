@@ -33,11 +33,17 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
     size = _parse_size(args.size)
     names = ["video.mp4", "landmarks.csv", "truth.csv"] + (["labels.json"] if args.take == "training" else [])
+    names += ["keyframes.csv"] if args.keyframes is not None else []
     check_outputs(args.force, folders={args.output: names})
-    take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size, extended=args.extended)
+    take = make_take(args.identity, args.take, seed=args.seed, n_frames=args.frames, size=size, extended=args.extended,
+                     session=args.session)
+    if args.keyframes is not None and not 1 <= args.keyframes <= take.n_frames:
+        raise FaceMapError(f"--keyframes must be between 1 and the take's {take.n_frames} frames, got {args.keyframes}")
     out = _out_dir(args.output)
-    files = write_take(take, out)
-    print(f"synthetic actor {args.identity}, {args.take} take: {len(take.landmarks)} frames at {take.fps:g} fps")
+    files = write_take(take, out, keyframes=args.keyframes)
+    session = "" if args.session == 1 else f" (session {args.session})"
+    print(f"synthetic actor {args.identity}, {args.take} take{session}: {len(take.landmarks)} frames at "
+          f"{take.fps:g} fps")
     for name, p in files.items():
         print(f"  {name:<10} {p}")
     return 0
@@ -188,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--extended", action="store_true",
                    help="the actor also opens its jaw and blinks (jaw_open, left/right_eye_blink): training segments, "
                         "talking and blinks in a performance, and their truth columns")
+    s.add_argument("--session", type=int, choices=[1, 2], default=1,
+                   help="the recording session: 1 (default) or 2, the same person later wearing glasses (dark "
+                        "frames, tinted lenses), under a warm light from the side, in another room; the same "
+                        "--seed gives the same performance and landmarks in both")
+    s.add_argument("--keyframes", type=int, default=None, metavar="N",
+                   help="also write keyframes.csv: the landmarks of N frames spread evenly over the take, as a "
+                        "user annotates a few frames of a new recording (for `facemap build --video V "
+                        "--landmarks keyframes.csv` or --keyframes keyframes.csv)")
     s.add_argument("-o", "--output", required=True, help="output folder")
     add_force(s)
     s.set_defaults(func=cmd_synth)

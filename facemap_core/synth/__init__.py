@@ -2,12 +2,16 @@
 
 ``identity`` (the person), ``geometry`` (landmarks and action motion), ``drawing``
 and ``texture`` (what the face looks like), ``render`` (posing and rendering a
-frame) and ``takes`` (training and performance takes, and writing them out).
+frame), ``session`` (a later session's glasses, light and room), ``takes``
+(training and performance takes) and ``files`` (writing takes out).
 """
 
+from .files import contact_sheet, keyframe_indices, write_take
 from .identity import Identity, synth_identity
 from .render import SynthActor, get_actor, render_expression
-from .takes import PERFORMANCE_FRAMES, TRAINING_FRAMES, SynthTake, contact_sheet, make_take, write_take
+from .session import SESSIONS, Light, Session
+from .takes import PERFORMANCE_FRAMES, TRAINING_FRAMES, SynthTake, make_take
 
-__all__ = ["PERFORMANCE_FRAMES", "TRAINING_FRAMES", "Identity", "SynthActor", "SynthTake",
-           "contact_sheet", "get_actor", "make_take", "render_expression", "synth_identity", "write_take"]
+__all__ = ["PERFORMANCE_FRAMES", "SESSIONS", "TRAINING_FRAMES", "Identity", "Light",
+           "Session", "SynthActor", "SynthTake", "contact_sheet", "get_actor", "keyframe_indices",
+           "make_take", "render_expression", "synth_identity", "write_take"]

@@ -4,7 +4,8 @@ Each frame adds the action texture overlays, weighted by their intensities, to
 the neutral canonical texture, then piecewise-affine warps it (§2) from the
 canonical points to the posed points: expression displacements, then a small
 rigid head motion. An open jaw's inner mouth (dark, with teeth) is drawn in the
-image between the posed inner lips. Lighting drift and Gaussian sensor noise are
+image between the posed inner lips. A later ``session.Session`` adds glasses, its
+light and its room in the image. Lighting drift and Gaussian sensor noise are
 applied in the image. The landmarks returned are exactly the posed points.
 """
 
@@ -31,6 +32,17 @@ from .geometry import (
 )
 from .identity import synth_identity
 from .mouth import inner_mouth
+from .session import (
+    Glasses,
+    Light,
+    Session,
+    draw_glasses,
+    glasses_geometry,
+    height_map,
+    room_backdrop,
+    session_look,
+    shading,
+)
 from .texture import action_overlay, crop_overlay, neutral_texture
 
 __all__ = ["NOISE_SIGMA", "SynthActor", "get_actor", "render_expression"]
@@ -73,7 +85,8 @@ class SynthActor:
         self.all_points = np.concatenate([self.points, self.hidden, self.ring, self.border])
         self.triangles = triangulate(self.all_points)
         self.centre = 0.5 * (self.points[[36, 45]].mean(axis=0) + self.points[[48, 54]].mean(axis=0))
-        self.base, face_mask = neutral_texture(idn, self.points, self.ring[:n_hair], self.size, self.scale)
+        self._hair = self.ring[:n_hair]
+        self.base, face_mask = neutral_texture(idn, self.points, self._hair, self.size, self.scale)
         self.overlays = [crop_overlay(action_overlay(a, idn, self.points, self.size, self.scale, face_mask,
                                                          self.base))
                          for a in self.names]
@@ -81,6 +94,9 @@ class SynthActor:
         self._grid = (xx, yy)
         self._gx = (xx - w / 2) / (w / 2)
         self._gy = (yy - h / 2) / (h / 2)
+        self._person: tuple[np.ndarray, np.ndarray] | None = None
+        self._layers: dict[Light | None, np.ndarray] = {}
+        self._glasses: Glasses | None = None
 
     # -- geometry ---------------------------------------------------------------------------
     def _to_image(self, p: np.ndarray) -> np.ndarray:
@@ -126,10 +142,11 @@ class SynthActor:
                                self.border])
 
     # -- rendering --------------------------------------------------------------------------
-    def texture(self, intensities: np.ndarray | Sequence[float]) -> np.ndarray:
-        """The canonical texture (h, w, 3) float32 with the action overlays added."""
+    def texture(self, intensities: np.ndarray | Sequence[float], base: np.ndarray | None = None) -> np.ndarray:
+        """The canonical texture (h, w, 3) float32 with the action overlays added (to ``base``, default the
+        neutral texture)."""
         wv = self.weights(intensities)
-        tex = self.base.copy()
+        tex = (self.base if base is None else base).copy()
         for wgt, ov in zip(wv, self.overlays):
             if abs(wgt) > 1e-4:
                 tex[ov.y0:ov.y1, ov.x0:ov.x1] += np.float32(wgt) * ov.delta
@@ -137,18 +154,22 @@ class SynthActor:
 
     def render(self, intensities: np.ndarray | Sequence[float], pose: Sequence[float] | np.ndarray | None = None,
                lighting: Sequence[float] | np.ndarray | None = None, noise_seed: Sequence[int] | None = None,
-               noise_sigma: float = NOISE_SIGMA) -> tuple[np.ndarray, np.ndarray]:
+               noise_sigma: float = NOISE_SIGMA, session: Session | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Render one BGR uint8 frame; returns (frame, landmarks (77, 2)).
 
         ``lighting`` is (gain, offset, x-gradient, y-gradient); ``noise_seed`` seeds the
-        sensor noise (no noise when None).
+        sensor noise (no noise when None); ``session`` adds a later session's glasses,
+        light and room (None or the first session's: nothing).
         """
         wv = self.weights(intensities)
         lm = self.posed(wv, pose)
         dst = self.mesh_points(wv, pose)
-        out = fast_warp(self.texture(wv), self.all_points, dst, self.triangles, self.size, self._grid)
-        if wv[self._jaw] > 1e-4:
-            inner_mouth(out, lm, self.identity, self.scale, float(wv[self._jaw]))
+        if session is None or session.is_first:
+            out = fast_warp(self.texture(wv), self.all_points, dst, self.triangles, self.size, self._grid)
+            if wv[self._jaw] > 1e-4:
+                inner_mouth(out, lm, self.identity, self.scale, float(wv[self._jaw]))
+        else:
+            out = self._render_session(wv, lm, dst, pose, session)
         if lighting is not None:
             gain, offset, gx, gy = (np.float32(v) for v in lighting)
             out *= (gain * (1.0 + gx * self._gx + gy * self._gy))[..., None]
@@ -159,6 +180,68 @@ class SynthActor:
         np.clip(out, 0, 255, out=out)
         return (out + 0.5).astype(np.uint8), lm
 
+    # -- a later session --------------------------------------------------------------------
+    def session_layers(self, light: Light | None) -> tuple[np.ndarray, np.ndarray]:
+        """The canonical person without a backdrop (h, w, 3), and beside it (h, w, 2) what the backdrop shows
+        through (1 off the person) and the gain of ``light`` on the person's relief (``session.shading``; 1 off
+        the person, and everywhere without a light). Shaded in the canonical frame, so that the warp moves the
+        shading with the face (its relief turns with the head's small roll)."""
+        if self._person is None:
+            idn = self.identity
+            zero, _ = neutral_texture(idn, self.points, self._hair, self.size, self.scale, backdrop=0.0)
+            one, _ = neutral_texture(idn, self.points, self._hair, self.size, self.scale, backdrop=1.0)
+            self._person = (zero, np.clip((one - zero).mean(axis=2), 0.0, 1.0).astype(np.float32))
+        zero, cover = self._person
+        if light not in self._layers:
+            gain = np.ones_like(cover)
+            if light is not None:
+                on = 1.0 - cover
+                gain = 1.0 + (shading(height_map(self.identity, self.points, on, self.scale), light) - 1.0) * on
+            self._layers[light] = np.dstack([cover, gain]).astype(np.float32)
+        return zero, self._layers[light]
+
+    def _render_session(self, wv: np.ndarray, lm: np.ndarray, dst: np.ndarray,
+                        pose: Sequence[float] | np.ndarray | None, session: Session) -> np.ndarray:
+        """The warped frame of a later session before lighting drift and noise: the person (with the open mouth
+        and the glasses) under the session's light, over its room."""
+        light = session.light
+        person, extra = self.session_layers(light)
+        room = session.backdrop == "room"
+        tex = np.dstack([self.texture(wv, person if room else None), extra])
+        warped = fast_warp(tex, self.all_points, dst, self.triangles, self.size, self._grid)
+        out = np.ascontiguousarray(warped[..., :3])
+        cover, shade = warped[..., 3], warped[..., 4]
+        if wv[self._jaw] > 1e-4:
+            inner_mouth(out, lm, self.identity, self.scale, float(wv[self._jaw]))
+        reflection = None
+        if session.glasses:
+            if self._glasses is None:
+                self._glasses = glasses_geometry(self.identity, self.points, self.scale)
+            reflection = draw_glasses(out, self._glasses, lambda q: self.rigid(q, pose),
+                                      lambda x, y: self.unrigid(x, y, pose), self._grid, self.scale, session.light)
+        if light is not None:
+            out *= shade[..., None] * (np.asarray(light.colour, np.float32) * np.float32(light.intensity))
+        if room:
+            backdrop = room_backdrop(self.identity, self.size, self.scale, light)
+            if light is not None:
+                backdrop = backdrop * np.asarray(light.colour, np.float32) * np.float32(light.intensity)
+            out += cover[..., None] * backdrop
+        if reflection is not None:
+            out += reflection
+        return out
+
+    def unrigid(self, x: np.ndarray, y: np.ndarray, pose: Sequence[float] | np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The inverse of ``rigid`` on pixel coordinate arrays: where each pixel lies on the unmoved face."""
+        if pose is None:
+            return x, y
+        tx, ty, ls, rot = (float(v) for v in pose)
+        s = math.exp(-ls)
+        c, sn = math.cos(rot), math.sin(rot)
+        dx, dy = x - np.float32(self.centre[0] + tx), y - np.float32(self.centre[1] + ty)
+        return (np.float32(s * c) * dx + np.float32(s * sn) * dy + np.float32(self.centre[0]),
+                np.float32(-s * sn) * dx + np.float32(s * c) * dy + np.float32(self.centre[1]))
+
 
 @lru_cache(maxsize=16)
 def get_actor(identity: int, size: tuple[int, int] = (256, 256)) -> SynthActor:
@@ -167,11 +250,12 @@ def get_actor(identity: int, size: tuple[int, int] = (256, 256)) -> SynthActor:
 
 
 def render_expression(identity: int, intensities: dict[str, float] | Sequence[float] | np.ndarray,
-                      size: tuple[int, int] = (256, 256), pose: Sequence[float] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      size: tuple[int, int] = (256, 256), pose: Sequence[float] | None = None,
+                      session: int | Session = 1) -> tuple[np.ndarray, np.ndarray]:
     """One clean frame (no lighting drift, no noise) and its landmarks, for docs and tests.
 
-    ``intensities`` is a dict ``{action: w}`` (any of the actor's ``names``) or values in ACTIONS order.
+    ``intensities`` is a dict ``{action: w}`` (any of the actor's ``names``) or values in ACTIONS order;
+    ``session`` a session number or ``Session`` (``session.SESSIONS``).
     """
     actor = get_actor(identity, tuple(size))
     if isinstance(intensities, dict):
@@ -181,4 +265,4 @@ def render_expression(identity: int, intensities: dict[str, float] | Sequence[fl
         wv = np.array([float(intensities.get(a, 0.0)) for a in actor.names])
     else:
         wv = actor.weights(intensities)
-    return actor.render(wv, pose)
+    return actor.render(wv, pose, session=session_look(session))

@@ -6,32 +6,31 @@ each ramping up, holding and ramping down between neutral frames; then, where
 ``make_take(extended=True)``, the jaw dropping and the eyes closing (issue 12). A
 *performance* take has smooth, random, overlapping trajectories of all 10
 actions, and, extended, talking (the jaw) and blinks of a few frames; its truth has
-``TRUTH_ACTIONS`` columns. ``write_take`` writes the video, landmarks, truth and labels.
+``TRUTH_ACTIONS`` columns. A take of a later ``session`` (2: glasses, another light and
+room) is the same performance, frame for frame, seen differently; ``protocol_take``
+has the actor follow a timed prompt list. ``files.write_take`` writes a take out.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
 from ..actions import ACTIONS, DEFAULT_ACTIONS, EXPRESSIONS
-from ..errors import FaceMapError
-from ..io.files import check_writable, write_text_atomic
-from ..io.landmarks import format_landmarks_csv
-from ..io.trajectories import Trajectories, format_csv
-from ..io.video import VideoWriter
-from ..progress import progress
+from ..io.trajectories import Trajectories
 from .identity import seed_words
 from .render import NOISE_SIGMA, SynthActor, get_actor
+from .session import Session, session_look
 
-__all__ = ["EXTENDED_TRAINING_FRAMES", "LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS", "TRUTH_ACTIONS",
-           "SynthTake", "contact_sheet", "make_take", "write_take"]
+if TYPE_CHECKING:
+    from .protocol_take import ProtocolTruth
+
+__all__ = ["EXTENDED_TRAINING_FRAMES", "LABEL_THRESHOLD", "PERFORMANCE_FRAMES", "TRAINING_FRAMES", "TRAINING_SEGMENTS",
+           "TRUTH_ACTIONS", "SynthTake", "make_take"]
 
 #: The truth's columns (and the labels' actions) of an extended take (``make_take(extended=True)``):
 #: Table 1's ten, then the jaw and the blinks (issue 12). A default take has Table 1's ten alone.
@@ -81,6 +80,8 @@ class SynthTake:
     lighting: np.ndarray | None = field(default=None, repr=False)  # (F, 4) gain, offset, x/y gradient
     actions: tuple[str, ...] = ACTIONS  # the truth's columns: Table 1's ten, or TRUTH_ACTIONS (extended)
     noise_sigma: float = NOISE_SIGMA
+    session: Session = field(default_factory=Session)  # what the recording session adds (glasses, light, room)
+    protocol: ProtocolTruth | None = field(default=None, repr=False)  # a protocol take's true timing
 
     @property
     def n_frames(self) -> int:
@@ -100,7 +101,7 @@ class SynthTake:
             raise IndexError(f"frame {i} outside 0..{self.n_frames - 1}")
         pose = None if self.pose is None else self.pose[i]
         light = None if self.lighting is None else self.lighting[i]
-        frame, _ = self.actor.render(self.truth[i], pose, light, (self.seed, i, 7), self.noise_sigma)
+        frame, _ = self.actor.render(self.truth[i], pose, light, (self.seed, i, 7), self.noise_sigma, self.session)
         return frame
 
     def frames(self) -> Iterator[np.ndarray]:
@@ -297,7 +298,8 @@ def _default_seed(identity: int, take: str) -> int:
 
 
 def make_take(identity: int, take: str = "training", seed: int | None = None, n_frames: int | None = None,
-              size: tuple[int, int] = (256, 256), fps: float = 25.0, extended: bool = False) -> SynthTake:
+              size: tuple[int, int] = (256, 256), fps: float = 25.0, extended: bool = False,
+              session: int | Session = 1) -> SynthTake:
     """A synthetic take of ``identity``: ``take`` is "training" (§2 schedule) or "performance".
 
     ``seed`` picks the random trajectories, head motion, lighting and noise (default:
@@ -309,6 +311,9 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
     training take needs about 60 frames for every action to reach its labels.
     ``extended``: the actor also opens its jaw and closes its eyes (``TRUTH_ACTIONS``; training
     ``EXTENDED_TRAINING_FRAMES``); a performance then talks and blinks.
+    ``session``: 1, 2 (``session.SESSIONS``: glasses, a warm side light, another room) or a
+    ``session.Session``. It changes only how frames look: the same seed gives the same
+    truth, landmarks, head motion and noise in every session.
     """
     if take not in ("training", "performance"):
         raise ValueError(f"take must be 'training' or 'performance', got {take!r}")
@@ -316,6 +321,7 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
         raise ValueError(f"identity must be a non-negative integer, got {identity}")
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
+    look = session_look(session)
     seed = _default_seed(identity, take) if seed is None else int(seed)
     actions = TRUTH_ACTIONS if extended else ACTIONS
     train_n = EXTENDED_TRAINING_FRAMES if extended else TRAINING_FRAMES
@@ -333,74 +339,5 @@ def make_take(identity: int, take: str = "training", seed: int | None = None, n_
     landmarks = np.stack([actor.rigid(shapes[i], pose[i]) for i in range(n)])
     labels = _labels_from_truth(truth, actions) if take == "training" else None
     return SynthTake(identity=int(identity), take=take, fps=float(fps), size=size, landmarks=landmarks,
-                     truth=truth, labels=labels, seed=seed, pose=pose, lighting=light, actions=actions)
-
-
-def write_take(take: SynthTake, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``video.mp4``, ``landmarks.csv``, ``truth.csv`` and (training) ``labels.json`` into ``out_dir``.
-
-    Every file is written atomically; if anything fails, none of this call's files is left behind.
-    """
-    from ..io.labels import FORMAT as LABELS_FORMAT
-    from ..io.labels import VERSION as LABELS_VERSION
-
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FaceMapError("cannot write a take here: it is a file, not a folder", out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"video": out / "video.mp4", "landmarks": out / "landmarks.csv", "truth": out / "truth.csv"}
-    if take.labels is not None:
-        paths["labels"] = out / "labels.json"
-    for p in paths.values():
-        check_writable(p)
-    frames = np.arange(take.n_frames)
-    texts = {"landmarks": format_landmarks_csv(frames, take.landmarks, decimals=3),
-             "truth": format_csv(take.trajectories())}
-    if take.labels is not None:
-        doc = {"format": LABELS_FORMAT, "version": LABELS_VERSION, "source": "facemap synthetic actor",
-               "identity": take.identity, "take": take.take, "seed": take.seed, "threshold": LABEL_THRESHOLD,
-               "actions": {k: [[int(a), int(b)] for a, b in v] for k, v in take.labels.items()}}
-        texts["labels"] = json.dumps(doc, indent=1)
-    done: list[Path] = []
-    try:
-        with VideoWriter(paths["video"], take.fps, take.size) as vw:
-            for frame in progress(take.frames(), total=take.n_frames, label=f"synth {take.take} {take.identity}"):
-                vw.write(frame)
-        done.append(paths["video"])
-        for key, text in texts.items():
-            write_text_atomic(paths[key], text)
-            done.append(paths[key])
-    except BaseException:
-        for p in done:
-            p.unlink(missing_ok=True)
-        raise
-    return paths
-
-
-
-def contact_sheet(take: SynthTake, frame_indices: Sequence[int], cols: int | None = None,
-                  captions: bool = True) -> np.ndarray:
-    """A BGR grid of the given frames, each captioned with its number and its active actions."""
-    idx = [int(i) for i in frame_indices]
-    if not idx:
-        raise ValueError("no frames to show")
-    cols = cols or min(len(idx), 6)
-    rows = math.ceil(len(idx) / cols)
-    w, h = take.size
-    sheet = np.full((rows * h, cols * w, 3), 255, np.uint8)
-    short = {"surprised_forehead": "surp", "smile": "smile", "sad_forehead": "sad", "frown": "frown",
-             "annoyed_forehead": "annoy", "nose_wrinkle": "nose", "left_brow_raise": "LB+", "left_brow_lower": "LB-",
-             "right_brow_raise": "RB+", "right_brow_lower": "RB-", "jaw_open": "jaw", "left_eye_blink": "Lblink",
-             "right_eye_blink": "Rblink"}
-    for n, i in enumerate(idx):
-        tile = take.render_frame(i).copy()
-        if captions:
-            active = [f"{short.get(a, a[:6])} {take.truth[i, j]:.1f}" for j, a in enumerate(take.actions)
-                      if take.truth[i, j] >= 0.2]
-            fs = 0.35 * w / 256
-            for text, y in ((f"#{i}", int(12 * h / 256)), (" ".join(active) or "neutral", h - int(6 * h / 256))):
-                cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
-                cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
-        r, c = divmod(n, cols)
-        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
-    return sheet
+                     truth=truth, labels=labels, seed=seed, pose=pose, lighting=light, actions=actions,
+                     session=look)

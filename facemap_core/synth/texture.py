@@ -50,10 +50,12 @@ def skin_tint(idn: Identity) -> np.ndarray:
 
 
 def neutral_texture(idn: Identity, points: np.ndarray, hair_outline: np.ndarray, size: tuple[int, int],
-                    scale: float) -> tuple[np.ndarray, np.ndarray]:
+                    scale: float, backdrop: np.ndarray | float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The neutral canonical texture (h, w, 3) float32 and its soft face mask (h, w).
 
     ``points`` are the neutral landmarks and ``hair_outline`` the hair polygon, in output pixels.
+    ``backdrop`` replaces the identity's backdrop (every drawing step is affine in the image, so two
+    backdrops give the person's coverage, as ``render.SynthActor`` uses for another room).
     """
     k, p = scale, points
     w, h = size
@@ -65,8 +67,12 @@ def neutral_texture(idn: Identity, points: np.ndarray, hair_outline: np.ndarray,
     # background: vertical gradient with a soft vignette
     bg = np.asarray(idn.background_bgr, np.float32)
     ramp = np.linspace(1.08, 0.82, h, dtype=np.float32)[:, None, None]
-    img[:] = bg * ramp
-    shade(img, smooth_noise(rng, hw, 18 * k), 5.0, np.ones(3, np.float32))
+    noise = smooth_noise(rng, hw, 18 * k)  # drawn either way: the person's details below stay the same
+    if backdrop is None:
+        img[:] = bg * ramp
+        shade(img, noise, 5.0, np.ones(3, np.float32))
+    else:
+        img[:] = backdrop
     # neck and shoulders
     jaw = p[:17]
     neck_w = (jaw[12, 0] - jaw[4, 0]) * 0.42
