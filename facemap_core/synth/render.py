@@ -218,7 +218,7 @@ class SynthActor:
             if self._glasses is None:
                 self._glasses = glasses_geometry(self.identity, self.points, self.scale)
             reflection = draw_glasses(out, self._glasses, lambda q: self.rigid(q, pose),
-                                      lambda x, y: self.unrigid(x, y, pose), self._grid, self.scale, session.light)
+                                      lambda x, y: self.unrigid(x, y, pose), self.scale, session.light)
         if light is not None:
             out *= shade[..., None] * (np.asarray(light.colour, np.float32) * np.float32(light.intensity))
         if room:
@@ -227,7 +227,8 @@ class SynthActor:
                 backdrop = backdrop * np.asarray(light.colour, np.float32) * np.float32(light.intensity)
             out += cover[..., None] * backdrop
         if reflection is not None:
-            out += reflection
+            box, shine = reflection
+            out[box] += shine
         return out
 
     def unrigid(self, x: np.ndarray, y: np.ndarray, pose: Sequence[float] | np.ndarray | None

@@ -12,6 +12,7 @@ not move its points.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -226,30 +227,43 @@ _FRAME_BGR = np.array([24.0, 22.0, 26.0], np.float32)
 _LENS_GAIN = np.array([0.72, 0.70, 0.64], np.float32)  # a grey tint, a little blue
 
 
-def draw_glasses(img: np.ndarray, g: Glasses, pose_fn, inverse_fn, grid: tuple[np.ndarray, np.ndarray],
-                 scale: float, light: Light | None) -> np.ndarray:
+def draw_glasses(img: np.ndarray, g: Glasses, pose_fn: Callable[[np.ndarray], np.ndarray],
+                 inverse_fn: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 scale: float, light: Light | None) -> tuple[tuple[slice, slice], np.ndarray]:
     """Tint the lenses, cast the frame's shadow and draw the frame onto ``img`` (h, w, 3) float32 in place;
-    return the reflection (h, w, 3) to add once the frame is lit. ``pose_fn`` maps neutral image points to
-    this frame's, ``inverse_fn`` this frame's pixels (x, y arrays) back to the neutral face's."""
+    return where the glasses are (a box of rows and columns) and their reflection there (to add once the
+    frame is lit). ``pose_fn`` maps neutral image points to this frame's, ``inverse_fn`` this frame's pixels
+    (x, y arrays) back to the neutral face's."""
     k = scale
-    hw = img.shape[:2]
+    h, w = img.shape[:2]
     lx, ly = (0.6, -0.4) if light is None else light.direction[:2]
-    lens_masks = [poly_mask(hw, [pose_fn(o)]) for o in g.lenses]
-    lens = np.maximum(lens_masks[0], lens_masks[1])
     shift = np.array([-lx * 3.0 * k, -ly * 3.0 * k + 1.5 * k])
-    shadow = line_mask(hw, [pose_fn(c + shift) for c in g.thin + g.thick], 3.0 * k, 1.6 * k)
-    img *= (1.0 - 0.28 * shadow * (1.0 - lens))[..., None]
-    img *= (1.0 - lens[..., None] * (1.0 - _LENS_GAIN))
-    frame = np.maximum(line_mask(hw, [pose_fn(c) for c in g.thin], 2.2 * k, 0.45 * k),
-                       line_mask(hw, [pose_fn(c) for c in g.thick], 3.2 * k, 0.45 * k))
-    img += (0.95 * frame)[..., None] * (_FRAME_BGR - img)
+    thin, thick = [pose_fn(c) for c in g.thin], [pose_fn(c) for c in g.thick]
+    shadows = [pose_fn(c + shift) for c in g.thin + g.thick]
+    every = np.concatenate(thin + thick + shadows)
+    x0, y0 = (max(0, int(np.floor(v - 8 * k))) for v in every.min(axis=0))
+    x1, y1 = min(w, int(np.ceil(every[:, 0].max() + 8 * k))), min(h, int(np.ceil(every[:, 1].max() + 8 * k)))
+    box = (slice(y0, max(y0, y1)), slice(x0, max(x0, x1)))
+    roi = img[box]
+    hw = roi.shape[:2]
+    if hw[0] == 0 or hw[1] == 0:
+        return box, np.zeros(hw + (3,), np.float32)
+    off = np.array([x0, y0], np.float64)
+    lens_masks = [poly_mask(hw, [pose_fn(o) - off]) for o in g.lenses]
+    lens = np.maximum(lens_masks[0], lens_masks[1])
+    shadow = line_mask(hw, [c - off for c in shadows], 3.0 * k, 1.6 * k)
+    roi *= (1.0 - 0.28 * shadow * (1.0 - lens))[..., None]
+    roi *= (1.0 - lens[..., None] * (1.0 - _LENS_GAIN))
+    frame = np.maximum(line_mask(hw, [c - off for c in thin], 2.2 * k, 0.45 * k),
+                       line_mask(hw, [c - off for c in thick], 3.2 * k, 0.45 * k))
+    roi += (0.95 * frame)[..., None] * (_FRAME_BGR - roi)
     # the reflection: a broad and a narrow streak across each lens, fixed on the lens as the head moves
-    ux, uy = inverse_fn(*grid)
+    yy, xx = np.mgrid[y0:y0 + hw[0], x0:x0 + hw[1]].astype(np.float32)
+    ux, uy = inverse_fn(xx, yy)
     refl = np.zeros(hw, np.float32)
     for m, c, (a, b) in zip(lens_masks, g.centres, g.half):
-        u, v = (ux - c[0]) / a, (uy - c[1]) / b
-        d = 0.75 * u + 0.66 * v
+        d = 0.75 * (ux - c[0]) / a + 0.66 * (uy - c[1]) / b
         refl += m * (np.exp(-0.5 * ((d + 0.25) / 0.16) ** 2) + 0.6 * np.exp(-0.5 * ((d - 0.35) / 0.06) ** 2))
-    refl = refl * (1.0 - frame) * 30.0 + lens * (1.0 - frame) * 7.0
+    refl = (refl * 30.0 + lens * 7.0) * (1.0 - frame)
     colour = np.ones(3, np.float32) if light is None else np.asarray(light.colour, np.float32)
-    return refl[..., None] * colour
+    return box, refl[..., None] * colour
