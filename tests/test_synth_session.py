@@ -150,3 +150,10 @@ def test_synth_session_2_on_the_command_line(tmp_path: Path, capsys: pytest.Capt
     assert main([*args, "--keyframes", "0", "-o", str(tmp_path / "bad")]) == 2
     assert "--keyframes" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_unknown_sessions_are_refused():
+    with pytest.raises(ValueError, match="session must be one of"):
+        synth.make_take(IDENT, "performance", n_frames=5, session=3)
+    with pytest.raises(ValueError, match="backdrop"):
+        Session(backdrop="beach")
