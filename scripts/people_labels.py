@@ -1,0 +1,253 @@
+"""Hand segments of the shared real clips, and labels made three ways from them: by hand, by ``facemap label``'s
+proposals (§2), and by naming each segment's window as a user naming a clip would (``labels_for_clip``); with the
+frame-level agreement of proposed or named labels with the hand labels. Used by scripts/evaluate_people.py;
+docs/notes/people.md describes the measures, scripts/hand_labels/README.md the segments.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from facemap_core.actions import DEFAULT_ACTIONS, EXPRESSIONS
+from facemap_core.annotate.labelling import labels_for_clip, propose_labels
+from facemap_core.errors import FaceMapError
+
+HAND = Path(__file__).resolve().parent / "hand_labels"
+Labels = dict[str, list[tuple[int, int]]]
+
+#: A named window reaches this many seconds beyond its segment on each side (a user's recording of one prompt
+#: starts before the face moves and ends after it has relaxed).
+WINDOW_MARGIN_S = 0.5
+#: A hand segment counts as found when a method labels its action on at least this share of its apex frames.
+HIT_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One hand-labelled stretch: its frames (onset to offset), the FaceMap actions it shows and their apex frames,
+    the names a user would record it under (``say``), whether it is scored."""
+
+    frames: tuple[int, int]
+    name: str
+    actions: tuple[str, ...]
+    apex: dict[str, tuple[int, int]] = field(default_factory=dict)
+    say: tuple[str, ...] = ()
+    performance: int | None = None
+    sure: bool = True
+    unscored: str | None = None
+
+    @property
+    def scored(self) -> bool:
+        return self.sure and not self.unscored and bool(self.actions)
+
+    @property
+    def is_neutral(self) -> bool:
+        return self.actions == ("neutral",)
+
+    def apex_of(self, action: str) -> tuple[int, int]:
+        return self.apex.get(action, self.frames)
+
+    def label(self) -> str:
+        a, b = self.frames
+        return f"{a}-{b} {self.name}"
+
+
+@dataclass(frozen=True)
+class Clip:
+    """A clip's hand segments and where its training part ends (``train_end``: frames before it build the model)."""
+
+    name: str
+    fps: float
+    frame_count: int
+    train_end: int
+    segments: tuple[Segment, ...]
+    coverage: str
+    exhaustive: bool  # every frame is labelled, and a segment lists every action it shows
+
+    def scored(self, action: str | None = None, lo: int = 0, hi: int | None = None) -> list[Segment]:
+        """Scored segments (of ``action``) lying wholly in frames [lo, hi)."""
+        hi = self.frame_count if hi is None else hi
+        return [s for s in self.segments if s.scored and (action is None or action in s.actions)
+                and s.frames[0] >= lo and s.frames[1] < hi]
+
+
+def load_clip(name: str, folder: Path = HAND) -> Clip:
+    """``<folder>/<name>.segments.json`` (format ``facemap-hand-segments``)."""
+    path = folder / f"{name}.segments.json"
+    d = json.loads(path.read_text(encoding="utf-8"))
+    if d.get("format") != "facemap-hand-segments" or d.get("version") != 1:
+        raise FaceMapError("not a hand segments file (format facemap-hand-segments, version 1)", path)
+    segs = []
+    for s in d["segments"]:
+        acts = tuple(s["actions"])
+        apex = s.get("apex")
+        if isinstance(apex, list):
+            apex = {a: tuple(apex) for a in acts}
+        for a in acts:
+            if a != "neutral" and a not in DEFAULT_ACTIONS:
+                raise FaceMapError(f"segment {s['frames']}: unknown action {a!r}", path)
+        segs.append(Segment(tuple(s["frames"]), s["name"], acts, {k: tuple(v) for k, v in (apex or {}).items()},
+                            tuple(s.get("say", ())), s.get("performance"), bool(s.get("sure", True)),
+                            s.get("unscored")))
+    return Clip(d["clip"], float(d["fps"]), int(d["frame_count"]), int(d["train_end"]), tuple(segs),
+                d.get("coverage", ""), bool(d.get("exhaustive", False)))
+
+
+def merge_ranges(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Sorted inclusive ranges with overlapping or touching ones joined."""
+    out: list[list[int]] = []
+    for a, b in sorted(ranges):
+        if out and a <= out[-1][1] + 1:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def mask(ranges: list[tuple[int, int]], n: int) -> np.ndarray:
+    m = np.zeros(n, dtype=bool)
+    for a, b in ranges:
+        m[max(a, 0):min(b, n - 1) + 1] = True
+    return m
+
+
+def runs(m: np.ndarray) -> list[tuple[int, int]]:
+    idx = np.flatnonzero(m)
+    if not len(idx):
+        return []
+    cut = np.flatnonzero(np.diff(idx) > 1)
+    return [(int(a), int(b)) for a, b in zip(np.r_[idx[0], idx[cut + 1]], np.r_[idx[cut], idx[-1]])]
+
+
+def restrict(labels: Labels, lo: int, hi: int) -> Labels:
+    """``labels`` cut to frames [lo, hi) (ranges left empty dropped)."""
+    out: Labels = {}
+    for a, rs in labels.items():
+        kept = [(max(s, lo), min(e, hi - 1)) for s, e in rs if s < hi and e >= lo]
+        if kept:
+            out[a] = kept
+    return out
+
+
+def tidy(labels: Labels, n: int) -> Labels:
+    """Ranges merged per action; neutral frames that any action also labels are taken out of neutral."""
+    out = {a: merge_ranges(rs) for a, rs in labels.items() if rs}
+    if "neutral" in out:
+        busy = np.zeros(n, dtype=bool)
+        for a, rs in out.items():
+            if a != "neutral":
+                busy |= mask(rs, n)
+        out["neutral"] = runs(mask(out["neutral"], n) & ~busy)
+    return {a: rs for a, rs in out.items() if rs}
+
+
+def hand_labels(clip: Clip) -> Labels:
+    """The hand labels: each sure, scored segment's actions at their apex frames, neutral segments whole."""
+    out: Labels = {}
+    for s in clip.segments:
+        if s.scored:
+            for a in s.actions:
+                out.setdefault(a, []).append(s.frames if a == "neutral" else s.apex_of(a))
+    return tidy(out, clip.frame_count)
+
+
+def hand_meta(clip: Clip) -> dict:
+    """What a hand labels file says beside its ranges: how it was made, and the segments left out."""
+    left_out = [{"frames": list(s.frames), "name": s.name, "why": s.unscored or "unsure"}
+                for s in clip.segments if not s.scored and (s.unscored or not s.sure)]
+    return {"made_by": "hand, from contact sheets of the video (scripts/hand_labels/README.md)",
+            "video": f"{clip.name}.mp4", "segments": f"{clip.name}.segments.json", "coverage": clip.coverage,
+            "not_labelled": left_out}
+
+
+def proposed_labels(points: np.ndarray, lo: int, hi: int) -> Labels:
+    """``facemap label``'s proposals on frames [lo, hi) of the clip's landmarks, in the clip's numbering."""
+    prop = propose_labels(points[lo:hi], "ibug68")
+    return tidy({a: [(s + lo, e + lo) for s, e in rs] for a, rs in prop.labels.items()}, len(points))
+
+
+def named_labels(points: np.ndarray, clip: Clip, lo: int, hi: int) -> tuple[Labels, list[dict]]:
+    """Labels from naming each scored segment's window (the segment +- ``WINDOW_MARGIN_S``, inside [lo, hi)) with
+    each of its ``say`` names, one ``labels_for_clip`` call per name, as ``facemap build --labels NAME`` does.
+
+    An expression name is tried as such (refused today) and then as its actions that the segment shows. Returns
+    the labels and one event per (segment, name): ``{"segment", "name", "window", "result"}``."""
+    margin = int(round(WINDOW_MARGIN_S * clip.fps))
+    out: Labels = {}
+    events = []
+    for s in clip.scored(lo=lo, hi=hi):
+        w0, w1 = max(s.frames[0] - margin, lo), min(s.frames[1] + margin, hi - 1)
+        for name in s.say:
+            tries = [name]
+            if name in EXPRESSIONS:
+                tries += [a for a in EXPRESSIONS[name] if a in s.actions]
+            for k, action in enumerate(tries):
+                ev = {"segment": s.label(), "name": action if k == 0 else f"{name} -> {action}", "window": [w0, w1]}
+                try:
+                    got = labels_for_clip(points[w0:w1 + 1], action, "ibug68")
+                except FaceMapError as e:
+                    ev["result"] = f"refused: {e}"
+                else:
+                    ev["result"] = "ok"
+                    for a, rs in got.items():
+                        out.setdefault(a, []).extend((x + w0, y + w0) for x, y in rs)
+                events.append(ev)
+    return tidy(out, len(points)), events
+
+
+def said(s: Segment) -> tuple[str, ...]:
+    """The segment's actions a user names when naming its window (an expression name stands for its actions)."""
+    names = set(s.say) | {a for x in s.say for a in EXPRESSIONS.get(x, ())}
+    return tuple(a for a in s.actions if a in names)
+
+
+def agreement(labels: Labels, clip: Clip, named_only: bool = False) -> dict:
+    """How ``labels`` (over the whole clip) agree with the hand segments, per action and per segment.
+
+    Per action: recall = share of the hand apex frames that ``labels`` gives the action; precision = share of the
+    frames it gives the action, among the frames the hand labels judge for it, that lie inside a hand segment of
+    that action (onset to offset). Judged: in a clip labelled exhaustively, every frame of a sure segment; else
+    the neutral segments' and the action's own; never an unscored segment's or an unsure one's of that action.
+    Per segment: the share of each of its actions' apex frames labelled with it (found at ``HIT_SHARE``), and the
+    other actions labelled on half or more of its apex (actions of segments overlapping it excepted).
+    ``named_only``: recall and segments only over the actions a user names (``said``), for labels made by naming
+    windows."""
+    n = clip.frame_count
+    sure = mask([s.frames for s in clip.segments if s.scored], n)
+    unscored = mask([s.frames for s in clip.segments if s.unscored], n)
+    neutral = mask([s.frames for s in clip.scored("neutral")], n)
+
+    def wanted(s: Segment) -> tuple[str, ...]:
+        return s.actions if s.is_neutral or not named_only else said(s)
+
+    acts = sorted({a for s in clip.segments if s.scored for a in s.actions} | {a for a in labels if labels[a]},
+                  key=lambda a: (a != "neutral", DEFAULT_ACTIONS.index(a) if a in DEFAULT_ACTIONS else 99))
+    per_action = {}
+    for a in acts:
+        mine = mask(labels.get(a, []), n)
+        inside = mask([s.frames for s in clip.scored(a)], n)
+        apex = mask([s.frames if a == "neutral" else s.apex_of(a) for s in clip.scored(a) if a in wanted(s)], n)
+        unsure = mask([s.frames for s in clip.segments if not s.sure and a in s.actions], n)
+        judged = mine & (sure if clip.exhaustive else neutral | inside) & ~unscored & ~unsure
+        per_action[a] = {"hand_frames": int(apex.sum()), "labelled_frames": int(judged.sum()),
+                         "recall": float((mine & apex).sum() / apex.sum()) if apex.any() else float("nan"),
+                         "precision": float((judged & inside).sum() / judged.sum()) if judged.any() else float("nan")}
+    segments = []
+    for s in clip.scored():
+        if s.is_neutral or not wanted(s):
+            continue
+        ap = {a: mask([s.apex_of(a)], n) for a in wanted(s)}
+        span = np.logical_or.reduce(list(ap.values()))
+        share = {a: float((mask(labels.get(a, []), n) & m).sum() / m.sum()) for a, m in ap.items()}
+        near = {a for t in clip.segments if t.scored and t.frames[0] <= s.frames[1] and s.frames[0] <= t.frames[1]
+                for a in t.actions}
+        other = {a: float((mask(rs, n) & span).sum() / span.sum()) for a, rs in labels.items()
+                 if a not in near and a != "neutral"}
+        segments.append({"segment": s.label(), "test": s.frames[0] >= clip.train_end, "share": share,
+                         "found": all(v >= HIT_SHARE for v in share.values()),
+                         "other": {a: v for a, v in other.items() if v >= HIT_SHARE}})
+    return {"actions": per_action, "segments": segments}
