@@ -274,7 +274,7 @@ def summary(results: dict, methods: list[str]) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--clips", default=",".join(CLIPS), help="comma-separated clip stems (default: all six)")
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated: hand, proposed, named")
     ap.add_argument("--workdir", default=str(Path("/tmp") / "facemap_people"), help="cache of builds and tracks")
