@@ -54,10 +54,12 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 
 
 def perform(protocol: Protocol, *, fps: float = 30.0, offset_s: float = 2.0, rate: float = 1.0,
-            n_frames: int | None = None, lag_s: float = 0.5, lag_jitter_s: float = 0.15, amp_iod: float = 0.09,
+            n_frames: int | None = None, lag_s: float = 0.5, lag_jitter_s: float = 0.15, release_jitter_s: float = 0.1,
+            amp_iod: float = 0.09,
             noise_px: float = 0.8, blink_every_s: float | None = 3.0, head_motion: bool = True,
-            action_set: ActionSet | None = None, seed: int = 0) -> Performance:
-    """The landmark sequence of a person following ``protocol`` (see the module docstring)."""
+            fidget_s: float = 0.0, action_set: ActionSet | None = None, seed: int = 0) -> Performance:
+    """The landmark sequence of a person following ``protocol`` (see the module docstring); ``fidget_s``: the
+    person moves their whole face at random for that long before the prompts start (setting up)."""
     rng = np.random.default_rng(seed)
     scheme = load_scheme("ibug68")
     acts = action_set or protocol.action_set
@@ -79,7 +81,7 @@ def perform(protocol: Protocol, *, fps: float = 30.0, offset_s: float = 2.0, rat
     edges = []
     for s in protocol.prompts:
         lag_on = max(0.15, rng.normal(lag_s, lag_jitter_s))
-        lag_off = max(0.15, lag_on + rng.normal(0, 0.1))
+        lag_off = max(0.15 - s.duration_s / 2, lag_on + rng.normal(0, release_jitter_s))
         on = offset_s + rate * s.start_s + lag_on
         off = offset_s + rate * s.end_s + lag_off
         edges += [(s.start_s, on), (s.end_s, off)]
@@ -99,6 +101,11 @@ def perform(protocol: Protocol, *, fps: float = 30.0, offset_s: float = 2.0, rat
                 c = offset_s + rate * t
                 disp += np.exp(-0.5 * ((t_rec - c) / 0.05) ** 2)[:, None, None] * lids[None]
                 t += rng.uniform(0.6, 1.4) * blink_every_s
+    if fidget_s > 0:
+        busy = t_rec < min(fidget_s, offset_s)
+        wander = np.cumsum(rng.normal(0, 1, (n_frames, scheme.n_points, 2)), axis=0)
+        wander = wander - np.mean(wander[busy], axis=0) if busy.any() else wander
+        disp[busy] += 0.12 * iod * wander[busy] / max(float(np.abs(wander[busy]).max()), 1e-9)
     pts = neutral[None] + disp
     if head_motion:
         walk = np.cumsum(rng.normal(0, 1, (n_frames, 4)), axis=0)

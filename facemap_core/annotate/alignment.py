@@ -1,17 +1,19 @@
 """A recording aligned to its protocol from the face's own motion: t_rec = offset_s + rate * t_prompt.
 
-The protocol says which regions move in each window (a window's actions' regions, ``motion.channels_for``);
-the landmarks say how far each region is from its rest (``motion.channel_signals``). For every rate on a grid
-the expected motion, a box per window smoothed by the time a face takes to change, is correlated with the
-measured motion at every whole-frame offset at once (FFTs), channel by channel (Pearson r over the frames
-both cover, averaged over the channels); the best grid point is then refined to a fraction of a frame. The
-rest shapes are re-estimated from the frames the first alignment calls neutral, and the search repeated. A
-reaction lag is part of the offset: the windows found are the performed ones. docs/recording.md says why.
+The protocol says which regions move in each window (its actions' regions, ``motion.channels_for``); the
+landmarks say how far each region is from its rest (``motion.channel_signals``). The expected motion, a box
+per window smoothed by the time a face takes to change, is correlated with the measured motion channel by
+channel (Pearson r over the recording's frames, a frame outside the timeline expecting rest and a frame in
+another prompt's window not counting; r averaged over the channels), for every rate on a grid and every
+whole-frame offset at once (FFTs). From the best few, the rests are re-estimated from the frames each calls
+neutral, the search repeated near its rate and refined to a fraction of a frame; the best wins, and the best
+alignment elsewhere gives the margin. A reaction lag is part of the offset: the windows found are the
+performed ones. docs/recording.md says why.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
@@ -34,9 +36,8 @@ RATE_STEP = 0.0025
 EDGE_S = 0.25
 #: The protocol and the recording must overlap by this share of the shorter of the two.
 MIN_OVERLAP = 0.5
-#: First guesses followed; from each, passes that re-estimate the rest shapes from its neutral frames.
+#: First guesses followed (each re-estimates the rest shapes from its neutral frames and searches again).
 STARTS = 3
-PASSES = 1
 #: Rate grid steps either side of a first guess searched again after the rests are re-estimated.
 NEAR_RATES = 4
 #: Quality thresholds for ``AlignmentQuality.verdict``: r at the optimum and margin over the next-best offset.
@@ -54,6 +55,8 @@ class AlignmentQuality:
     separation_s: float
     overlap_s: float  # prompt seconds the recording covers
     regions: dict[str, float] = field(default_factory=dict)  # r per channel
+    prompts_inside: int = 0  # prompt windows (not neutral) at least partly in the recording
+    prompts: int = 0  # prompt windows in the protocol
 
     @property
     def verdict(self) -> str:
@@ -114,9 +117,14 @@ class Alignment:
         return out
 
     def summary(self) -> str:
+        """One line: the offset and rate, r, the margin over the next-best offset, the verdict, and the prompt
+        windows outside the recording if any."""
         q = self.quality
-        return (f"offset {self.offset_s:+.2f} s, rate {self.rate:.4f}: r {q.r:.2f}, margin {q.margin:.2f} over "
-                f"the next-best offset ({q.next_offset_s:+.2f} s), {q.verdict}")
+        nxt = f" over the next-best offset ({q.next_offset_s:+.2f} s)" if np.isfinite(q.next_offset_s) else ""
+        out = "" if q.prompts_inside == q.prompts else \
+            f"; {q.prompts - q.prompts_inside} of {q.prompts} prompt windows outside the recording"
+        return (f"offset {self.offset_s:+.2f} s, rate {self.rate:.4f}: r {q.r:.2f}, margin {q.margin:.2f}{nxt}, "
+                f"{q.verdict}{out}")
 
 
 def expected_motion(protocol: Protocol, channels: list[Channel], action_set: ActionSet, scheme: Scheme,
@@ -299,12 +307,14 @@ class _Search:
 
 def neutral_frames(protocol: Protocol, n_frames: int, fps: float, offset: float, rate: float,
                    trim_s: float = 2 * EDGE_S) -> np.ndarray:
-    """(F,) the frames an alignment puts inside a neutral segment, ``trim_s`` away from its edges."""
+    """(F,) the frames an alignment puts inside a neutral segment, ``trim_s`` (at most a quarter of the
+    segment) away from its edges."""
     t = (np.arange(n_frames) / fps - offset) / rate
     out = np.zeros(n_frames, dtype=bool)
     for s in protocol.segments:
-        if s.is_neutral and s.duration_s > 2 * trim_s:
-            out |= (t >= s.start_s + trim_s) & (t < s.end_s - trim_s)
+        if s.is_neutral:
+            trim = min(trim_s, s.duration_s / 4)
+            out |= (t >= s.start_s + trim) & (t < s.end_s - trim)
     return out
 
 
@@ -347,10 +357,9 @@ def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Pr
     # from each of the best first guesses: rests from its neutral frames, search near its rate, refine
     results = []
     for _, o, q in search.distinct(first, STARTS):
-        for _ in range(PASSES):
-            sig = signals(neutral_frames(protocol, n, fps, o, q))
-            near = search.peaks(sig, near=q) or [(np.nan, o, q)]
-            _, o, q = search.refine(sig, near[0][1], near[0][2])
+        sig = signals(neutral_frames(protocol, n, fps, o, q))
+        near = search.peaks(sig, near=q) or [(np.nan, o, q)]
+        _, o, q = search.refine(sig, near[0][1], near[0][2])
         results.append((o, q, sig))
     offset, rate, sig = max(results, key=lambda x: _direct(x[2], valid, fps, fine_t, fine, weight, x[0], x[1])[0])
     # the winner's signals searched over every rate: a better peak is refined and taken, the next best is the rival
@@ -367,4 +376,7 @@ def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Pr
                                next_offset_s=float(rival[1]), separation_s=search.separation_s,
                                overlap_s=float(max(0.0, t1 - t0)),
                                regions={ch.name: float(v) for ch, v in zip(channels, rc)})
-    return Alignment(float(offset), float(rate), quality, protocol, float(fps), n)
+    al = Alignment(float(offset), float(rate), quality, protocol, float(fps), n)
+    prompts = [w for w in al.windows() if not w.segment.is_neutral]
+    return replace(al, quality=replace(quality, prompts=len(prompts),
+                                       prompts_inside=sum(not w.outside for w in prompts)))

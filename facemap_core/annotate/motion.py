@@ -116,13 +116,12 @@ def aligned_shapes(points: np.ndarray, scheme: Scheme) -> tuple[np.ndarray, np.n
 
 
 def channel_signals(shapes: np.ndarray, valid: np.ndarray, channels: list[Channel], fps: float,
-                    rests: Mapping[str, np.ndarray] | None = None,
                     at_rest: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
     """(C, F) each channel's mean point distance from its rest (inter-ocular units), median-filtered in time.
 
-    The rest is ``rests[name]`` if given, else the median of the frames ``at_rest[name]`` marks, else the
-    median of every frame (a protocol keeps each region at rest most of the time). Frames without landmarks are bridged for the filter; the
-    caller masks them (``valid``).
+    The rest is the median shape of the frames ``at_rest[name]`` marks, else of every frame (a protocol keeps
+    each region at rest most of the time). Frames without landmarks are bridged for the filter; the caller
+    masks them (``valid``).
     """
     n = shapes.shape[0]
     width = max(1, int(round(MEDIAN_S * fps)) | 1)
@@ -130,9 +129,7 @@ def channel_signals(shapes: np.ndarray, valid: np.ndarray, channels: list[Channe
     idx = np.flatnonzero(valid)
     for c, ch in enumerate(channels):
         x = shapes[:, list(ch.points)]
-        if rests is not None and ch.name in rests:
-            rest = rests[ch.name]
-        elif at_rest is not None and ch.name in at_rest and (at_rest[ch.name] & valid).sum() >= 3:
+        if at_rest is not None and ch.name in at_rest and (at_rest[ch.name] & valid).sum() >= 3:
             rest = _cmedian(x[at_rest[ch.name] & valid])
         else:
             rest = _cmedian(x[valid])
