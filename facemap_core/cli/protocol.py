@@ -53,7 +53,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--from", dest="source", metavar="P.json",
                    help="an existing protocol file to write the sheet and video of (no other prompt options)")
     p.add_argument("--prompts", metavar="LIST",
-                   help=f"comma-separated prompts, in order (default {','.join(DEFAULT_PROMPTS)})")
+                   help="comma-separated prompts, in order: actions, expressions, eyes_closed (default: "
+                        + ", ".join(DEFAULT_PROMPTS) + ")")
     p.add_argument("--actions", metavar="FILE", help="your actions file: its actions and expressions may be prompted")
     p.add_argument("--hold", type=float, metavar="S", help=f"seconds each prompt is held (default {DEFAULT_HOLD_S:g})")
     p.add_argument("--rest", type=float, metavar="S",
@@ -143,12 +144,12 @@ def cmd_protocol(args: argparse.Namespace) -> int:
     common.check_outputs(args.force, folders={out: names})
     ensure_dir(out)
     written = []
+    if not args.no_video:  # the long part first: interrupted, it leaves nothing behind
+        written.append(write_prompt_video(protocol, out / "prompts.webm", size, args.video_fps))
     if not same:
         written.append(write_protocol(out / "protocol.json", protocol))
-    video_name = None if args.no_video else "prompts.webm"
-    written += list(write_sheet(protocol, out / "sheet.html", out / "sheet.png", video_name))
-    if not args.no_video:
-        written.append(write_prompt_video(protocol, out / "prompts.webm", size, args.video_fps))
+    written += list(write_sheet(protocol, out / "sheet.html", out / "sheet.png",
+                                None if args.no_video else "prompts.webm"))
     print(f"protocol {protocol.name!r}: {summary(protocol)}")
     for p in written:
         print(f"  {p}")
