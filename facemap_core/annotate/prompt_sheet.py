@@ -53,12 +53,16 @@ def _hex(c: tuple[int, ...]) -> str:
     return "#" + "".join(f"{v:02x}" for v in c[:3])
 
 
-def _timeline_svg(protocol: Protocol, width: int = 1000, height: int = 70) -> str:
+def _timeline_svg(protocol: Protocol, width: int = 1000, height: int = 70, margin: int = 20) -> str:
     total = protocol.duration_s
-    parts = [f'<svg viewBox="0 0 {width} {height}" width="100%" role="img" aria-label="timeline">']
+
+    def x(t: float) -> float:
+        return margin + width * t / total
+
+    parts = [f'<svg viewBox="0 0 {width + 2 * margin} {height}" width="100%" role="img" aria-label="timeline">']
     k = 0
     for s in protocol.segments:
-        x0, x1 = width * s.start_s / total, width * s.end_s / total
+        x0, x1 = x(s.start_s), x(s.end_s)
         colour = _hex(KIND_COLOURS.get(s.kind, KIND_COLOURS["action"]))
         if s.is_neutral:
             parts.append(f'<rect x="{x0:.1f}" y="30" width="{max(x1 - x0, 0.5):.1f}" height="10" fill="#d5d9e0"/>')
@@ -68,9 +72,8 @@ def _timeline_svg(protocol: Protocol, width: int = 1000, height: int = 70) -> st
                          f'fill="{colour}"><title>{html.escape(prompt_title(s.prompt))}</title></rect>')
             parts.append(f'<text x="{(x0 + x1) / 2:.1f}" y="15" font-size="11" text-anchor="middle">{k}</text>')
     for t in range(0, int(total) + 1, 10):
-        x = width * t / total
-        parts.append(f'<line x1="{x:.1f}" y1="52" x2="{x:.1f}" y2="58" stroke="#6e7480"/>'
-                     f'<text x="{x:.1f}" y="69" font-size="10" text-anchor="middle" fill="#6e7480">{clock(t)}</text>')
+        parts.append(f'<line x1="{x(t):.1f}" y1="52" x2="{x(t):.1f}" y2="58" stroke="#6e7480"/><text x="{x(t):.1f}" '
+                     f'y="69" font-size="10" text-anchor="middle" fill="#6e7480">{clock(t)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 
