@@ -12,6 +12,7 @@ from facemap_core.actions import DEFAULT_SET, ActionDef, ActionSet
 from facemap_core.annotate.alignment import Alignment, AlignmentQuality, align_recording
 from facemap_core.annotate.motion import channels_for
 from facemap_core.annotate.protocol import default_protocol
+from facemap_core.errors import FaceMapError
 from facemap_core.io.protocol import parse_protocol
 from facemap_core.model.schemes import load_scheme
 
@@ -82,6 +83,15 @@ def test_a_face_that_follows_no_protocol_does_not_fit_well():
     right = align_recording(perf.points, perf.fps, IBUG, other)
     assert right.quality.verdict == "good" and wrong.quality.verdict != "good"
     assert wrong.quality.r < right.quality.r - 0.2
+
+
+def test_a_protocol_naming_actions_the_set_lacks_is_refused():
+    mine = ActionSet((ActionDef("lip_corner", (48, 54, 60, 64)),))
+    p = default_protocol(["lip_corner", "smile"], user_actions=mine)
+    perf = perform(p, offset_s=1.0, seed=9)
+    with pytest.raises(FaceMapError, match=r"prompts action\(s\) \['lip_corner'\] that are not defined"):
+        align_recording(perf.points, perf.fps, IBUG, p, action_set=DEFAULT_SET)
+    assert align_recording(perf.points, perf.fps, IBUG, p).quality.verdict == "good"  # its own user actions
 
 
 def test_windows_are_clipped_to_the_recording_and_those_outside_are_reported():

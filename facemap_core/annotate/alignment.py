@@ -334,6 +334,10 @@ def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Pr
     if not 0 < lo <= hi:
         raise FaceMapError(f"the rate range must be positive and increasing, got {rate_range}")
     acts = action_set if action_set is not None else protocol.action_set
+    missing = sorted({a for s in protocol.prompts for a in s.actions} - set(acts.names))
+    if missing:
+        raise FaceMapError(f"protocol {protocol.name!r} prompts action(s) {missing} that are not defined "
+                           f"(give their actions file)")
     channels = channels_for(scheme, acts, [a for s in protocol.prompts for a in s.actions])
     shapes, valid = aligned_shapes(points, scheme)
     duration = protocol.duration_s
