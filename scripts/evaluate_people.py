@@ -47,7 +47,6 @@ from people_labels import (  # noqa: E402
 )
 from people_measures import GROUPS, correlations, crosstalk, geometry, rises  # noqa: E402
 
-from facemap_core.actions import model_action_names  # noqa: E402
 from facemap_core.errors import FaceMapError  # noqa: E402
 from facemap_core.fit.calibrate import build_tracked_model  # noqa: E402
 from facemap_core.fit.tracking import fit_video  # noqa: E402
@@ -99,7 +98,7 @@ def model_track(clip: Clip, method: str, labels: Labels, frames: np.ndarray, poi
     t1 = time.perf_counter()
     track = fit_video(model, str(video))
     info = {"build_s": round(t1 - t0, 1), "fit_s": round(time.perf_counter() - t1, 1), "every": every}
-    names = list(model_action_names(model.actions))
+    names = list(model.action_names)
     np.savez(cached, values=track.values, lost=track.lost, names=np.array(names))
     (part / "info.json").write_text(json.dumps(info))
     return {"values": track.values, "lost": track.lost, "names": names, **info}
