@@ -229,9 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--fast", action="store_true", help="shorter takes (for smoke tests)")
     d.set_defaults(func=cmd_demo)
 
-    from . import annotate, batch, blender, build, fit, landmarks, retarget
+    from . import annotate, batch, blender, build, fit, landmarks, live, retarget
 
-    for m in (build, fit, landmarks, annotate, retarget, blender, batch):
+    for m in (build, fit, live, landmarks, annotate, retarget, blender, batch):
         m.register(sub)
     for _, command in common.commands(p):
         common.add_global_options(command)

@@ -1,0 +1,32 @@
+"""Live tracking (§3.2 on a camera): sources, the live pipeline and filter, Live Link Face packets.
+
+``from facemap_core.live import LivePipeline, VideoSource, CameraSource``; docs/live.md ("Scripting the
+live pipeline"). Nothing here imports bpy. The names load their module on first use, so that
+``live.livelink`` (stdlib + numpy) imports without OpenCV, as the Blender add-on's thin zip needs.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_WHERE = {
+    "CameraSource": "sources", "Frame": "sources", "FrameSource": "sources", "VideoSource": "sources",
+    "LivePipeline": "pipeline", "LiveSample": "pipeline", "LiveStats": "pipeline",
+    "LiveFilter": "smoothing", "LiveFilterSettings": "smoothing", "OneEuro": "smoothing",
+    "ArkitWeights": "weights", "SampleWeights": "weights",
+    "LiveLinkPacket": "livelink", "LiveLinkReceiver": "livelink", "LiveLinkSender": "livelink",
+    "LiveLinkOut": "livelink", "LiveLinkTake": "livelink", "decode_packet": "livelink",
+    "encode_packet": "livelink", "wire_values": "livelink",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__
