@@ -158,11 +158,12 @@ def test_the_live_filter_restarts_from_what_it_showed_when_the_face_returns():
 
 def test_the_live_filter_cuts_jitter_at_rest():
     rng = np.random.default_rng(0)
-    noisy = 0.2 + 0.01 * rng.standard_normal((300, 1))
-    f = LiveFilter(1, 1)
+    noisy = 0.2 + 0.01 * rng.standard_normal((300, 2))
+    noisy[:, 1] = np.nan  # an action the model lacks
+    f = LiveFilter(2, 1)
     out = np.array([f.update(i / 30, x)[0] for i, x in enumerate(noisy)])
     jitter = lambda a: float(np.median(np.abs(np.diff(a[30:, 0], 2))))  # noqa: E731
-    assert jitter(out) < 0.5 * jitter(noisy)
+    assert jitter(out) < 0.5 * jitter(noisy) and np.isnan(out[:, 1]).all()
 
 
 # ----------------------------------------------------------------------------- the preview image

@@ -64,6 +64,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise FaceMapError("--landmarks-out goes with --record")
     if args.loop and not args.video:
         raise FaceMapError("--loop plays a --video again at its end; it needs --video")
+    if args.size and not args.camera:
+        raise FaceMapError("--size is the frame size asked of a --camera")
+    if args.size:
+        _size(args.size)
     rec = common.check_suffix(args.record, (".csv",), "--record") if args.record else None
     lm = common.check_suffix(args.landmarks_out, (".csv",), "--landmarks-out") if args.landmarks_out else None
     vid = common.check_suffix(args.save_video, (".mp4", ".webm", ".avi"), "--save-video") if args.save_video else None
@@ -101,13 +105,18 @@ def _source(args: argparse.Namespace):
 
     if args.video:
         return VideoSource(args.video, fps=args.fps, loop=args.loop)
-    w = h = None
-    if args.size:
-        try:
-            w, h = (int(v) for v in args.size.lower().split("x"))
-        except ValueError:
-            raise FaceMapError(f"--size must look like 640x480, got {args.size!r}") from None
+    w, h = _size(args.size) if args.size else (None, None)
     return CameraSource(parse_camera(args.camera), w, h, args.fps)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise FaceMapError(f"--size must look like 640x480, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise FaceMapError(f"--size {text} is too small")
+    return w, h
 
 
 def _track(args: argparse.Namespace) -> int:
@@ -126,19 +135,19 @@ def _track(args: argparse.Namespace) -> int:
     want_window = not args.no_preview and display_available()
     pipeline = LivePipeline(model, source, settings, keep_images=want_window)
     sender = video = None
-    if args.livelink_out:
-        host, port = parse_address(args.livelink_out)
-        sender = LiveLinkSender(host, port, subject=args.subject, fps=source.fps)
-        pipeline.add_sink(LiveLinkOut(pipeline.actions, sender))
-    if args.save_video:
-        video = VideoWriter(args.save_video, source.fps, source.size)
-        source.on_grab(lambda frame: video.write(frame.image))
-    if args.record:
-        pipeline.record(args.record, landmarks=args.landmarks_out)
     status = _Status(args.quiet)
     interrupted = False
-    pipeline.start(max_frames=args.frames, max_seconds=args.seconds)
     try:
+        if args.livelink_out:
+            host, port = parse_address(args.livelink_out)
+            sender = LiveLinkSender(host, port, subject=args.subject, fps=source.fps)
+            pipeline.add_sink(LiveLinkOut(pipeline.actions, sender))
+        if args.save_video:
+            video = VideoWriter(args.save_video, source.fps, source.size)
+            source.on_grab(lambda frame: video.write(frame.image))
+        if args.record:
+            pipeline.record(args.record, landmarks=args.landmarks_out)
+        pipeline.start(max_frames=args.frames, max_seconds=args.seconds)
         if want_window:
             drawer, shown = PreviewDrawer(model), [None]
             window = PreviewWindow(f"FaceMap live: {Path(args.model).name}")
@@ -162,7 +171,9 @@ def _track(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        pipeline.stop()
+        pipeline.stop()  # ends the run, whose end renames the recording into place (or, if empty, removes it)
+        if pipeline.recording:  # never started
+            pipeline.stop_recording()
         status.end()
         if video is not None:
             video.close() if video.n else video.abort()

@@ -81,13 +81,19 @@ class LiveStats:
     detections: int = 0
     elapsed: float = 0.0
     latencies: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+
+    def add_latency(self, seconds: float) -> None:
+        with self._lock:
+            self.latencies.append(seconds)
 
     def latency_ms(self, percentile: float = 50.0, last: int | None = None) -> float:
         """A percentile of the grab-to-values latency in milliseconds, over the ``last`` samples (default all
-        kept); NaN before the first sample."""
-        if not self.latencies:
-            return float("nan")
-        a = np.fromiter(self.latencies, dtype=np.float64)
+        kept); NaN before the first sample. Safe while the pipeline runs."""
+        with self._lock:
+            if not self.latencies:
+                return float("nan")
+            a = np.array(self.latencies, dtype=np.float64)
         return 1000.0 * float(np.percentile(a[-last:] if last else a, percentile))
 
     @property
@@ -173,16 +179,17 @@ class LivePipeline:
 
         The recording (if any) is kept whatever ends the run, Ctrl-C included (its files renamed into place).
         """
-        self.source.open()
-        label = getattr(self.source, "path", None) or getattr(self.source, "label", None)
-        check_frame_size(self.model, *self.source.size, None if label is None else str(label))
-        self._head = HeadPose.from_model(self.model, self.source.size)
-        options = {"lost": "nan", "smooth": False, "read_c": False, **self._options}
-        fits = self._tracker(self.model, self._images(), stats=self._track_stats, **options)
+        fits = None
         try:
+            self.source.open()
+            label = getattr(self.source, "path", None) or getattr(self.source, "label", None)
+            check_frame_size(self.model, *self.source.size, None if label is None else str(label))
+            self._head = HeadPose.from_model(self.model, self.source.size)
+            options = {"lost": "nan", "smooth": False, "read_c": False, **self._options}
+            fits = self._tracker(self.model, self._images(), stats=self._track_stats, **options)
             with blas_threads(1):
                 for ff in fits:
-                    assert self._current is not None
+                    assert self._current is not None and self._t0 is not None
                     self._step(self._current, ff)
                     self.stats.elapsed = time.perf_counter() - self._t0
                     if (max_frames is not None and self.stats.samples >= max_frames) or (
@@ -261,7 +268,7 @@ class LivePipeline:
         s = self.stats
         s.samples += 1
         s.lost += int(ff.lost)
-        s.latencies.append(sample.latency)
+        s.add_latency(sample.latency)
         self._count()
         with self._lock:
             self._latest = sample

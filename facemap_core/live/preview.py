@@ -38,7 +38,7 @@ class PreviewDrawer:
     Only the actions the model reads (a finite value on a tracked frame) get a bar.
     """
 
-    def __init__(self, model, height: int = 360, panel_width: int = 240):
+    def __init__(self, model, height: int = 360, panel_width: int = 280):
         self.scheme = model.scheme
         self.edges = mesh_edges(model.frame.triangles)
         self.height, self.panel_width = int(height), int(panel_width)
@@ -62,6 +62,7 @@ class PreviewDrawer:
         panel = np.full((self.height, self.panel_width, 3), PANEL, np.uint8)
         self._draw_bars(panel, sample)
         out = np.concatenate([view, panel], axis=1)
+        out[self.height - 24:] //= 3  # a dark strip under the status line
         cv2.putText(out, status_text(sample, stats), (6, self.height - 8), FONT, 0.42, TEXT, 1, cv2.LINE_AA)
         return out
 
@@ -85,8 +86,9 @@ class PreviewDrawer:
         if not shown:
             return
         row = max(12, min(26, (self.height - 40) // max(len(shown), 1)))
-        mid = self.panel_width * 2 // 3
-        half = self.panel_width - mid - 8
+        left = 138  # the labels' column
+        half = (self.panel_width - left - 8) // 2
+        mid = left + half
         for k, i in enumerate(shown):
             y = 10 + k * row
             v = float(sample.values[i])

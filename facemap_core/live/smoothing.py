@@ -40,9 +40,9 @@ class LiveFilterSettings:
     the tracker's values through (the hold and ease still apply).
     """
 
-    values: OneEuro = field(default_factory=lambda: OneEuro(1.5, 1.0))
-    head: OneEuro = field(default_factory=lambda: OneEuro(1.0, 0.02))
-    points: OneEuro = field(default_factory=lambda: OneEuro(1.5, 2.0))
+    values: OneEuro = field(default_factory=lambda: OneEuro(1.0, 2.0))
+    head: OneEuro = field(default_factory=lambda: OneEuro(0.5, 0.3))
+    points: OneEuro = field(default_factory=lambda: OneEuro(0.5, 32.0))
     hold_s: float = 0.3
     ease_s: float = 0.5
     smooth: bool = True
@@ -60,26 +60,30 @@ def ease_factor(lost_for: float, hold_s: float, ease_s: float) -> tuple[float, s
 
 
 class _Channel:
-    """One smoothed signal; a non-finite input restarts it (the filter would otherwise stay NaN)."""
+    """One smoothed signal. Elements that are not finite (an action the model lacks) stay NaN and are left
+    out; a change in which elements are finite restarts the filter."""
 
     def __init__(self, settings: OneEuro, on: bool):
         self.filter = settings.make()
         self.on = on
+        self._finite: np.ndarray | None = None
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if not self.on:
             return x.copy()
-        if not np.isfinite(x).all():
+        finite = np.isfinite(x)
+        if self._finite is None or not np.array_equal(finite, self._finite):
             self.filter.reset()
-            return x.copy()
-        return self.filter(x, t)
+            self._finite = finite
+        return np.where(finite, self.filter(np.where(finite, x, 0.0), t), np.nan)
 
     def start_from(self, x: np.ndarray | None, t: float) -> None:
-        """Restart the filter at ``x`` (what was shown at time ``t``), or afresh if it is None or not finite."""
+        """Restart the filter at ``x`` (what was shown at time ``t``), or afresh if it is None."""
         self.filter.reset()
-        if x is not None and np.isfinite(x).all():
-            self.filter(np.asarray(x, dtype=np.float64), t)
+        self._finite = None
+        if x is not None:
+            self(x, t)
 
 
 class LiveFilter:
