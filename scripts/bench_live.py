@@ -10,8 +10,9 @@ does, ``facemap label`` then ``facemap build --scheme ibug68 --every 2``) tracks
 * latency from grab to values set in the core (median, 95th percentile), frames grabbed, tracked, dropped;
 * jitter at rest: the median |second difference| over still frames (the slowest 40 % of the reference
   landmarks' motion), of a landmark (the nose tip, iBUG 30, in inter-ocular distances) and of the action
-  values, for the clip tracked offline by ``facemap fit`` (raw and ``--smooth``) and for the live run
-  (the tracker's raw values and the live filter's);
+  values, for the clip tracked offline by ``facemap fit`` (raw, ``--smooth``, and raw then the live filter
+  at the live frame times: the filter's effect with no frame dropped) and for the live run (the tracker's
+  raw values and the live filter's);
 * the lag on fast motion (the fastest 10 %): the delay that best aligns a smoothed signal with the raw
   one there, in ms; and the landmarks' median error against the clip's reference landmarks.
 
@@ -178,12 +179,15 @@ def main() -> int:
     tracks["live"] = Seq(kept, np.stack([r[4] for r in rows]), np.stack([r[2] for r in rows]),
                          np.stack([r[5] for r in rows]))
     m = Measure(ref, iod, args.fps, np.isfinite(offline.values).all(axis=0))
+    scale = np.linalg.norm(offline.landmarks[:, i] - offline.landmarks[:, j], axis=1)
+    tracks["offline_live"] = apply_filter(LiveFilterSettings(), tracks["offline"], args.fps, scale)
 
     print("\n| track | still samples | jitter at rest: nose (IOD) / actions / yaw (deg) | landmark error (IOD) "
           "| lag on fast motion (ms): landmarks / actions / yaw |")
     print("|---|---|---|---|---|")
     for name, key, raw in (("offline `facemap fit`", "offline", None),
                            ("offline `facemap fit --smooth`", "smooth", "offline"),
+                           ("offline, then the live filter (every frame)", "offline_live", "offline"),
                            ("live, the tracker's values", "live_raw", None),
                            ("live, the live filter", "live", "live_raw")):
         r = m.row(tracks[key], tracks[raw] if raw else None)
@@ -197,7 +201,6 @@ def main() -> int:
               "| yaw: jitter, lag ms (beta / 50) |")
         print("|---|---|---|---|---|")
         base = tracks["offline"]
-        scale = np.linalg.norm(base.points[:, i] - base.points[:, j], axis=1)
         for cutoff in (0.25, 0.5, 1.0, 1.5, 2.5, 4.0):
             for beta in (0.0, 0.5, 2.0, 8.0, 16.0, 32.0, 64.0):
                 s = OneEuro(cutoff, beta)
