@@ -84,6 +84,18 @@ def test_video_source_replays_every_frame_as_video_reader_decodes_it(video: Path
     assert source.dropped == 0 and source.finished
 
 
+def test_a_camera_source_reads_a_stream_as_fast_as_it_comes(video: Path):
+    from facemap_core.live import CameraSource
+    from facemap_core.live.sources import parse_camera
+
+    assert parse_camera("0") == 0 and parse_camera(" 2 ") == 2 and parse_camera(str(video)) == str(video)
+    source = CameraSource(str(video)).start()  # a file given as a stream URL: no camera needed
+    got = list(source.frames())
+    assert source.ended and source.grabbed == VideoReader(video).frame_count
+    assert len(got) + source.dropped == source.grabbed and got[0].time_s == 0.0
+    assert all(b.index > a.index and b.time_s >= a.time_s for a, b in zip(got, got[1:]))
+
+
 def test_a_slow_tracker_drops_frames_rather_than_queueing_them(model, video: Path, tmp_path: Path):
     source = VideoSource(video, fps=120.0)  # real time, 120 frames/s
     pipe = LivePipeline(model, source, tracker=slow_tracker(source, 4))

@@ -139,7 +139,7 @@ class FrameSource:
             return frame
 
     def frames(self) -> Iterator[Frame]:
-        """Each frame the consumer takes, newest first-come, until the source ends."""
+        """The frames the consumer takes (each the newest at the time), until the source ends."""
         while True:
             frame = self.get()
             if frame is None:
@@ -156,12 +156,13 @@ class FrameSource:
                 image, t = got
                 frame = Frame(index, float(t), time.perf_counter(), image)
                 index += 1
-                for callback in self._on_grab:
-                    callback(frame)
                 with self._cond:
                     self._pending = frame  # a frame still pending is replaced: dropped
                     self.grabbed += 1
                     self._cond.notify_all()
+                for callback in self._on_grab:  # after the hand-over: the tracker need not wait for them
+                    callback(frame)
+                with self._cond:
                     while self._lockstep and self._pending is not None and not self._stop.is_set():
                         self._cond.wait(timeout=0.1)
         except BaseException as e:  # handed to the consumer by get()
