@@ -130,10 +130,7 @@ def test_malformed_packets_are_refused():
 
 
 def test_per_sample_arkit_weights_are_the_takes(action_model_path: Path):
-    model = load_model(action_model_path)
-    from facemap_core.actions import model_action_names
-
-    actions = model_action_names(model.actions)
+    actions = load_model(action_model_path).action_names
     rng = np.random.default_rng(1)
     values = rng.uniform(-1, 1, (30, len(actions)))
     traj = Trajectories(np.arange(30), np.arange(30) / 25, values, actions, 25.0)

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import model_action_names
 from ..fit.headpose import HeadPose
 from ..fit.threads import blas_threads
 from ..fit.track import FrameFit, TrackWriter
@@ -114,7 +113,7 @@ class LivePipeline:
                  tracker: Callable[..., Iterator[FrameFit]] = track_frames, keep_images: bool = True,
                  **track_options):
         self.model, self.source = model, source
-        self.actions = model_action_names(model.actions)
+        self.actions = model.action_names
         self.settings = settings or LiveFilterSettings()
         self.keep_images = keep_images
         self._tracker, self._options = tracker, track_options
