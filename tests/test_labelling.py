@@ -170,7 +170,8 @@ def test_similarity_align_recovers_a_transformed_shape() -> None:
     ang = 0.3
     r = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
     moved = 1.3 * face @ r.T + np.array([17.0, -9.0])
-    np.testing.assert_allclose(similarity_align(moved[None], face)[0], face, atol=1e-9)
+    np.testing.assert_allclose(similarity_align(moved[None], face, load_scheme("ibug68").role("rigid"))[0], face,
+                               atol=1e-9)
 
 
 # ------------------------------------------------------------------------------------------- proposals
@@ -467,9 +468,10 @@ def test_resolve_opposites_keeps_the_stronger_action() -> None:
     scores["frown"][30:61] = 0.05
     thresholds = {"smile": (0.04, 0.02), "frown": (0.04, 0.02)}
     labels = {"smile": [(10, 40)], "frown": [(30, 60)], "neutral": [(65, 79)]}
-    flags = resolve_opposites(labels, scores, thresholds, min_length=3)
+    resolved, flags = resolve_opposites(labels, scores, thresholds, min_length=3)
     assert flags == [{"frames": [30, 40], "actions": ["smile", "frown"], "kept": "smile"}]
-    assert labels["smile"] == [(10, 40)] and labels["frown"] == [(41, 60)]
+    assert resolved["smile"] == [(10, 40)] and resolved["frown"] == [(41, 60)]
+    assert labels["frown"] == [(30, 60)]  # its argument is unchanged
     assert OPPOSITES and all(a in ACTIONS and b in ACTIONS for a, b in OPPOSITES)
 
 

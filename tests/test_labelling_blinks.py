@@ -11,12 +11,7 @@ from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, reference_points
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
-from facemap_core.annotate.proposals_extended import (
-    BLINK_BRIEF_CLOSED,
-    BLINK_BRIEF_FRAMES,
-    BLINK_CLOSED,
-    COMPANION_SHARE,
-)
+from facemap_core.annotate.rules import DEFAULT
 
 UPPER_LIDS = (37, 38, 43, 44)
 LOWER_LIDS = (40, 41, 46, 47)
@@ -110,7 +105,7 @@ def test_a_shallow_closing_is_a_blink_only_where_it_is_brief():
     shut = _pose(rest, iod, close=0.6, opening=0.1)
     prop = propose_labels(_take(rest, [(rest, 40), (shallow, 5), (rest, 40), (shallow, 14), (rest, 40),
                                        (shut, 20), (rest, 40)]), "ibug68")
-    assert BLINK_BRIEF_CLOSED[0] < 0.4 < BLINK_CLOSED[0] and 5 <= BLINK_BRIEF_FRAMES < 14
+    assert DEFAULT.blink_brief < 0.4 < DEFAULT.blink_closed and 5 <= DEFAULT.blink_brief_frames < 14
     for a in ("left_eye_blink", "right_eye_blink"):
         got = frames_of(prop.labels[a])
         assert {41, 42, 43} <= got <= set(range(39, 46)) | set(range(139, 161)), (a, prop.labels[a])
@@ -131,7 +126,7 @@ def test_the_other_eye_blinks_with_a_brief_blink_but_not_with_a_wink():
 
     prop = propose_labels(_take(rest, [(rest, 40), (eyes(0.5, 0.3), 5), (rest, 40), (eyes(0.6, 0.05), 5),
                                        (rest, 40), (eyes(0.6, 0.4), 18), (rest, 40)]), "ibug68")
-    assert 0.3 < BLINK_BRIEF_CLOSED[0] and 0.3 / 0.5 >= COMPANION_SHARE > 0.4 / 0.6 - 0.1
+    assert 0.3 < DEFAULT.blink_brief and 0.3 / 0.5 >= DEFAULT.companion_share > 0.4 / 0.6 - 0.1
     left, right = frames_of(prop.labels["left_eye_blink"]), frames_of(prop.labels["right_eye_blink"])
     assert {41, 42, 43} <= left and {86, 87, 88} <= left and set(range(133, 145)) <= left, prop.labels
     assert {41, 42, 43} & right and right <= set(range(39, 46)), prop.labels["right_eye_blink"]

@@ -151,17 +151,19 @@ def local_baseline(matrix: np.ndarray, stretches: Sequence[tuple[int, int]], pie
     return out
 
 
-def find_cuts(points: np.ndarray, iod: float, jump: float = 0.3, scale_jump: float = 0.15) -> list[int]:
+def find_cuts(points: np.ndarray, rigid: Sequence[int], inter_ocular: tuple[int, int], jump: float = 0.3,
+              scale_jump: float = 0.15) -> list[int]:
     """Frames where a new clip starts within a take: from one frame with landmarks to the next (across any
-    frames without), the face (eye corners and nose bridge) moves by more than ``jump`` inter-ocular
-    distances or changes size by more than ``scale_jump``."""
+    frames without), the face (its ``rigid`` points: the eye corners and nose bridge) moves by more than
+    ``jump`` inter-ocular distances (the take's median) or changes size by more than ``scale_jump``."""
     p = np.asarray(points, dtype=np.float64)
-    ok = np.flatnonzero(np.isfinite(p[:, :68]).all(axis=(1, 2)))
+    ok = np.flatnonzero(np.isfinite(p).all(axis=(1, 2)))
     if len(ok) < 2:
         return []
     q = p[ok]
-    centre = q[:, [27, 28, 29, 30, 36, 39, 42, 45]].mean(axis=1)
-    size = np.linalg.norm(q[:, 45] - q[:, 36], axis=1)
+    centre = q[:, list(rigid)].mean(axis=1)
+    size = np.linalg.norm(q[:, inter_ocular[1]] - q[:, inter_ocular[0]], axis=1)
+    iod = float(np.median(size))
     with np.errstate(invalid="ignore", divide="ignore"):
         moved = np.linalg.norm(np.diff(centre, axis=0), axis=1) / iod
         resized = np.abs(np.diff(np.log(size)))

@@ -14,6 +14,7 @@ from ..errors import FaceMapError
 from ..io.labels import FORMAT, VERSION, validate_labels, write_labels
 from ..io.landmark_formats import read_landmarks
 from ..io.landmark_set import LandmarkSet, check_in_image
+from ..model.schemes import Scheme
 
 if TYPE_CHECKING:
     from .labelling import LabelProposal
@@ -22,17 +23,20 @@ if TYPE_CHECKING:
 PROPOSAL_NOTE = "automatic proposals: review before building a model"
 
 
-def clip_landmarks(landmarks: str | Path, video: str | Path) -> tuple[LandmarkSet, tuple[int, int]]:
+def clip_landmarks(landmarks: str | Path, video: str | Path,
+                   scheme: Scheme | None = None) -> tuple[LandmarkSet, tuple[int, int]]:
     """The clip's landmarks on every frame of its video (frames without landmarks NaN) and the video's
-    (width, height); a FaceMapError naming the file for fewer than 68 points (iBUG 68 order, §2), a point
-    outside the image or a frame beyond the video."""
+    (width, height); a FaceMapError naming the file for fewer points than the scheme's landmark roles use
+    (``scheme`` None: 68 or 77 in iBUG 68 order, §2), a point outside the image or a frame beyond the video."""
     from ..io.video import VideoReader, count_frames
+    from .face_roles import face_roles
 
     ls = read_landmarks(landmarks)
-    if ls.n_points < 68:
+    need = 68 if scheme is None else face_roles(scheme, ls.n_points).n_points
+    if ls.n_points < need:
         path, _ = ls.location(0)
-        raise FaceMapError(f"labelling needs 68 (or 77) landmarks in iBUG 68 order; the file has {ls.n_points}",
-                           path)
+        what = "68 (or 77) landmarks in iBUG 68 order" if scheme is None else f"{need} landmarks ({scheme.name})"
+        raise FaceMapError(f"labelling needs {what}; the file has {ls.n_points}", path)
     reader = VideoReader(video)
     size, count = reader.size, reader.frame_count
     reader.close()

@@ -1,66 +1,48 @@
-"""Geometric measures of expression (§2, Table 1) from iBUG-68 landmarks: each frame similarity-aligned to a
-neutral frame on rigid points, distances in the neutral face's axes and inter-ocular units, 0 at the neutral frame;
+"""Geometric measures of expression (§2, Table 1) from landmarks: each frame similarity-aligned to a neutral frame
+on the scheme's rigid points, distances in the neutral face's axes and inter-ocular units, 0 at the neutral frame;
 and the choice of that frame, and what is not neutral about one.
 
-Only the first 68 points are used (68- and 77-point landmarks both work); "left" and "right" are the subject's own;
-frames without landmarks get NaN (docs/notes/annotation.md).
+The points come from the scheme's landmark roles (``face_roles``), so 68- and 77-point landmarks and a scheme of
+one's own all work; "left" and "right" are the subject's own; frames without landmarks get NaN
+(docs/notes/annotation.md).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from ..errors import FaceMapError
-from ..model.lids import aspect_ratio
-from ..model.schemes import Scheme, load_scheme
+from ..model.schemes import Scheme
+from .face_roles import FaceRoles, check_points, face_roles, inter_ocular, pair_gap, similarity_align
 
-#: Points that facial actions hardly move: eye corners (36, 39, 42, 45) and the nose bridge (27-30).
-RIGID_POINTS: tuple[int, ...] = (27, 28, 29, 30, 36, 39, 42, 45)
-
-RIGHT_BROW = (17, 18, 19, 20, 21)
-LEFT_BROW = (22, 23, 24, 25, 26)
-RIGHT_EYE_CORNERS = (36, 39)
-LEFT_EYE_CORNERS = (42, 45)
-RIGHT_EYE = (36, 37, 38, 39, 40, 41)
-LEFT_EYE = (42, 43, 44, 45, 46, 47)
-#: Upper-lower lid point pairs of each eye (the eye aspect ratio's two heights).
-RIGHT_LIDS = ((37, 41), (38, 40))
-LEFT_LIDS = ((43, 47), (44, 46))
-INNER_LIPS = ((61, 67), (62, 66), (63, 65))
-INNER_BROW = (20, 21, 22, 23)
-OUTER_BROW = (17, 18, 25, 26)
-
-#: Documentation of every measure: (what, sign). All are in neutral-IOD units, 0 at the neutral frame.
+#: Documentation of every measure: what it is, and its sign. All are in the neutral frame's inter-ocular
+#: distances, 0 at the neutral frame; the points are the scheme's roles (``model.schemes.ROLES``).
 MEASURES: dict[str, str] = {
-    "left_brow_height": "height of the subject's left brow (22-26) over the left eye corners (42, 45); "
-                        "positive = raised",
-    "right_brow_height": "height of the subject's right brow (17-21) over the right eye corners (36, 39); "
-                         "positive = raised",
+    "left_brow_height": "height of the left brow over the left eye's corners; positive = raised",
+    "right_brow_height": "height of the right brow over the right eye's corners; positive = raised",
     "brow_height": "mean of left_brow_height and right_brow_height; positive = raised",
-    "inner_brow_height": "height of the inner brow ends (20-23) over the eye line; positive = raised",
-    "outer_brow_height": "height of the outer brow ends (17, 18, 25, 26) over the eye line; positive = raised",
+    "inner_brow_height": "height of the brows' inner ends over the eye line; positive = raised",
+    "outer_brow_height": "height of the brows' outer ends over the eye line; positive = raised",
     "brow_obliqueness": "inner_brow_height - outer_brow_height; positive = inner ends raised (sad forehead)",
-    "brow_distance": "distance between the inner brow ends (21, 22) across the face; positive = further apart, "
+    "brow_distance": "distance across the face between the brows' innermost points; positive = further apart, "
                      "negative = drawn together (annoyed)",
-    "mouth_corner_spread": "distance between the mouth corners (48, 54); positive = wider (smile)",
-    "mouth_corner_height": "height of the mouth corners (48, 54) over the mouth's vertical centre (51, 57, 62, 66); "
+    "mouth_corner_spread": "distance between the mouth corners; positive = wider (smile)",
+    "mouth_corner_height": "height of the mouth corners over the mouth's vertical centre (the lips' middles); "
                            "positive = raised (smile), negative = lowered (frown)",
-    "mouth_open": "gap between the inner lips (62, 66); positive = more open",
-    "nose_lip_distance": "height of the nose bottom (33) over the top of the upper lip (the highest of 50, 51, 52: "
-                         "a lip raised on one side counts); positive = longer, "
-                         "negative = shorter (nose wrinkle / upper lip raise)",
-    "nostril_height": "height of the nostril wings (31, 35) over the eye line; positive = raised (nose wrinkle)",
-    "mouth_corner_asymmetry": "height of the left mouth corner (54) over the right one (48); positive = the left "
-                              "one raised more (a one-sided lip pull)",
-    "mouth_corner_lift": "height of the mouth corners (48, 54) over the nose bottom (33); positive = raised, "
-                         "negative = lowered (a frown that lowers the whole mouth, or a jaw drop)",
-    "inner_lip_gap": "mean distance between the inner lips (61-67, 62-66, 63-65); positive = more open "
-                     "(a jaw drop, speech)",
-    "left_eye_opening": "mean lid gap of the subject's left eye (43-47, 44-46): its eye aspect ratio times its "
+    "mouth_open": "gap between the inner lips' middle points; positive = more open",
+    "nose_lip_distance": "height of the nose bottom over the top of the upper lip (its highest point: a lip "
+                         "raised on one side counts); positive = longer, negative = shorter (nose wrinkle / "
+                         "upper lip raise)",
+    "nostril_height": "height of the nostril wings over the eye line; positive = raised (nose wrinkle)",
+    "mouth_corner_asymmetry": "height of the left mouth corner over the right one; positive = the left one "
+                              "raised more (a one-sided lip pull)",
+    "mouth_corner_lift": "height of the mouth corners over the nose bottom; positive = raised, negative = lowered "
+                         "(a frown that lowers the whole mouth, or a jaw drop)",
+    "inner_lip_gap": "mean distance between the inner lips' facing points; positive = more open (a jaw drop, "
+                     "speech)",
+    "left_eye_opening": "mean lid gap of the left eye (its facing lid points): its eye aspect ratio times its "
                         "width; negative = closing (a blink)",
-    "right_eye_opening": "mean lid gap of the subject's right eye (37-41, 38-40); negative = closing",
+    "right_eye_opening": "mean lid gap of the right eye; negative = closing",
 }
 
 
@@ -70,49 +52,16 @@ REST_MEASURES: tuple[str, ...] = tuple(k for k in MEASURES if k not in ("inner_l
                                                                         "right_eye_opening"))
 
 
-def _as_scheme(scheme: Scheme | str | None, n_points: int) -> Scheme:
-    if isinstance(scheme, Scheme):
-        return scheme
-    if scheme is None:
-        scheme = "ibug68" if n_points == 68 else "facemap77"
-    return load_scheme(scheme)
-
-
-def check_points(points: np.ndarray) -> np.ndarray:
-    """The first 68 points of (F, 68 or more, 2) landmarks, as float64 (a ValueError otherwise)."""
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 3 or p.shape[2] != 2 or p.shape[1] < 68:
-        raise ValueError(f"points must be (F, 68 or more, 2) in iBUG 68 order, got {p.shape}")
-    return p[:, :68]
-
-
-def similarity_align(points: np.ndarray, target: np.ndarray, use: Sequence[int] = RIGID_POINTS) -> np.ndarray:
-    """Each frame of ``points`` (F, n, 2) moved by the similarity transform that best maps its
-    ``use`` points onto ``target``'s (n, 2) (least squares). NaN frames stay NaN."""
-    p = np.asarray(points, dtype=np.float64)
-    t = np.asarray(target, dtype=np.float64)
-    idx = list(use)
-    z = p[:, idx, 0] + 1j * p[:, idx, 1]
-    w = t[idx, 0] + 1j * t[idx, 1]
-    zc = z - z.mean(axis=1, keepdims=True)
-    wc = w - w.mean()
-    with np.errstate(invalid="ignore", divide="ignore"):
-        a = np.sum(np.conj(zc) * wc[None], axis=1) / np.sum(np.abs(zc) ** 2, axis=1)
-    b = w.mean() - a * z.mean(axis=1)
-    full = p[..., 0] + 1j * p[..., 1]
-    out = a[:, None] * full + b[:, None]
-    return np.stack([out.real, out.imag], axis=-1)
-
-
-def median_shape_frame(points: np.ndarray) -> int:
+def median_shape_frame(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None) -> int:
     """The frame nearest (after alignment) to the per-point median shape; frames with NaN are never picked."""
-    p = check_points(points)
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)[:, :r.n_points]
     ok = np.isfinite(p).all(axis=(1, 2))
     if not ok.any():
         raise FaceMapError("no frame has landmarks, so there is no neutral frame")
     ref = p[int(np.argmax(ok))]
     for _ in range(2):
-        al = similarity_align(p, ref)
+        al = similarity_align(p, ref, r.rigid)
         med = np.nanmedian(al[ok], axis=0)
         d = np.sqrt(np.sum((al - med[None]) ** 2, axis=2)).mean(axis=1)
         d[~ok] = np.inf
@@ -121,31 +70,35 @@ def median_shape_frame(points: np.ndarray) -> int:
     return best
 
 
-def _pair_gap(p: np.ndarray, pairs: Sequence[tuple[int, int]]) -> np.ndarray:
-    a, b = [i for i, _ in pairs], [j for _, j in pairs]
-    return np.linalg.norm(p[:, a] - p[:, b], axis=2).mean(axis=1)
-
-
-def mouth_gap(points: np.ndarray) -> np.ndarray:
-    """(F,) gap between the inner lips (61-67, 62-66, 63-65) in each frame's own inter-ocular distances."""
-    p = check_points(points)
+def mouth_gap(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None) -> np.ndarray:
+    """(F,) gap between the inner lips (their facing points) in each frame's own inter-ocular distances."""
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return _pair_gap(p, INNER_LIPS) / np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
+        return pair_gap(p, r.inner_lips) / inter_ocular(p, r)
 
 
-def eye_openings(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def eye_openings(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(left, right), each (F,): the subject's eye's mean lid gap in each frame's own inter-ocular distances
     (the eye aspect ratio times the eye's width over the inter-ocular distance)."""
-    p = check_points(points)
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)
     with np.errstate(invalid="ignore", divide="ignore"):
-        iod = np.linalg.norm(p[:, 45] - p[:, 36], axis=1)
-        return _pair_gap(p, LEFT_LIDS) / iod, _pair_gap(p, RIGHT_LIDS) / iod
+        iod = inter_ocular(p, r)
+        return pair_gap(p, r.left_lids) / iod, pair_gap(p, r.right_lids) / iod
 
 
-def eye_aspect_ratio(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def eye_aspect_ratio(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """(left, right), each (F,): the eye aspect ratio, the lids' mean gap over the eye's corner-to-corner width."""
-    p = check_points(points)
-    return aspect_ratio(p, list(range(42, 48))), aspect_ratio(p, list(range(36, 42)))
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)
+    out = []
+    for lids, (a, b) in ((r.left_lids, r.left_eye_corners), (r.right_lids, r.right_eye_corners)):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out.append(pair_gap(p, lids) / np.linalg.norm(p[:, a] - p[:, b], axis=1))
+    return out[0], out[1]
 
 
 #: Measures a neutral frame's brows are checked on, and the words for being above / below the take's rest.
@@ -158,21 +111,22 @@ BROW_CHECKS: dict[str, tuple[str, str, str]] = {"left_brow_height": ("left brow"
 EYE_OPEN_FRACTION = 0.5
 
 
-def _looks_neutral(p: np.ndarray, m: dict[str, np.ndarray], mouth_tol: float, brow_tol: float) -> np.ndarray:
+def _looks_neutral(p: np.ndarray, r: FaceRoles, m: dict[str, np.ndarray], mouth_tol: float,
+                   brow_tol: float) -> np.ndarray:
     """(F,) frames whose mouth is within ``mouth_tol`` of the take's closed mouth (20th percentile of the
     inner-lip gap), whose eyes are open (``EYE_OPEN_FRACTION``) and whose brows are within ``brow_tol`` of
     the take's median (``BROW_CHECKS``)."""
-    gap = mouth_gap(p)
+    gap = mouth_gap(p, r)
     with np.errstate(invalid="ignore"):
         ok = gap <= np.nanpercentile(gap, 20) + mouth_tol
-        for eye in eye_openings(p):
+        for eye in eye_openings(p, r):
             ok &= eye >= EYE_OPEN_FRACTION * np.nanmedian(eye)
         for k in BROW_CHECKS:
             ok &= np.abs(m[k] - np.nanmedian(m[k])) <= brow_tol
     return ok
 
 
-def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None, tol: float = 0.02,
+def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None, tol: float = 0.02,
                        mouth_tol: float = 0.04, brow_tol: float = 0.03, among: np.ndarray | None = None) -> int:
     """The neutral frame: among the frames that look neutral (mouth about as closed as the take's most
     closed, brows near the take's median: ``neutral_problems`` has nothing to say), the shape the face
@@ -184,14 +138,15 @@ def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None, t
     """
     from .baseline import candidate_frames, measure_matrix, recurrence, tolerances
 
-    p = check_points(points)
-    first = median_shape_frame(p)
-    m = geometric_measures(p, scheme, first)
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)
+    first = median_shape_frame(p, r)
+    m = geometric_measures(p, r, first)
     x = measure_matrix({k: m[k] for k in REST_MEASURES})
     if among is None:
-        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, m, mouth_tol, brow_tol)
+        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, r, m, mouth_tol, brow_tol)
     else:
-        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, m, mouth_tol, np.inf) & np.asarray(among, dtype=bool)
+        ok = np.isfinite(x).all(axis=1) & _looks_neutral(p, r, m, mouth_tol, np.inf) & np.asarray(among, dtype=bool)
     tols = tolerances(x, tol)
     frames = np.arange(len(p))
     best, visits, near = recurrence(x, tols, frames, candidate_frames(frames, ok))
@@ -207,24 +162,25 @@ def pick_neutral_frame(points: np.ndarray, scheme: Scheme | str | None = None, t
 
 
 def neutral_problems(points: np.ndarray, frame: int, mouth_tol: float = 0.04, brow_tol: float = 0.03,
-                     scheme: Scheme | str | None = None) -> list[str]:
+                     scheme: Scheme | str | FaceRoles | None = None) -> list[str]:
     """What is not neutral about ``frame``, one phrase each: its mouth open beyond the take's closed mouth
     (the 20th percentile of the inner-lip gap) by more than ``mouth_tol`` inter-ocular distances, or a
     brow's height or the brows' spacing more than ``brow_tol`` from the take's rest (their median over
     the take). Empty when it looks neutral."""
-    p = check_points(points)
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)
     out = []
-    gap = mouth_gap(p)
+    gap = mouth_gap(p, r)
     closed = float(np.nanpercentile(gap, 20))
     if gap[frame] > closed + mouth_tol:
         out.append(f"mouth open (inner lips {gap[frame]:.3f} inter-ocular distances apart; the take's closed "
                    f"mouth is {closed:.3f})")
-    for name, eye in zip(("left", "right"), eye_openings(p)):
+    for name, eye in zip(("left", "right"), eye_openings(p, r)):
         rest = float(np.nanmedian(eye))
         if eye[frame] < EYE_OPEN_FRACTION * rest:
             out.append(f"{name} eye closing (lids {eye[frame]:.3f} inter-ocular distances apart; the take's median "
                        f"is {rest:.3f})")
-    m = geometric_measures(p, scheme, int(frame))
+    m = geometric_measures(p, r, int(frame))
     for k, (what, above, below) in BROW_CHECKS.items():
         d = -float(np.nanmedian(m[k]))  # measures are 0 at ``frame``: the rest at -d puts it d above the rest
         if abs(d) > brow_tol:
@@ -233,90 +189,94 @@ def neutral_problems(points: np.ndarray, frame: int, mouth_tol: float = 0.04, br
     return out
 
 
-def _neutral_shape(p: np.ndarray, neutral: int | np.ndarray) -> np.ndarray:
+def _neutral_shape(p: np.ndarray, neutral: int | np.ndarray, r: FaceRoles) -> np.ndarray:
     if isinstance(neutral, int | np.integer):
         i = int(neutral)
         if not 0 <= i < len(p):
             raise FaceMapError(f"neutral frame {i} is outside the landmarks' frames 0..{len(p) - 1}")
-        n = p[i]
+        n = p[i, :r.n_points]
     else:
-        n = np.asarray(neutral, dtype=np.float64)[:68]
-        if n.shape != (68, 2):
-            raise ValueError(f"neutral shape must be (68 or more, 2), got {np.shape(neutral)}")
+        n = np.asarray(neutral, dtype=np.float64)
+        if n.ndim != 2 or n.shape[1] != 2 or n.shape[0] < r.n_points:
+            raise ValueError(f"neutral shape must be ({r.n_points} or more, 2), got {np.shape(neutral)}")
+        n = n[:r.n_points]
     if not np.isfinite(n).all():
         raise FaceMapError("the neutral frame has no landmarks: choose another (--neutral FRAME)")
     return n
 
 
-def geometric_measures(points: np.ndarray, scheme: Scheme | str | None,
+def geometric_measures(points: np.ndarray, scheme: Scheme | str | FaceRoles | None,
                        neutral: int | np.ndarray) -> dict[str, np.ndarray]:
     """Per-frame geometric measures of expression (see ``MEASURES`` for each one's sign).
 
-    ``points``: (F, 68 or 77, 2), iBUG 68 order first. ``neutral``: an index into
-    ``points`` or a neutral shape (68+, 2). Each measure is an (F,) array in units
-    of the neutral frame's inter-ocular distance, after similarity-aligning each
-    frame to the neutral frame on ``RIGID_POINTS``, minus its value at the
-    neutral frame. NaN for frames without landmarks.
+    ``points``: (F, n, 2) in the scheme's order (``scheme`` None: ``ibug68`` for fewer than 77 points, else
+    ``facemap77``). ``neutral``: an index into ``points`` or a neutral shape (n, 2). Each measure is an (F,)
+    array in units of the neutral frame's inter-ocular distance, after similarity-aligning each frame to the
+    neutral frame on the ``rigid`` points, minus its value at the neutral frame. NaN for frames without
+    landmarks.
 
     ``brow_height`` (positive = brows raised) and ``mouth_corner_spread``
     (positive = mouth wider) are meant as independent checks of the brow-raise
     and smile trajectories.
     """
-    p = check_points(points)
-    sch = _as_scheme(scheme, np.shape(points)[1])
-    n = _neutral_shape(p, neutral)
-    al = similarity_align(p, n)
-    a, b = sch.inter_ocular
+    r = face_roles(scheme, np.shape(points)[1])
+    p = check_points(points, r)[:, :r.n_points]
+    n = _neutral_shape(p, neutral, r)
+    al = similarity_align(p, n, r.rigid)
+    a, b = r.inter_ocular
     iod = float(np.linalg.norm(n[b] - n[a]))
     if not iod > 0:
         raise FaceMapError("the neutral frame's inter-ocular distance is zero")
-    right_c = n[list(RIGHT_EYE_CORNERS)].mean(axis=0)
-    left_c = n[list(LEFT_EYE_CORNERS)].mean(axis=0)
+    right_c = n[list(r.right_eye_corners)].mean(axis=0)
+    left_c = n[list(r.left_eye_corners)].mean(axis=0)
     ex = (left_c - right_c) / max(float(np.linalg.norm(left_c - right_c)), 1e-9)
     up = np.array([ex[1], -ex[0]])  # image y grows downwards
     origin = 0.5 * (right_c + left_c)
-    raw = _raw_measures(al, origin, ex, up, iod)
-    at_neutral = _raw_measures(n[None], origin, ex, up, iod)
+    raw = _raw_measures(al, r, origin, ex, up, iod)
+    at_neutral = _raw_measures(n[None], r, origin, ex, up, iod)
     out = {k: raw[k] - at_neutral[k][0] for k in raw}
     out["brow_height"] = 0.5 * (out["left_brow_height"] + out["right_brow_height"])
     out["brow_obliqueness"] = out["inner_brow_height"] - out["outer_brow_height"]
     return {k: out[k] for k in MEASURES}
 
 
-def _raw_measures(al: np.ndarray, origin: np.ndarray, ex: np.ndarray, up: np.ndarray,
+def _raw_measures(al: np.ndarray, r: FaceRoles, origin: np.ndarray, ex: np.ndarray, up: np.ndarray,
                   iod: float) -> dict[str, np.ndarray]:
-    """Measures of aligned shapes (F, 68, 2) in the neutral face's axes, before subtracting the neutral's."""
+    """Measures of aligned shapes (F, n, 2) in the neutral face's axes, before subtracting the neutral's."""
     q = al - origin
     u = (q @ ex) / iod  # across the face, towards the subject's left
     v = (q @ up) / iod  # up the face
 
-    def mv(idx: Sequence[int]) -> np.ndarray:
+    def mv(idx: tuple[int, ...]) -> np.ndarray:
         return v[:, list(idx)].mean(axis=1)
 
-    def gap(pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+    def gap(pairs: tuple[tuple[int, int], ...]) -> np.ndarray:
         a, b = [i for i, _ in pairs], [j for _, j in pairs]
         return np.hypot(u[:, a] - u[:, b], v[:, a] - v[:, b]).mean(axis=1)
 
-    eye_line = mv(RIGHT_EYE_CORNERS + LEFT_EYE_CORNERS)
+    eye_line = mv(r.eye_corners)
+    right, left = r.mouth_corners
+    upper, lower = r.inner_lip_middle
+    inner_r, inner_l = r.brow_inner_ends
     return {
-        "left_brow_height": mv(LEFT_BROW) - mv(LEFT_EYE_CORNERS),
-        "right_brow_height": mv(RIGHT_BROW) - mv(RIGHT_EYE_CORNERS),
-        "inner_brow_height": mv(INNER_BROW) - eye_line,
-        "outer_brow_height": mv(OUTER_BROW) - eye_line,
-        "brow_distance": u[:, 22] - u[:, 21],
-        "mouth_corner_spread": np.hypot(u[:, 54] - u[:, 48], v[:, 54] - v[:, 48]),
-        "mouth_corner_height": mv((48, 54)) - mv((51, 57, 62, 66)),
-        "mouth_open": v[:, 62] - v[:, 66],
-        "nose_lip_distance": v[:, 33] - v[:, [50, 51, 52]].max(axis=1),
-        "nostril_height": mv((31, 35)) - eye_line,
-        "mouth_corner_asymmetry": v[:, 54] - v[:, 48],
-        "mouth_corner_lift": mv((48, 54)) - v[:, 33],
-        "inner_lip_gap": gap(INNER_LIPS),
-        "left_eye_opening": gap(LEFT_LIDS),
-        "right_eye_opening": gap(RIGHT_LIDS),
+        "left_brow_height": mv(r.left_brow) - mv(r.left_eye_corners),
+        "right_brow_height": mv(r.right_brow) - mv(r.right_eye_corners),
+        "inner_brow_height": mv(r.inner_brow) - eye_line,
+        "outer_brow_height": mv(r.outer_brow) - eye_line,
+        "brow_distance": u[:, inner_l] - u[:, inner_r],
+        "mouth_corner_spread": np.hypot(u[:, left] - u[:, right], v[:, left] - v[:, right]),
+        "mouth_corner_height": mv(r.mouth_corners) - mv(r.mouth_centre),
+        "mouth_open": v[:, upper] - v[:, lower],
+        "nose_lip_distance": mv(r.nose_bottom) - v[:, list(r.upper_lip_top)].max(axis=1),
+        "nostril_height": mv(r.nostril_wings) - eye_line,
+        "mouth_corner_asymmetry": v[:, left] - v[:, right],
+        "mouth_corner_lift": mv(r.mouth_corners) - mv(r.nose_bottom),
+        "inner_lip_gap": gap(r.inner_lips),
+        "left_eye_opening": gap(r.left_lids),
+        "right_eye_opening": gap(r.right_lids),
     }
 
 
-__all__ = ["EYE_OPEN_FRACTION", "LEFT_EYE", "MEASURES", "REST_MEASURES", "RIGHT_EYE", "RIGID_POINTS", "check_points",
-           "eye_aspect_ratio", "eye_openings", "geometric_measures", "median_shape_frame", "mouth_gap",
-           "neutral_problems", "pick_neutral_frame", "similarity_align"]
+__all__ = ["EYE_OPEN_FRACTION", "MEASURES", "REST_MEASURES", "check_points", "eye_aspect_ratio", "eye_openings",
+           "geometric_measures", "median_shape_frame", "mouth_gap", "neutral_problems", "pick_neutral_frame",
+           "similarity_align"]

@@ -1,5 +1,5 @@
 """Contact sheets of proposed action segments (§2), for reviewing labels: frames cropped to the face with their
-landmarks drawn, the action's own points highlighted."""
+landmarks drawn, the points of the action's region (§3.1, Fig. 4) highlighted."""
 
 from __future__ import annotations
 
@@ -9,27 +9,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..actions import ACTION_REGION
 from ..errors import FaceMapError
 from ..io.files import write_bytes_atomic
+from ..model.schemes import Scheme, load_scheme
 from ..progress import Progress
-from .measures import LEFT_BROW, LEFT_EYE, RIGHT_BROW, RIGHT_EYE
 
-#: Points drawn in the highlight colour for each action's sheets.
-ACTION_POINTS: dict[str, tuple[int, ...]] = {
-    "surprised_forehead": RIGHT_BROW + LEFT_BROW,
-    "sad_forehead": RIGHT_BROW + LEFT_BROW,
-    "annoyed_forehead": RIGHT_BROW + LEFT_BROW,
-    "left_brow_raise": LEFT_BROW,
-    "left_brow_lower": LEFT_BROW,
-    "right_brow_raise": RIGHT_BROW,
-    "right_brow_lower": RIGHT_BROW,
-    "smile": tuple(range(48, 68)),
-    "frown": tuple(range(48, 68)),
-    "nose_wrinkle": (31, 32, 33, 34, 35, 48, 49, 50, 51, 52, 53, 54),
-    "jaw_open": tuple(range(5, 12)) + tuple(range(48, 68)),
-    "left_eye_blink": LEFT_EYE,
-    "right_eye_blink": RIGHT_EYE,
-}
+
+def action_points(scheme: Scheme | str | None, n_points: int) -> dict[str, tuple[int, ...]]:
+    """Points drawn in the highlight colour for each action's sheets: the stored points of the action's region in
+    the scheme (``actions.ACTION_REGION``; None: ``ibug68`` for fewer than 77 points, else ``facemap77``)."""
+    sch = scheme if isinstance(scheme, Scheme) else load_scheme(scheme or ("ibug68" if n_points < 77 else "facemap77"))
+    return {a: tuple(i for i in sch.regions[r] if i < n_points) for a, r in ACTION_REGION.items() if r in sch.regions}
 
 THUMB = 200  # thumbnail side, pixels
 
@@ -89,7 +80,8 @@ def _thumbnail(frame: np.ndarray | None, pts: np.ndarray | None, centre: np.ndar
 
 
 def _render_sheet(frames: Mapping[int, np.ndarray], points: np.ndarray, rows: Sequence[tuple[str, list[int]]],
-                  neutral_frame: int | None, title: str, offset: int = 0) -> np.ndarray:
+                  neutral_frame: int | None, title: str, highlight: Mapping[str, tuple[int, ...]],
+                  offset: int = 0) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     shown = [f for _, fs in rows for f in fs] + ([neutral_frame] if neutral_frame is not None else [])
     ok = [f for f in shown if 0 <= f < len(p) and np.isfinite(p[f]).all()]
@@ -112,7 +104,7 @@ def _render_sheet(frames: Mapping[int, np.ndarray], points: np.ndarray, rows: Se
                 last_centre = 0.5 * (np.nanmax(pts, axis=0) + np.nanmin(pts, axis=0))
             label = f"neutral {f + offset}" if kind == "neutral" else f"{name[:12]} {f + offset}"
             tile = _thumbnail(frames.get(f), pts, last_centre, side, label,
-                              () if kind == "neutral" else ACTION_POINTS.get(name, ()))
+                              () if kind == "neutral" else highlight.get(name, ()))
             y0, x0 = header + r * (THUMB + 4), c * (THUMB + 4)
             sheet[y0:y0 + THUMB, x0:x0 + THUMB] = tile
     return sheet
@@ -128,13 +120,13 @@ def _write_png(path: str | Path, image: np.ndarray) -> None:
 def contact_sheet_png(video_path: str | Path, points: np.ndarray,
                       ranges: Sequence[tuple[int, int]] | Mapping[str, Sequence[tuple[int, int]]],
                       out_png: str | Path, action: str = "", neutral_frame: int | None = None,
-                      per_segment: int = 5) -> Path:
+                      per_segment: int = 5, scheme: Scheme | str | None = None) -> Path:
     """A PNG with one row per segment: the neutral frame (if given), then ``per_segment``
     frames spread over the segment, each cropped to the face with its landmarks drawn
     (the action's own points in red) and labelled with the action and frame number.
 
     ``ranges``: a list of inclusive (start, end) frame ranges (all of ``action``), or
-    a ``{action: ranges}`` mapping. ``points[i]`` are frame i's landmarks.
+    a ``{action: ranges}`` mapping. ``points[i]`` are frame i's landmarks, in ``scheme``'s order.
     """
     if isinstance(ranges, Mapping):
         pairs = [(name, tuple(r)) for name, rs in ranges.items() for r in rs]
@@ -146,7 +138,8 @@ def contact_sheet_png(video_path: str | Path, points: np.ndarray,
     wanted = {f for _, fs in rows for f in fs} | ({neutral_frame} if neutral_frame is not None else set())
     frames = _read_frames(video_path, wanted)
     title = f"{action or ', '.join(sorted({n for n, _ in pairs}))}: " + ", ".join(f"{a}-{b}" for _, (a, b) in pairs[:4])
-    _write_png(out_png, _render_sheet(frames, points, rows, neutral_frame, title))
+    _write_png(out_png, _render_sheet(frames, points, rows, neutral_frame, title,
+                                      action_points(scheme, np.shape(points)[1])))
     return Path(out_png)
 
 
@@ -159,14 +152,16 @@ def nearest_frame(frames: Sequence[int], a: int, b: int) -> int | None:
 
 def write_contact_sheets(video_path: str | Path, points: np.ndarray, labels: Mapping[str, Sequence[tuple[int, int]]],
                          out_dir: str | Path, neutral_frame: int | Sequence[int] | None = None, per_segment: int = 5,
-                         max_neutral_rows: int = 8, frame_offset: int = 0, prefix: str = "") -> list[Path]:
+                         max_neutral_rows: int = 8, frame_offset: int = 0, prefix: str = "",
+                         scheme: Scheme | str | None = None) -> list[Path]:
     """One contact sheet PNG per action segment, ``out_dir/<prefix><action>_<start>-<end>.png``, and
     ``out_dir/<prefix>neutral.png`` with a row for each of the first ``max_neutral_rows`` neutral
     segments. Reads the video once.
 
     ``neutral_frame``: the frame shown first in every row, or several local neutral frames (each sheet
     shows the one nearest its segment). ``frame_offset``: the video's frame 0 is frame ``frame_offset``
-    of ``labels`` and ``neutral_frame`` (a clip joined after others); ``points`` are the video's own.
+    of ``labels`` and ``neutral_frame`` (a clip joined after others); ``points`` are the video's own, in
+    ``scheme``'s order.
     """
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
@@ -191,18 +186,19 @@ def write_contact_sheets(video_path: str | Path, points: np.ndarray, labels: Map
     wanted = {f for _, _, fs, _ in plans for f in fs} | {f for _, fs in neutral_rows for f in fs}
     wanted |= {n for *_, n in plans if n is not None} | ({first} if first is not None else set())
     frames = _read_frames(video_path, wanted)
+    highlight = action_points(scheme, np.shape(points)[1])
     out = []
     for name, (a, b), fs, n in plans:
         path = d / f"{prefix}{name}_{a + off:06d}-{b + off:06d}.png"
         _write_png(path, _render_sheet(frames, points, [(name, fs)], n,
-                                       f"{name}: frames {a + off}-{b + off}", off))
+                                       f"{name}: frames {a + off}-{b + off}", highlight, off))
         out.append(path)
     if neutral_rows:
         path = d / f"{prefix}neutral.png"
         title = "neutral: " + ", ".join(f"{a + off}-{b + off}" for a, b in neutral_ranges)
-        _write_png(path, _render_sheet(frames, points, neutral_rows, first, title, off))
+        _write_png(path, _render_sheet(frames, points, neutral_rows, first, title, highlight, off))
         out.append(path)
     return out
 
 
-__all__ = ["ACTION_POINTS", "contact_sheet_png", "write_contact_sheets"]
+__all__ = ["action_points", "contact_sheet_png", "write_contact_sheets"]

@@ -17,6 +17,7 @@ from ..errors import FaceMapError
 from ..io.files import check_writable
 from ..io.landmark_formats import write_landmarks
 from ..io.landmark_set import LandmarkSet
+from ..model.schemes import Scheme
 from . import common
 
 LANDMARKS_HELP = """\
@@ -113,7 +114,7 @@ def cmd_landmarks(args: argparse.Namespace) -> int:
 SHEET_FILES = ["*_??????-??????.png", "neutral.png", "clip*_neutral.png"]
 
 
-def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
+def _clips(args: argparse.Namespace, scheme: Scheme | None) -> list[tuple[str, str, LandmarkSet]]:
     """(video, landmarks, landmarks reindexed to the video's frames) per clip, checked."""
     videos, marks = list(args.video), list(args.landmarks)
     if len(videos) != len(marks):
@@ -123,7 +124,7 @@ def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
         raise FaceMapError(f"--neutral: give one frame per VIDEO ({len(videos)}), got {len(args.neutral)}")
     out = []
     for k, (v, lm) in enumerate(zip(videos, marks)):
-        ls, _ = clip_landmarks(lm, v)
+        ls, _ = clip_landmarks(lm, v, scheme)
         if args.neutral is not None:
             f = args.neutral[k]
             where = f" (clip {k + 1}, {Path(v).name})" if len(videos) > 1 else ""
@@ -145,10 +146,19 @@ def _clip_length(ls: LandmarkSet, several: bool) -> int:
     return int(has[-1]) + 1 if len(has) else ls.n_frames
 
 
+def _scheme(args: argparse.Namespace) -> Scheme | None:
+    """The --scheme, checked against the first clip's point count as facemap build checks it; None without."""
+    from ..io.landmark_formats import read_landmarks
+    from ..model.build import resolve_scheme
+
+    if not args.scheme:
+        return None
+    return resolve_scheme(args.scheme, read_landmarks(args.landmarks[0]).n_points, args.landmarks[0])
+
+
 def cmd_label(args: argparse.Namespace) -> int:
     from ..annotate.labelling import LabelProposal, propose_labels, write_measures_csv
     from ..annotate.sheets import write_contact_sheets
-    from ..model.build import resolve_scheme
 
     force = getattr(args, "force", False)
     common.check_distinct(args.output, args.measures)
@@ -156,11 +166,11 @@ def cmd_label(args: argparse.Namespace) -> int:
                          folders={args.sheets: SHEET_FILES} if args.sheets else None)
     if not args.low < args.high:
         raise FaceMapError(f"--low ({args.low}) must be below --high ({args.high})")
-    clips = _clips(args)
+    scheme = _scheme(args)
+    clips = _clips(args, scheme)
     several = len(clips) > 1
     if len({ls.n_points for *_, ls in clips}) > 1:
         raise FaceMapError("every clip's landmarks need the same number of points", args.landmarks[-1])
-    scheme = resolve_scheme(args.scheme, clips[0][2].n_points, args.landmarks[0]) if args.scheme else None
     lengths = [_clip_length(ls, several) for *_, ls in clips]
     offsets = [int(x) for x in np.cumsum([0] + lengths[:-1])]
     points = np.concatenate([ls.points[:n] for (*_, ls), n in zip(clips, lengths)])
@@ -194,7 +204,8 @@ def cmd_label(args: argparse.Namespace) -> int:
         n_sheets = 0
         for k, ((v, _, ls), o) in enumerate(zip(clips, offsets)):
             n_sheets += len(write_contact_sheets(v, ls.points, prop.labels, args.sheets, prop.rest_frames,
-                                                 frame_offset=o, prefix=f"clip{k + 1}_" if several else ""))
+                                                 frame_offset=o, prefix=f"clip{k + 1}_" if several else "",
+                                                 scheme=scheme))
         print(f"{n_sheets} contact sheet(s) -> {args.sheets}")
     missing = int(np.sum(~np.isfinite(points).all(axis=(1, 2))))
     if missing:

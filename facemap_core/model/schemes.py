@@ -4,7 +4,9 @@ A scheme is a JSON file (see ``data/schemes/*.json`` and the README): it names
 its points, says which belong to each region (points may belong to several
 regions: the shared grey areas of Fig. 4), and, for a markup with no forehead
 points such as iBUG 68, how to derive forehead points so that the
-shape-free texture covers region R1.
+shape-free texture covers region R1. Its ``roles`` name the points the label
+proposals measure (the mouth corners, the lids, ...: ``ROLES``), so that no
+point number is written in the code that measures them.
 """
 
 from __future__ import annotations
@@ -21,6 +23,31 @@ from ..errors import FaceMapError
 SCHEME_DIR = Path(__file__).parent.parent / "data" / "schemes"
 BUILTIN_SCHEMES = ("facemap77", "ibug68")
 
+#: The landmark roles a scheme may name (``"roles"`` in its JSON), each ``(what it is, kind)``: kind ``points`` is
+#: a list of stored point indices, ``pair`` two of them in the order said, ``pairs`` a list of such pairs.
+#: "Left" and "right" are the subject's own. ``annotate.measures`` measures expressions on them.
+ROLES: dict[str, tuple[str, str]] = {
+    "rigid": ("points expressions hardly move (the eye corners, the nose bridge): frames are aligned on them",
+              "points"),
+    "right_brow": ("the right brow", "points"),
+    "left_brow": ("the left brow", "points"),
+    "inner_brow": ("the inner halves' ends of both brows", "points"),
+    "outer_brow": ("the outer ends of both brows", "points"),
+    "brow_inner_ends": ("the innermost point of each brow, right then left", "pair"),
+    "right_eye_corners": ("the right eye's corners, outer then inner", "pair"),
+    "left_eye_corners": ("the left eye's corners, outer then inner", "pair"),
+    "right_lids": ("the right eye's upper and lower lid points facing each other, (upper, lower) each", "pairs"),
+    "left_lids": ("the left eye's upper and lower lid points facing each other, (upper, lower) each", "pairs"),
+    "nose_bottom": ("the bottom of the nose, between the nostrils", "points"),
+    "nostril_wings": ("the nostrils' outer wings", "points"),
+    "mouth_corners": ("the mouth corners, right then left", "pair"),
+    "mouth_centre": ("points on the mouth's vertical centre line (the lips' middles)", "points"),
+    "upper_lip_top": ("the top edge of the upper lip, near its middle", "points"),
+    "lower_lip": ("the lower lip's middle (its outer and inner edge)", "points"),
+    "inner_lip_middle": ("the inner lips' middle points, upper then lower", "pair"),
+    "inner_lips": ("upper and lower inner-lip points facing each other, (upper, lower) each", "pairs"),
+}
+
 
 @dataclass
 class Scheme:
@@ -32,6 +59,7 @@ class Scheme:
     groups: dict[str, list[int]] = field(default_factory=dict)
     derived: dict | None = None
     description: str = ""
+    roles: dict[str, list] = field(default_factory=dict)  # ROLES: name -> indices or pairs of stored points
 
     @property
     def n_model_points(self) -> int:
@@ -44,7 +72,18 @@ class Scheme:
              "groups": self.groups, "description": self.description}
         if self.derived:
             d["derived_points"] = self.derived
+        if self.roles:
+            d["roles"] = self.roles
         return d
+
+    def role(self, name: str) -> tuple:
+        """The stored points of a landmark role (``ROLES``): a tuple of indices, or of (a, b) pairs for a
+        ``pairs`` role; a FaceMapError if the scheme does not name it."""
+        if name not in self.roles:
+            raise FaceMapError(f"landmark scheme {self.name!r} names no {name!r} landmark role ({ROLES[name][0]}): "
+                               "add it to the scheme's \"roles\"")
+        v = self.roles[name]
+        return tuple(tuple(int(i) for i in x) for x in v) if ROLES[name][1] == "pairs" else tuple(int(i) for i in v)
 
     def extend(self, points: np.ndarray) -> np.ndarray:
         """Append derived points. ``points`` is (n_points, 2) or (F, n_points, 2)."""
@@ -109,10 +148,36 @@ def _validate(d: dict, source: str) -> Scheme:
     io = d["inter_ocular"]
     if len(io) != 2 or not all(0 <= int(i) < n for i in io):
         raise fail("inter_ocular must name two stored points")
+    roles = d.get("roles", {})
+    if not isinstance(roles, dict):
+        raise fail("roles must map role names to point indices")
+    for name, v in roles.items():
+        problem = _role_problem(name, v, n)
+        if problem:
+            raise fail(f"role {name!r}: {problem}")
     return Scheme(name=str(d["name"]), n_points=n, point_names=list(names),
                   regions={k: [int(i) for i in v] for k, v in d["regions"].items()},
                   inter_ocular=(int(io[0]), int(io[1])), groups=d.get("groups", {}), derived=derived,
-                  description=d.get("description", ""))
+                  description=d.get("description", ""), roles={k: roles[k] for k in ROLES if k in roles})
+
+
+def _role_problem(name: str, value: object, n_points: int) -> str:
+    """What is wrong with a role's value (``ROLES``), or ''."""
+    if name not in ROLES:
+        return f"not a landmark role (roles: {', '.join(ROLES)})"
+    kind = ROLES[name][1]
+
+    def index(i: object) -> bool:
+        return isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n_points
+
+    if not isinstance(value, list) or not value:
+        return "give a list of point indices" if kind != "pairs" else "give a list of [upper, lower] index pairs"
+    if kind == "pairs":
+        if not all(isinstance(x, list) and len(x) == 2 and all(index(i) for i in x) for x in value):
+            return f"give a list of [upper, lower] pairs of stored points 0..{n_points - 1}"
+    elif not all(index(i) for i in value) or (kind == "pair" and len(value) != 2):
+        return f"give {'two' if kind == 'pair' else 'a list of'} stored point indices 0..{n_points - 1}"
+    return ""
 
 
 def load_scheme(name_or_path: str | Path) -> Scheme:
