@@ -4,7 +4,7 @@ first part fitted to the rest (§2, §3.2).
 
 Usage: .venv/bin/python scripts/evaluate_people.py [--clips posed_man,person_c_take1] [--methods hand,proposed,named]
                                                    [--workdir DIR] [--json FILE] [--max-train-frames 600]
-                                                   [--crosstalk test|all] [--no-fit] [--show-labels]
+                                                   [--crosstalk test|all] [--no-fit] [--show-labels] [--lopo]
 
 Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.json):
   1. labels three ways over the whole clip: by hand; ``facemap label``'s proposals (``propose_labels``); and
@@ -17,6 +17,11 @@ Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.jso
      r of smile, brows and jaw against the reference landmarks' geometry, and the cross-talk between regions.
 Tracks are cached in --workdir per clip, method, training labels, frames and facemap_core's source.
 docs/notes/people.md says what each figure means.
+
+With --lopo, only the label proposals: each candidate of the rules' thresholds (``people_rules.GRID``) is scored
+per person against the hand labels, and each person's figure is that of the thresholds chosen on the other five
+(leave-one-person-out), beside the start's and the defaults'; the scores are cached in --workdir
+(docs/notes/annotation.md, "Choosing the rules across people").
 """
 
 from __future__ import annotations
@@ -61,10 +66,14 @@ METHODS = ("hand", "proposed", "named")
 
 
 def source_hash() -> str:
-    """A digest of facemap_core's sources: a cached track is reused only on the code that made it."""
+    """A digest of the sources a model is built and tracked with (facemap_core but its label proposals and
+    command line, which nothing in the build or the fit imports: the labels are in each track's key), so a
+    cached track is reused only on the code that made it."""
     h = hashlib.sha1()
-    for p in sorted((REPO / "facemap_core").rglob("*.py")):
-        h.update(p.read_bytes())
+    for p in sorted((REPO / "facemap_core").rglob("*")):
+        rel = p.relative_to(REPO / "facemap_core").parts
+        if p.suffix in (".py", ".json") and rel[0] not in ("annotate", "cli"):
+            h.update(p.read_bytes())
     return h.hexdigest()[:10]
 
 
@@ -284,6 +293,8 @@ def main() -> int:
                     "measured on: the test part (held out) or every tracked frame")
     ap.add_argument("--no-fit", action="store_true", help="labels and their agreement only (no models)")
     ap.add_argument("--show-labels", action="store_true", help="print each method's label ranges")
+    ap.add_argument("--lopo", action="store_true", help="choose the proposals' thresholds leaving one person out "
+                    "at a time, and print each held-out person's figures (no models)")
     args = ap.parse_args()
     clips, methods = args.clips.split(","), args.methods.split(",")
     for c in clips:
@@ -295,6 +306,10 @@ def main() -> int:
             print(f"evaluate_people.py: error: unknown method {m!r} (one of {', '.join(METHODS)})", file=sys.stderr)
             return 2
     warnings.filterwarnings("ignore", "Mean of empty slice")
+    if args.lopo:
+        from people_lopo import run_lopo
+
+        return run_lopo(clips, Path(args.workdir), args.json)
     code = source_hash()
     print("scripts/evaluate_people.py " + " ".join(sys.argv[1:]) + f"   (facemap_core {code})")
     results = {c: evaluate(c, methods, Path(args.workdir), args.max_train_frames, args.crosstalk == "all",

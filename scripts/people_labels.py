@@ -14,6 +14,7 @@ import numpy as np
 
 from facemap_core.actions import DEFAULT_ACTIONS, EXPRESSIONS
 from facemap_core.annotate.labelling import labels_for_clip, propose_labels
+from facemap_core.annotate.rules import DEFAULT, Thresholds
 from facemap_core.errors import FaceMapError
 
 HAND = Path(__file__).resolve().parent / "hand_labels"
@@ -39,6 +40,7 @@ class Segment:
     performance: int | None = None
     sure: bool = True
     unscored: str | None = None
+    not_actions: tuple[str, ...] = ()  # actions the segment is known not to show (a look down is no blink)
 
     @property
     def scored(self) -> bool:
@@ -67,6 +69,7 @@ class Clip:
     segments: tuple[Segment, ...]
     coverage: str
     exhaustive: bool  # every frame is labelled, and a segment lists every action it shows
+    absent: tuple[str, ...] = ()  # actions the person never shows in the clip: judged on every frame
 
     def scored(self, action: str | None = None, lo: int = 0, hi: int | None = None) -> list[Segment]:
         """Scored segments (of ``action``) lying wholly in frames [lo, hi)."""
@@ -92,9 +95,12 @@ def load_clip(name: str, folder: Path = HAND) -> Clip:
                 raise FaceMapError(f"segment {s['frames']}: unknown action {a!r}", path)
         segs.append(Segment(tuple(s["frames"]), s["name"], acts, {k: tuple(v) for k, v in (apex or {}).items()},
                             tuple(s.get("say", ())), s.get("performance"), bool(s.get("sure", True)),
-                            s.get("unscored")))
+                            s.get("unscored"), tuple(s.get("not", ()))))
+    for a in d.get("absent", []):
+        if a not in DEFAULT_ACTIONS:
+            raise FaceMapError(f"absent: unknown action {a!r}", path)
     return Clip(d["clip"], float(d["fps"]), int(d["frame_count"]), int(d["train_end"]), tuple(segs),
-                d.get("coverage", ""), bool(d.get("exhaustive", False)))
+                d.get("coverage", ""), bool(d.get("exhaustive", False)), tuple(d.get("absent", [])))
 
 
 def merge_ranges(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -164,9 +170,11 @@ def hand_meta(clip: Clip) -> dict:
             "not_labelled": left_out}
 
 
-def proposed_labels(points: np.ndarray, lo: int, hi: int) -> Labels:
-    """``facemap label``'s proposals on frames [lo, hi) of the clip's landmarks, in the clip's numbering."""
-    prop = propose_labels(points[lo:hi], "ibug68")
+def proposed_labels(points: np.ndarray, lo: int, hi: int, thresholds: Thresholds = DEFAULT,
+                    neutral: list[int] | None = None) -> Labels:
+    """``facemap label``'s proposals on frames [lo, hi) of the clip's landmarks, in the clip's numbering (with
+    other ``thresholds``, or given ``neutral`` frames of [lo, hi)'s pieces, for the rules' search)."""
+    prop = propose_labels(points[lo:hi], "ibug68", neutral, thresholds=thresholds)
     return tidy({a: [(s + lo, e + lo) for s, e in rs] for a, rs in prop.labels.items()}, len(points))
 
 
@@ -210,8 +218,10 @@ def agreement(labels: Labels, clip: Clip, named_only: bool = False) -> dict:
 
     Per action: recall = share of the hand apex frames that ``labels`` gives the action; precision = share of the
     frames it gives the action, among the frames the hand labels judge for it, that lie inside a hand segment of
-    that action (onset to offset). Judged: in a clip labelled exhaustively, every frame of a sure segment; else
-    the neutral segments' and the action's own; never an unscored segment's or an unsure one's of that action.
+    that action (onset to offset). Judged: in a clip labelled exhaustively, every frame of a sure segment; for an
+    action the clip's ``absent`` lists, every frame; else the neutral segments' and the action's own; never an
+    unscored segment's or an unsure one's of that action, but always a segment's that is known ``not`` to show it
+    (a look down is no blink).
     Per segment: the share of each of its actions' apex frames labelled with it (found at ``HIT_SHARE``), and the
     other actions labelled on half or more of its apex (actions of segments overlapping it excepted).
     ``named_only``: recall and segments only over the actions a user names (``said``), for labels made by naming
@@ -232,7 +242,10 @@ def agreement(labels: Labels, clip: Clip, named_only: bool = False) -> dict:
         inside = mask([s.frames for s in clip.scored(a)], n)
         apex = mask([s.frames if a == "neutral" else s.apex_of(a) for s in clip.scored(a) if a in wanted(s)], n)
         unsure = mask([s.frames for s in clip.segments if not s.sure and a in s.actions], n)
-        judged = mine & (sure if clip.exhaustive else neutral | inside) & ~unscored & ~unsure
+        everywhere = clip.exhaustive or a in clip.absent
+        judged = mine & (sure if clip.exhaustive else np.ones(n, bool) if everywhere else neutral | inside)
+        judged &= ~unscored & ~unsure
+        judged |= mine & mask([s.frames for s in clip.segments if a in s.not_actions], n)
         per_action[a] = {"hand_frames": int(apex.sum()), "labelled_frames": int(judged.sum()),
                          "recall": float((mine & apex).sum() / apex.sum()) if apex.any() else float("nan"),
                          "precision": float((judged & inside).sum() / judged.sum()) if judged.any() else float("nan")}

@@ -62,6 +62,8 @@ def write_proposal(path: str | Path, prop: LabelProposal, video: str, landmarks:
         meta["flags"] = prop.flags
     if prop.warnings:
         meta["warnings"] = prop.warnings
+    if prop.no_neutral:
+        meta["no_neutral"] = prop.no_neutral
     validate_labels({"format": FORMAT, "version": VERSION,
                      "actions": {k: [list(r) for r in v] for k, v in labels.items()}}, path)
     write_labels(path, labels, **meta)

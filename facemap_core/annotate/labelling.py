@@ -28,6 +28,7 @@ from .baseline import (
 )
 from .face_roles import FaceRoles, check_points, face_roles
 from .measures import MEASURES, REST_MEASURES, geometric_measures, neutral_problems, pick_neutral_frame
+from .neutral import RECORD_NEUTRAL, no_neutral
 from .proposals_extended import (
     BLINKS,
     blink_beyond_squint,
@@ -37,7 +38,7 @@ from .proposals_extended import (
     jaw_beyond_wrinkle,
     keep_blinks,
 )
-from .rules import DEFAULT, Thresholds, action_scores, upper_lip_raise
+from .rules import DEFAULT, Thresholds, action_scores
 
 Labels = dict[str, list[tuple[int, int]]]
 Cut = dict[str, tuple[float, float]]
@@ -63,7 +64,8 @@ class LabelProposal:
     (``neutral_frame`` is the first); ``rest``: the stretches at rest the baseline
     comes from. ``flags``: frames proposed for two opposing actions (``OPPOSITES``),
     each ``{"frames": [start, end], "actions": [a, b], "kept": a}``; ``warnings``:
-    neutral frames that do not look neutral, one line each. It unpacks as
+    neutral frames that do not look neutral, one line each; ``no_neutral``: one line when a piece has no neutral
+    face at all (``neutral.no_neutral``) saying which and what to record instead, else ''. It unpacks as
     ``labels, measures = propose_labels(...)``.
     """
 
@@ -79,6 +81,7 @@ class LabelProposal:
     flags: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     rest: list[tuple[int, int]] = field(default_factory=list)
+    no_neutral: str = ""
 
     def __iter__(self) -> Iterator[dict]:
         yield self.labels
@@ -279,8 +282,7 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     scores, loc = _local_scores(measures, base, t)
     labels, flags = resolve_opposites(_segments(scores, cut, deep, t), scores, cut, t.min_length)
     if "jaw_open" in scores and labels.get("nose_wrinkle"):
-        scores["jaw_open"], labels["jaw_open"] = jaw_beyond_wrinkle(labels, loc["inner_lip_gap"],
-                                                                    upper_lip_raise(loc, t), cut["jaw_open"], t)
+        scores["jaw_open"], labels["jaw_open"] = jaw_beyond_wrinkle(labels, loc, cut["jaw_open"], t)
     if labels.get("annoyed_forehead"):
         for a, (score, segs) in blink_beyond_squint(labels, loc, cut, deep, t).items():
             scores[a], labels[a] = score, segs
@@ -295,7 +297,19 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
             for problem in neutral_problems(p[a:b + 1], ref - a, scheme=roles):
                 warnings.append(f"neutral frame {ref} does not look neutral: {problem}")
     return LabelProposal(labels, measures, scores, refs[0], cut, peaks, refs, pieces,
-                         {k: base[:, i] for i, k in enumerate(measures)}, flags, warnings, rest)
+                         {k: base[:, i] for i, k in enumerate(measures)}, flags, warnings, rest,
+                         _no_neutral(p, roles, pieces, refs))
+
+
+def _no_neutral(p: np.ndarray, roles: FaceRoles, pieces: Sequence[tuple[int, int]], refs: Sequence[int]) -> str:
+    """One line when pieces of the take have no neutral face (``neutral.no_neutral``), else ''."""
+    found = [((a, b), why) for ref, (a, b) in zip(refs, pieces) if np.isfinite(p[ref]).all()
+             for why in [no_neutral(p[a:b + 1], roles, ref - a)] if why]
+    if not found:
+        return ""
+    where = "this take" if len(pieces) == 1 else "frames " + ", ".join(f"{a}-{b}" for (a, b), _ in found)
+    return (f"no frame of {where} is neutral ({found[0][1]}), so its proposals are measured from a face that is "
+            f"not at rest: {RECORD_NEUTRAL}")
 
 
 def labels_for_clip(points: np.ndarray, action: str, scheme: Scheme | str | None = None,

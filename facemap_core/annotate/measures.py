@@ -43,13 +43,15 @@ MEASURES: dict[str, str] = {
     "left_eye_opening": "mean lid gap of the left eye (its facing lid points): its eye aspect ratio times its "
                         "width; negative = closing (a blink)",
     "right_eye_opening": "mean lid gap of the right eye; negative = closing",
+    "lower_lip_drop": "depth of the lower lip's middle below the nose bottom; positive = lower (the jaw opening; a "
+                      "sneer raises the upper lip instead)",
 }
 
 
 #: The measures a neutral frame and a rest level are found on: the face's shape, not how open its eyes and mouth
 #: are (``_looks_neutral`` checks those: a blink or speech does not move the rest).
-REST_MEASURES: tuple[str, ...] = tuple(k for k in MEASURES if k not in ("inner_lip_gap", "left_eye_opening",
-                                                                        "right_eye_opening"))
+REST_MEASURES: tuple[str, ...] = tuple(k for k in MEASURES if k not in (
+    "inner_lip_gap", "left_eye_opening", "right_eye_opening", "lower_lip_drop"))
 
 
 def median_shape_frame(points: np.ndarray, scheme: Scheme | str | FaceRoles | None = None) -> int:
@@ -274,6 +276,7 @@ def _raw_measures(al: np.ndarray, r: FaceRoles, origin: np.ndarray, ex: np.ndarr
         "inner_lip_gap": gap(r.inner_lips),
         "left_eye_opening": gap(r.left_lids),
         "right_eye_opening": gap(r.right_lids),
+        "lower_lip_drop": mv(r.nose_bottom) - mv(r.lower_lip),
     }
 
 

@@ -16,7 +16,7 @@ from ..io.labels import frames_mask
 from .baseline import hysteresis_segments, smooth_series
 from .face_roles import FaceRoles
 from .measures import eye_openings
-from .rules import Thresholds, squint
+from .rules import RULES, Thresholds, squint, upper_lip_raise
 
 Labels = dict[str, list[tuple[int, int]]]
 Cut = dict[str, tuple[float, float]]
@@ -68,15 +68,17 @@ def keep_blinks(segments: list[tuple[int, int]], score: np.ndarray, deep: float 
             if b - a + 1 <= t.blink_brief_frames or np.nanmax(score[a:b + 1]) >= deep]
 
 
-def jaw_beyond_wrinkle(labels: Mapping[str, list[tuple[int, int]]], lip_gap: np.ndarray, lip_raise: np.ndarray,
+def jaw_beyond_wrinkle(labels: Mapping[str, list[tuple[int, int]]], local: Mapping[str, np.ndarray],
                        cut: tuple[float, float], t: Thresholds) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """``jaw_open``'s (score, segments) when, within the proposed nose wrinkles, it counts only the inner lips'
-    gap beyond the upper lip's raise (``lip_raise``, from the rest level): a sneer bares the teeth with the jaw
-    shut, and its parted lips belong to the nose wrinkle's mode. ``lip_gap``: the inner-lip gap from the rest
-    level. Elsewhere (speech, a jaw drop) the score is the gap."""
-    wrinkle = frames_mask(dict(labels), "nose_wrinkle", np.arange(len(lip_gap)))
+    """``jaw_open``'s (score, segments) when, within the proposed nose wrinkles, its rule's score
+    (``rules.jaw_open``) is at most the inner lips' gap beyond the upper lip's raise (``rules.upper_lip_raise``):
+    a sneer bares the teeth with the jaw shut, and its parted lips belong to the nose wrinkle's mode.
+    ``local``: the measures from the rest level. Elsewhere (speech, a jaw drop) the score is the rule's."""
+    gap = local["inner_lip_gap"]
+    wrinkle = frames_mask(dict(labels), "nose_wrinkle", np.arange(len(gap)))
+    rule = RULES["jaw_open"](local, t)
     with np.errstate(invalid="ignore"):
-        raw = lip_gap - np.where(wrinkle, np.maximum(lip_raise, 0.0), 0.0)
+        raw = np.where(wrinkle, np.minimum(rule, gap - np.maximum(upper_lip_raise(local, t), 0.0)), rule)
     smooth, shortest = brief("jaw_open", t)
     score = smooth_series(raw, smooth)
     return score, hysteresis_segments(score, *cut, shortest, t.max_gap)
@@ -92,12 +94,12 @@ def blink_beyond_squint(labels: Mapping[str, list[tuple[int, int]]], local: Mapp
     frames = np.arange(len(local["brow_distance"]))
     sq = np.where(frames_mask(dict(labels), "annoyed_forehead", frames), squint(local), 0.0)
     out = {}
-    for action, eye in zip(BLINKS, ("left_eye_opening", "right_eye_opening")):
+    for action in BLINKS:
         if action not in cuts:
             continue
         smooth, shortest = brief(action, t)
         with np.errstate(invalid="ignore"):
-            score = smooth_series(-local[eye] - sq, smooth)
+            score = smooth_series(RULES[action](local, t) - sq, smooth)
         segments = hysteresis_segments(score, *cuts[action], shortest, t.max_gap)
         out[action] = (score, keep_blinks(segments, score, deep.get(action), t))
     return out

@@ -27,14 +27,14 @@ class Thresholds:
     high: float = 0.04
     low: float = 0.02
     #: multiples of the score's noise that ``high`` and ``low`` are raised to on a noisy take.
-    noise_high: float = 3.0
+    noise_high: float = 6.0
     noise_low: float = 1.5
     #: frames: the shortest segment, the longest gap joined, the median filter's width.
-    min_length: int = 6
+    min_length: int = 4
     max_gap: int = 2
     smooth: int = 5
     #: IOD: how far the mouth corners' heights may differ before a smile counts as lopsided.
-    asymmetry_slack: float = 0.02
+    asymmetry_slack: float = 0.03
     #: IOD of the corners' drop per IOD the jaw opens: how far opening the jaw lowers the mouth corners.
     jaw_drop: float = 0.75
     #: IOD: a neutral frame's mouth may be open this far (speech), not more.
@@ -51,6 +51,12 @@ class Thresholds:
     blink_min_length: int = 2
     #: share of the blinking eye's closing that the other eye's must reach to blink with it.
     companion_share: float = 0.6
+    #: share of the mouth corners' spread a frown's score loses.
+    frown_spread: float = 0.0
+    #: share of an eye's closing a brow raise's score loses (the eye corners' landmarks drop in a blink).
+    brow_blink: float = 1.0
+    #: share of the inner lips' parting beyond the lower lip's drop that the jaw's score loses (a sneer).
+    jaw_sneer: float = 1.0
 
 
 DEFAULT = Thresholds()
@@ -77,9 +83,17 @@ def squint(m: Measures) -> np.ndarray:
                                                                             -m["right_brow_height"]), 0.0)
 
 
+def closing(m: Measures, side: str) -> np.ndarray:
+    """How far the ``side`` ("left", "right" or "both": the more closed) eye's lids have closed (0 if opened)."""
+    if side == "both":
+        return np.maximum(closing(m, "left"), closing(m, "right"))
+    with np.errstate(invalid="ignore"):
+        return np.maximum(-m[f"{side}_eye_opening"], 0.0)
+
+
 def surprised_forehead(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
-    """Both brows raised: the lower of the two brows' heights."""
-    return np.minimum(m["left_brow_height"], m["right_brow_height"])
+    """Both brows raised: the lower of the two brows' heights, less ``brow_blink`` of the eyes' closing."""
+    return np.minimum(m["left_brow_height"], m["right_brow_height"]) - t.brow_blink * closing(m, "both")
 
 
 def smile(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
@@ -102,7 +116,8 @@ def frown(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         down = np.maximum(-m["mouth_corner_height"],
                           -m["mouth_corner_lift"] - t.jaw_drop * np.maximum(m["mouth_open"], 0.0))
-        return down - 0.5 * np.maximum(m["mouth_corner_spread"], 0.0) - np.maximum(-m["nose_lip_distance"], 0.0)
+        return down - t.frown_spread * np.maximum(m["mouth_corner_spread"], 0.0) - np.maximum(-m["nose_lip_distance"],
+                                                                                              0.0)
 
 
 def annoyed_forehead(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
@@ -120,7 +135,7 @@ def nose_wrinkle(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 def left_brow_raise(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
     """The left brow raised more than the right: its height less the right's rise."""
-    return m["left_brow_height"] - np.maximum(m["right_brow_height"], 0.0)
+    return m["left_brow_height"] - np.maximum(m["right_brow_height"], 0.0) - t.brow_blink * closing(m, "left")
 
 
 def left_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
@@ -130,7 +145,7 @@ def left_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 def right_brow_raise(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
     """The right brow raised more than the left: its height less the left's rise."""
-    return m["right_brow_height"] - np.maximum(m["left_brow_height"], 0.0)
+    return m["right_brow_height"] - np.maximum(m["left_brow_height"], 0.0) - t.brow_blink * closing(m, "right")
 
 
 def right_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
@@ -141,7 +156,9 @@ def right_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 def jaw_open(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
     """The inner lips apart (a jaw drop, and speech); inside a nose wrinkle the proposals take off the upper
     lip's raise (``proposals_extended.jaw_beyond_wrinkle``)."""
-    return m["inner_lip_gap"]
+    gap = m["inner_lip_gap"]
+    with np.errstate(invalid="ignore"):
+        return gap - t.jaw_sneer * np.maximum(gap - m["lower_lip_drop"], 0.0)
 
 
 def left_eye_blink(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:

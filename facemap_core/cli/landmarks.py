@@ -44,7 +44,9 @@ facemap build numbers several clips. A take is also split where the face
 jumps (clips joined into one video). Frames proposed for two opposing actions
 (a brow raised and lowered, smile and frown) go to one of them and are listed
 as flags in the labels file; a neutral frame that does not look neutral
-(mouth open, brows away from the take's rest) is warned about.
+(mouth open, brows away from the take's rest) is warned about, and so is a
+take with no neutral face at all (the face never rests, or the brows never
+relax), with what to record instead.
 With --sheets DIR, writes a contact sheet PNG for each proposed segment, each
 beside its nearest neutral frame.
 """
@@ -193,6 +195,8 @@ def cmd_label(args: argparse.Namespace) -> int:
         write_measures_csv(args.measures, prop)
     print(prop.summary())
     print(f"-> {args.output}")
+    if prop.no_neutral:
+        print(f"warning: {prop.no_neutral}")
     for w in prop.warnings:
         print(f"warning: {w}; pass --neutral FRAME to choose one")
     for f in prop.flags:
