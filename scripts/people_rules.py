@@ -25,16 +25,19 @@ DATA = REPO.parent / "shared" / "data"
 
 #: Where the search starts: the thresholds as they were set by hand, one clip at a time, and the rules without
 #: the three shares (a frown losing half the corners' spread, no brow raise losing the eyes' closing, the jaw
-#: the whole inner-lip gap). Its proposals are the "before" figures.
-START = Thresholds(noise_high=3.0, min_length=6, asymmetry_slack=0.02, frown_spread=0.5, brow_blink=0.0,
-                   jaw_sneer=0.0)
+#: the whole inner-lip gap). Its proposals are the "before" figures. Every field is spelled out, so that the
+#: start does not move when ``rules.DEFAULT`` (the search's result) does.
+START = Thresholds(high=0.04, low=0.02, noise_high=3.0, noise_low=1.5, min_length=6, max_gap=2, smooth=5,
+                   asymmetry_slack=0.02, jaw_drop=0.75, speech_open=0.1, blink_closed=0.45, blink_closed_low=0.3,
+                   blink_brief=0.36, blink_brief_low=0.25, blink_brief_frames=8, blink_smooth=3, blink_min_length=2,
+                   companion_share=0.6, frown_spread=0.5, brow_blink=0.0, jaw_sneer=0.0)
 
 #: The values tried for each threshold (the start's own value is among them). Not the IOD floors ``high`` and
 #: ``low``: searched too, the five people without posed_woman chose a ``high`` of 0.05, over her surprise's
-#: brow raise (0.044), and the held-out mean fell (docs/notes/annotation.md); the multiples of each take's own
-#: noise above them are searched instead.
+#: brow raise (0.044), and the held-out mean fell; nor ``noise_high``: chosen at 6 on the labels' figure, it
+#: cut person_c_take1's faint smiles (unsure in the hand labels, so not scored) and its model had no smile
+#: (docs/notes/annotation.md).
 GRID: dict[str, tuple] = {
-    "noise_high": (2.0, 3.0, 4.0, 6.0, 8.0),
     "noise_low": (1.0, 1.5, 2.0, 3.0, 4.0),
     "min_length": (4, 6, 8),
     "asymmetry_slack": (0.01, 0.02, 0.03),

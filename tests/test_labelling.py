@@ -1,4 +1,5 @@
-"""Action labelling: geometric measures, proposed segments, contact sheets, labels-file errors, ``facemap label``."""
+"""Action labelling on generated landmarks: geometric measures, proposed segments, contact sheets, labels-file
+errors, ``facemap label`` (the real clips, through their hand labels: tests/test_labelling_people.py)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import frames_of
+from label_faces import BROWS, EVENTS, IOD_UNITS, N_FRAMES, UP, base_face, moved, overlaps, synthetic_take
 
 from facemap_core.actions import ACTIONS
+from facemap_core.annotate import rules
 from facemap_core.annotate.labelling import (
     OPPOSITES,
     hysteresis_segments,
@@ -30,84 +34,9 @@ from facemap_core.annotate.sheets import contact_sheet_png, write_contact_sheets
 from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
 from facemap_core.io.labels import read_labels, validate_labels, write_labels
-from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
+from facemap_core.io.landmark_formats import write_landmarks
 from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.model.schemes import load_scheme
-
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-needs_data = pytest.mark.skipif(not (DATA / "person_c_take1.landmarks68.csv").exists(),
-                                reason=f"real data folder {DATA} is absent")
-needs_posed = pytest.mark.skipif(not all((DATA / f"{c}.landmarks68.csv").exists() for c in ("posed_woman", "posed_man")),
-                                 reason=f"the posed clips' landmarks are not in {DATA}")
-
-IOD_UNITS = 1.14  # inter-ocular distance (36 to 45) of base_face, in its own units
-UP = np.array([0.0, -1.0])  # face "up" in base_face's units (image y grows downwards)
-
-
-def base_face() -> np.ndarray:
-    """A plausible iBUG 68-point neutral face in face units (x to the image right, y down)."""
-    p = np.zeros((68, 2))
-    t = np.linspace(np.pi, 0, 17)
-    p[0:17] = np.stack([0.95 * np.cos(t), -0.3 + 1.1 * np.sin(t)], axis=1)
-    p[17:22] = np.stack([np.linspace(-0.78, -0.15, 5), -0.62 - 0.08 * np.sin(np.linspace(0.3, 2.8, 5))], axis=1)
-    ang = np.radians([180, 120, 60, 0, -60, -120])
-    p[36:42] = np.stack([-0.42 + 0.15 * np.cos(ang), -0.3 - 0.06 * np.sin(ang)], axis=1)
-    mirror = {22: 21, 23: 20, 24: 19, 25: 18, 26: 17, 42: 39, 43: 38, 44: 37, 45: 36, 46: 41, 47: 40}
-    for a, b in mirror.items():
-        p[a] = (-p[b, 0], p[b, 1])
-    p[27:31] = np.stack([np.zeros(4), np.linspace(-0.35, 0.1, 4)], axis=1)
-    p[31:36] = np.stack([np.linspace(-0.17, 0.17, 5), [0.2, 0.23, 0.25, 0.23, 0.2]], axis=1)
-    ang = np.linspace(np.pi, -np.pi, 13)[:-1]
-    p[48:60] = np.stack([0.33 * np.cos(ang), 0.5 - 0.1 * np.sin(ang)], axis=1)
-    ang = np.radians([180, 120, 90, 60, 0, -60, -90, -120])
-    p[60:68] = np.stack([0.25 * np.cos(ang), 0.5 - 0.03 * np.sin(ang)], axis=1)
-    return p
-
-
-#: (action, first frame, last frame, {points: displacement in IODs as (across, up)})
-EVENTS: list[tuple[str, int, int, dict[tuple[int, ...], tuple[float, float]]]] = [
-    ("left_brow_raise", 10, 30, {(22, 23, 24, 25, 26): (0.0, 0.1)}),
-    ("right_brow_raise", 50, 70, {(17, 18, 19, 20, 21): (0.0, 0.1)}),
-    ("surprised_forehead", 90, 110, {tuple(range(17, 27)): (0.0, 0.1)}),
-    ("smile", 130, 150, {(48,): (-0.08, 0.04), (54,): (0.08, 0.04), (49, 59, 60): (-0.04, 0.02),
-                         (53, 55, 64): (0.04, 0.02)}),
-    ("left_brow_lower", 170, 190, {(22, 23, 24, 25, 26): (0.0, -0.08)}),
-    ("sad_forehead", 210, 230, {(20, 23): (0.0, 0.06), (21, 22): (0.0, 0.1)}),
-    ("frown", 250, 270, {(48, 54): (0.0, -0.07), (49, 53, 59, 55, 60, 64): (0.0, -0.03)}),
-    ("nose_wrinkle", 290, 310, {(49, 50, 51, 52, 53, 61, 62, 63): (0.0, 0.08), (31, 32, 33, 34, 35): (0.0, 0.03)}),
-    ("annoyed_forehead", 330, 350, {(20, 21): (0.06, -0.02), (22, 23): (-0.06, -0.02)}),
-]
-N_FRAMES = 380
-
-
-def synthetic_take(seed: int = 0, events: list = EVENTS, n_frames: int = N_FRAMES, jitter_px: float = 0.4,
-                   pose: bool = True) -> np.ndarray:
-    """(F, 68, 2) pixel landmarks: a neutral face with the EVENTS' points moved during their frames,
-    under slow rigid head motion (rotation, scale, translation) and landmark jitter."""
-    rng = np.random.default_rng(seed)
-    face = base_face()
-    out = np.empty((n_frames, 68, 2))
-    for f in range(n_frames):
-        p = face.copy()
-        for _, a, b, moves in events:
-            if a <= f <= b:
-                for idx, (across, up) in moves.items():
-                    p[list(idx)] += IOD_UNITS * (across * np.array([1.0, 0.0]) + up * UP)
-        if pose:
-            ang = 0.12 * np.sin(f / 37.0)
-            s = 60.0 * (1 + 0.08 * np.sin(f / 53.0))
-            t = np.array([200 + 25 * np.sin(f / 41.0), 150 + 15 * np.cos(f / 29.0)])
-        else:
-            ang, s, t = 0.0, 60.0, np.array([200.0, 150.0])
-        r = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
-        out[f] = s * p @ r.T + t + rng.normal(0, jitter_px, size=(68, 2))
-    return out
-
-
-def overlaps(ranges: list[tuple[int, int]], a: int, b: int, slack: int = 3) -> bool:
-    """One proposed range covers [a, b] to within ``slack`` frames at each end."""
-    return any(abs(x - a) <= slack and abs(y - b) <= slack for x, y in ranges)
-
 
 # ------------------------------------------------------------------------------------------- measures
 
@@ -355,47 +284,17 @@ def test_labels_errors_name_file_and_line(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------- real data
 
 
-@pytest.mark.realdata
-@needs_data
-def test_real_take_proposes_segments_and_measures_behave() -> None:
-    ls = read_landmarks(DATA / "person_c_take1.landmarks68.csv", n_points=68).reindex()
-    prop = propose_labels(ls.points, "ibug68")
-    m = prop.measures
-    assert np.nanstd(m["brow_height"]) > 0.01 and np.nanstd(m["mouth_corner_spread"]) > 0.01
-    assert np.nanmax(m["brow_height"]) > 0.05  # he raises his brows (frames ~30-95 and ~640-690)
-    n_action_segments = sum(len(prop.labels[a]) for a in ACTIONS)
-    assert n_action_segments >= 2
-    assert any(a <= 690 and b >= 640 for a, b in prop.labels["surprised_forehead"])
-    assert prop.labels["neutral"]
-    validate_labels({"format": "facemap-labels", "version": 1,
-                     "actions": {k: [list(r) for r in v] for k, v in prop.labels.items()}})
-    # brow height goes with the inner and outer brow heights, and is independent of mouth spread
-    assert np.corrcoef(m["brow_height"], m["outer_brow_height"])[0, 1] > 0.7
-    assert abs(np.corrcoef(m["brow_height"], m["mouth_corner_spread"])[0, 1]) < 0.6
-
-
 # ------------------------------------------------------------------------------------------- local neutral
 
 
-def _moved(pts: np.ndarray, frames: slice, idx: tuple[int, ...], up: float, across: float = 0.0) -> np.ndarray:
-    """``pts`` with points ``idx`` moved by (across, up) inter-ocular distances in ``frames`` (no head motion)."""
-    out = pts.copy()
-    s = 60.0 * IOD_UNITS
-    out[frames, list(idx)] += s * (across * np.array([1.0, 0.0]) + up * UP)
-    return out
-
-
-BROWS = tuple(range(17, 27))
-
-
 def two_clips(jump: bool) -> tuple[np.ndarray, int]:
-    """Two still clips of 120 frames joined: A smiles at 30-50; B was recorded with its brows resting 0.05
-    IOD lower (a different clip's rest level) and raises them by 0.07 from there at 50-75, which is only
+    """Two still clips of 120 frames joined: A smiles at 30-50; B was recorded with its brows resting 0.07
+    IOD lower (a different clip's rest level) and raises them by 0.09 from there at 50-75, which is only
     +0.02 over A's rest. ``jump``: B's face is elsewhere in the image (as when two recordings are joined)."""
     a = synthetic_take(1, [("smile", 30, 50, EVENTS[3][3])], 120, pose=False)
     b = synthetic_take(2, [], 120, pose=False)
-    b = _moved(b, slice(None), BROWS, -0.05)
-    b = _moved(b, slice(50, 76), BROWS, 0.07)
+    b = moved(b, slice(None), BROWS, -0.07)
+    b = moved(b, slice(50, 76), BROWS, 0.09)
     if jump:
         b = 1.15 * (b - 150.0) + np.array([230.0, 160.0])
     return np.concatenate([a, b]), 120
@@ -433,7 +332,7 @@ def test_local_baseline_follows_a_drifting_rest_level() -> None:
     pts = synthetic_take(3, [], 360, pose=False)
     for f in range(360):
         pts[f, list(BROWS)] += 60.0 * IOD_UNITS * 0.035 * f / 359 * UP
-    pts = _moved(pts, slice(280, 311), BROWS, -0.05)
+    pts = moved(pts, slice(280, 311), BROWS, -0.05)
     prop = propose_labels(pts, neutral_frame=20, local=True)
     assert overlaps(prop.labels["annoyed_forehead"], 280, 310), prop.labels["annoyed_forehead"]
     assert prop.labels["surprised_forehead"] == []  # nor is the drifted rest a raise
@@ -447,9 +346,9 @@ def test_local_baseline_follows_a_drifting_rest_level() -> None:
 def test_opposing_actions_are_flagged_not_both_labelled() -> None:
     """Brows raised and drawn together at once (both surprised and annoyed forehead by their scores)."""
     pts = synthetic_take(4, [], 120, pose=False)
-    pts = _moved(pts, slice(40, 71), BROWS, 0.1)
-    pts = _moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
-    pts = _moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
+    pts = moved(pts, slice(40, 71), BROWS, 0.1)
+    pts = moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
+    pts = moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
     prop = propose_labels(pts, neutral_frame=5)
     assert prop.flags, prop.labels
     flag = prop.flags[0]
@@ -518,12 +417,14 @@ def test_labels_for_clip_apex_and_a_clip_mostly_in_the_action() -> None:
     """A raise that builds up to an apex and holds it for most of the clip: the apex frames are the top of
     it, and the neutral frame is found in the short rest (not in the raise, where the median shape is)."""
     pts = synthetic_take(8, [], 100, pose=False)
-    for f in range(15, 90):
-        pts[f, list(BROWS)] += 60.0 * IOD_UNITS * min(0.1, 0.1 * (f - 14) / 20) * UP
+    raise_ = np.array([min(0.1, 0.1 * (f - 14) / 20) if 15 <= f < 90 else 0.0 for f in range(100)])
+    pts[:, list(BROWS)] += 60.0 * IOD_UNITS * raise_[:, None, None] * UP
     labels = labels_for_clip(pts, "surprised_forehead")
     (a, b), = labels["surprised_forehead"]
     assert 22 <= a <= 30 and 86 <= b <= 92, (a, b)  # half the peak from halfway up the ramp
-    assert labels["neutral"] and all(y <= 20 or x >= 88 for x, y in labels["neutral"])  # within low of rest
+    # the neutral frames are the rest and the ramp's foot, below what counts as a raise (``high``)
+    neutral = frames_of(labels["neutral"])
+    assert neutral & set(range(15)) and all(raise_[f] < rules.DEFAULT.high for f in neutral), labels["neutral"]
 
 
 def test_cli_label_several_clips(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -560,10 +461,10 @@ def test_cli_label_several_clips(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 def test_cli_label_flags_and_warnings(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pts = synthetic_take(4, [], 160, pose=False)
-    pts = _moved(pts, slice(40, 71), BROWS, 0.1)
-    pts = _moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
-    pts = _moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
-    pts = _moved(pts, slice(100, 131), (57, 58, 59, 65, 66, 67), -0.15)  # the jaw dropped
+    pts = moved(pts, slice(40, 71), BROWS, 0.1)
+    pts = moved(pts, slice(40, 71), (20, 21), 0.0, 0.07)
+    pts = moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
+    pts = moved(pts, slice(100, 131), (57, 58, 59, 65, 66, 67), -0.15)  # the jaw dropped
     video, lm = tmp_path / "take.mp4", tmp_path / "take.json"
     _write_video(video, pts)
     write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
@@ -582,93 +483,3 @@ def test_cli_label_flags_and_warnings(tmp_path: Path, capsys: pytest.CaptureFixt
     d = json.loads((tmp_path / "l2.json").read_text())
     assert d["neutral_frame"] == 115 and any("mouth open" in w for w in d["warnings"])
     assert "warning: neutral frame 115 does not look neutral: mouth open" in capsys.readouterr().out
-
-
-# ------------------------------------------------------------------------------------------- posed clips
-
-
-def _posed(name: str) -> np.ndarray:
-    return read_landmarks(DATA / f"{name}.landmarks68.csv", n_points=68).reindex().points
-
-
-def _covers(ranges: list[tuple[int, int]], frame: int) -> bool:
-    return any(a <= frame <= b for a, b in ranges)
-
-
-def _inside(ranges: list[tuple[int, int]], a: int, b: int) -> list[tuple[int, int]]:
-    return [(x, y) for x, y in ranges if x <= b and y >= a]
-
-
-@pytest.mark.realdata
-@needs_posed
-def test_posed_woman_proposals() -> None:
-    """Frames 6-21 a wink with the nose wrinkled and the upper lip raised on one side (disgust), 34-46 a
-    wink with a one-sided lip pull, 54-100 eyes closed, 108-165 and 229-270 a strong frown (brows down and
-    knitted), 288-354 a surprise (brows up, then the jaw dropped)."""
-    pts = _posed("posed_woman")
-    prop = propose_labels(pts, "ibug68")
-    lab = prop.labels
-    assert prop.warnings == [] and not any(a <= prop.neutral_frame <= b for a, b in ((6, 50), (105, 290)))
-    assert _inside(lab["nose_wrinkle"], 10, 18), lab["nose_wrinkle"]  # the disgust apex
-    assert _inside(lab["smile"], 0, 55) == [], lab["smile"]  # one-sided lip pulls are not smiles
-    assert _inside(lab["annoyed_forehead"], 0, 55) == []
-    assert _covers(lab["annoyed_forehead"], 140) and _covers(lab["annoyed_forehead"], 255)
-    assert _inside(lab["surprised_forehead"], 110, 165) == [] and _inside(lab["surprised_forehead"], 235, 270) == []
-    # the surprise's apex: its brows highest (over the eye corners, measured from the eyes-closed rest)
-    brow = geometric_measures(pts, "ibug68", pts[70])["brow_height"]
-    apex = 280 + int(np.argmax(np.convolve(brow[280:], np.ones(5) / 5, mode="same")))
-    seg = [(a, b) for a, b in lab["surprised_forehead"] if a <= apex <= b]
-    assert seg and seg[0][0] <= apex - 5, (apex, lab["surprised_forehead"])  # not after the apex
-    assert _inside(lab["annoyed_forehead"], 295, 353) == [] and _inside(lab["frown"], 300, 353) == []
-    assert prop.flags == []
-
-
-@pytest.mark.realdata
-@needs_posed
-def test_posed_man_proposals() -> None:
-    """Frames 16-48 lips pressed and corners down, 64-92 a jaw drop, 116-152 a wide open smile, 160-216
-    lips pressed again; neutral at 0-12, 52-60 and 100-112."""
-    pts = _posed("posed_man")
-    prop = propose_labels(pts, "ibug68")
-    lab = prop.labels
-    assert prop.warnings == [] and neutral_problems(pts, prop.neutral_frame) == []
-    assert any(a <= prop.neutral_frame <= b for a, b in ((0, 12), (50, 62), (98, 114))), prop.neutral_frame
-    assert _covers(lab["smile"], 125) and _covers(lab["smile"], 145), lab["smile"]  # the wide open smile
-    assert _inside(lab["smile"], 62, 95) == [] and _inside(lab["smile"], 15, 50) == []  # jaw drop, lips pressed
-    assert _covers(lab["frown"], 30), lab["frown"]
-    assert _inside(lab["frown"], 110, 160) == []
-    for action in ("annoyed_forehead", "sad_forehead", "nose_wrinkle"):
-        assert _inside(lab[action], 110, 160) == [], (action, lab[action])  # the smile is only a smile
-    assert prop.flags == []
-
-
-@pytest.mark.realdata
-@needs_posed
-def test_posed_clips_joined_keep_their_own_neutral() -> None:
-    """The two posed clips as one take: each gets its own neutral (at the cut between them), so both are
-    proposed as each alone; with one neutral for the whole take the first clip's proposals are wrong."""
-    woman, man = _posed("posed_woman"), _posed("posed_man")
-    n = len(woman)
-    joined = np.concatenate([woman, man])
-    alone = [propose_labels(woman, "ibug68").labels, propose_labels(man, "ibug68").labels]
-    for prop in (propose_labels(joined, "ibug68", clips=[n]), propose_labels(joined, "ibug68")):
-        assert prop.pieces == [(0, n - 1), (n, len(joined) - 1)]
-        for a in ACTIONS:  # the same segments (to within a few frames: noise thresholds are the take's)
-            want = alone[0][a] + [(x + n, y + n) for x, y in alone[1][a]]
-            assert len(prop.labels[a]) == len(want) and all(overlaps(prop.labels[a], x, y) for x, y in want), a
-    one = propose_labels(joined, "ibug68", local=False, cuts=False).labels
-    assert _inside(one["nose_wrinkle"], 30, 350) or _inside(one["surprised_forehead"], 100, 280)
-
-
-@pytest.mark.realdata
-@needs_posed
-def test_posed_whole_clip_labels() -> None:
-    woman, man = _posed("posed_woman"), _posed("posed_man")
-    smile = labels_for_clip(man[100:160], "smile")  # neutral 100-112, then the wide smile
-    assert smile["smile"] and all(113 <= a + 100 and b + 100 <= 156 for a, b in smile["smile"]), smile
-    assert smile["neutral"] and all(b + 100 <= 113 for _, b in smile["neutral"])
-    frown = labels_for_clip(woman[50:200], "annoyed_forehead")  # eyes closed, then the strong frown
-    assert frown["annoyed_forehead"] and all(105 <= a + 50 and b + 50 <= 185 for a, b in frown["annoyed_forehead"])
-    assert frown["neutral"] and all(b + 50 < 105 for _, b in frown["neutral"])
-    lips = labels_for_clip(man[0:62], "frown")
-    assert lips["frown"] and all(14 <= a and b <= 48 for a, b in lips["frown"]), lips

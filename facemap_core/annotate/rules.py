@@ -26,15 +26,16 @@ class Thresholds:
     #: IOD: a segment's score reaches ``high`` and stays above ``low`` (Table 1's actions and the jaw).
     high: float = 0.04
     low: float = 0.02
-    #: multiples of the score's noise that ``high`` and ``low`` are raised to on a noisy take.
-    noise_high: float = 6.0
-    noise_low: float = 1.5
+    #: multiples of the score's noise that ``high`` and ``low`` are raised to on a noisy take (``low``'s may
+    #: pass ``high``'s: a segment then spans where the score stays clear of the take's noise).
+    noise_high: float = 3.0
+    noise_low: float = 4.0
     #: frames: the shortest segment, the longest gap joined, the median filter's width.
     min_length: int = 4
     max_gap: int = 2
     smooth: int = 5
     #: IOD: how far the mouth corners' heights may differ before a smile counts as lopsided.
-    asymmetry_slack: float = 0.03
+    asymmetry_slack: float = 0.02
     #: IOD of the corners' drop per IOD the jaw opens: how far opening the jaw lowers the mouth corners.
     jaw_drop: float = 0.75
     #: IOD: a neutral frame's mouth may be open this far (speech), not more.
