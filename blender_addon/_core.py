@@ -11,15 +11,15 @@ from __future__ import annotations
 try:
     from ._vendor.facemap_core import actions, errors, progress  # type: ignore[import-not-found]
     from ._vendor.facemap_core.io import livelinkface, trajectories  # type: ignore[import-not-found]
-    from ._vendor.facemap_core.targets import arkit, head, mapping  # type: ignore[import-not-found]
+    from ._vendor.facemap_core.targets import arkit, framing, head, mapping  # type: ignore[import-not-found]
 except ModuleNotFoundError as _e:  # not the built extension: the repository layout
     if "_vendor" not in str(_e.name):
         raise
     from facemap_core import actions, errors, progress
     from facemap_core.io import livelinkface, trajectories
-    from facemap_core.targets import arkit, head, mapping
+    from facemap_core.targets import arkit, framing, head, mapping
 
 FaceMapError = errors.FaceMapError
 
-__all__ = ["FaceMapError", "actions", "arkit", "errors", "head", "livelinkface", "mapping", "progress",
+__all__ = ["FaceMapError", "actions", "arkit", "errors", "framing", "head", "livelinkface", "mapping", "progress",
            "trajectories"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -93,11 +94,46 @@ def cmd_keyframe(args: argparse.Namespace) -> int:
     save_blend(out, force=args.force)
     print(f"saved {out} (bake {dt:.3f} s{'' if args.blend else ', default head'})")
     if args.render:
-        frames = render_frames_arg or range(int(result.frame_range[0]), int(math.ceil(result.frame_range[1])) + 1)
-        paths = render_frames(args.render, frames, obj=obj, engine=args.engine, resolution=resolution,
+        first, last = int(result.frame_range[0]), int(math.ceil(result.frame_range[1]))
+        frames = list(render_frames_arg or range(first, last + 1))
+        inside = [f for f in frames if first <= f <= last]
+        if len(inside) < len(frames):
+            span = f"scene frames {first}-{last}" + _retimed(len(traj), traj.fps)
+            if not inside:
+                raise FaceMapError(f"--frames {args.frames} lies outside the bake ({span}): no frame to render")
+            print(f"note: --frames {args.frames} asks for {len(frames) - len(inside)} frame(s) past the bake "
+                  f"({span}): rendering the {len(inside)} inside it", file=sys.stderr)
+        engine, why = render_engine(args.engine, bpy.context.scene, bool(args.blend))
+        if why:
+            print(f"note: {why}", file=sys.stderr)
+        paths = render_frames(args.render, inside, obj=obj, engine=engine, resolution=resolution,
                               samples=args.samples)
-        print(f"rendered {len(paths)} frame(s) with {args.engine.upper()} to {args.render}")
+        print(f"rendered {len(paths)} frame(s) with {engine} to {args.render}")
     return 0
+
+
+def _retimed(n_frames: int, take_fps: float) -> str:
+    """``, the take's N frames at X fps retimed to the scene's Y fps`` where the bake retimed it, else ``''``."""
+    scene_fps = float(bpy.context.scene.render.fps) / float(bpy.context.scene.render.fps_base)
+    if abs(scene_fps - take_fps) < 1e-6:
+        return ""
+    return f": the take's {n_frames} frames at {take_fps:g} fps, retimed to the scene's {scene_fps:g} fps"
+
+
+def render_engine(asked: str | None, scene: bpy.types.Scene, users_blend: bool) -> tuple[str, str]:
+    """The engine ``--render`` uses, and a note where it is not the one asked for or the scene's own.
+
+    ``--engine`` wins; else a user's .blend renders with its own engine (Workbench or Cycles: EEVEE needs a
+    GPU, which headless Blender lacks, so it falls back to Workbench), a fresh scene with Workbench."""
+    if asked:
+        return asked.upper(), ""
+    own = {"BLENDER_WORKBENCH": "WORKBENCH", "CYCLES": "CYCLES"}.get(scene.render.engine)
+    if not users_blend:
+        return "WORKBENCH", ""
+    if own is None:
+        return "WORKBENCH", (f"the .blend renders with {scene.render.engine}, which needs a GPU: rendering with "
+                             "WORKBENCH (pass --engine CYCLES for a path-traced render)")
+    return own, ""
 
 
 def export_take(traj_path: str | Path, outdir: Path, stem: str, options: BakeOptions, *, blend: str | None = None,

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import bake as _bake
 from ._core import FaceMapError
+from ._core import framing as core_framing
 from ._core import head as core_head
 
 DEFAULT_HEAD_NAME = "FaceMapHead"
@@ -129,22 +130,42 @@ def _world_bbox(objs: Iterable[bpy.types.Object]) -> tuple[np.ndarray, np.ndarra
     return allp.min(axis=0), allp.max(axis=0)
 
 
+def _face_box(objs: list[bpy.types.Object]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """World-space box of what the shape keys move (``targets.framing.face_box``) for a single mesh with
+    keys; else the objects' bounding box."""
+    obj = objs[0] if len(objs) == 1 else None
+    keys = obj.data.shape_keys if obj is not None and obj.type == "MESH" else None
+    if keys is None or len(keys.key_blocks) < 2:
+        lo, hi = _world_bbox(objs)
+        return lo, hi, False
+    mw = np.array(obj.matrix_world)
+
+    def world(block: bpy.types.ShapeKey) -> np.ndarray:
+        co = np.empty(len(block.data) * 3, dtype=np.float64)
+        block.data.foreach_get("co", co)
+        co = co.reshape(-1, 3)
+        return co @ mw[:3, :3].T + mw[:3, 3]
+
+    blocks = list(keys.key_blocks)
+    return core_framing.face_box(world(blocks[0]), (world(b) for b in blocks[1:]))
+
+
 def front_camera(obj: bpy.types.Object | None, scene: bpy.types.Scene, aspect: float = 1.0) -> bpy.types.Object:
-    """A new camera looking along +Y at ``obj`` (or every mesh), framing it from the front."""
+    """A new camera looking along +Y at ``obj`` (or every mesh), framing from the front what its shape keys move
+    (the face: ``targets.framing``), or the whole mesh where they move too little to tell."""
     objs = [obj] if obj is not None else [o for o in scene.objects if o.type == "MESH"]
     if not objs:
         raise FaceMapError("nothing to render: the scene has no mesh")
-    lo, hi = _world_bbox(objs)
-    centre = 0.5 * (lo + hi)
+    lo, hi, face = _face_box(objs)
     cam = bpy.data.cameras.new("FaceMap_Camera")
     cam.lens = 50.0
     cam.sensor_width = 36.0
     half_fov = math.atan(0.5 * cam.sensor_width / cam.lens)
-    size = max((hi[2] - lo[2]), (hi[0] - lo[0]) / max(aspect, 1e-6), (hi[0] - lo[0]) * min(aspect, 1.0))
-    dist = 0.5 * size * 1.12 / math.tan(half_fov) + 0.5 * (hi[1] - lo[1])
+    margin = core_framing.FACE_MARGIN if face else core_framing.WHOLE_MARGIN
+    location, dist = core_framing.front_view(lo, hi, half_fov, aspect, margin)
     cam_obj = bpy.data.objects.new("FaceMap_Camera", cam)
     scene.collection.objects.link(cam_obj)
-    cam_obj.location = (float(centre[0]), float(lo[1] - dist + 0.5 * (hi[1] - lo[1])), float(centre[2]))
+    cam_obj.location = tuple(float(v) for v in location)
     cam_obj.rotation_euler = (math.pi / 2, 0.0, 0.0)
     cam.clip_end = max(100.0, dist * 4)
     return cam_obj
@@ -190,6 +211,10 @@ def ready_to_render(scene: bpy.types.Scene, obj: bpy.types.Object | None) -> lis
     return notes
 
 
+#: The fresh scene's world colour (linear RGB): a mid grey the skin stands out from, in every engine.
+BACKDROP = (0.18, 0.18, 0.19)
+
+
 def open_scene(blend: str | None, head: str = "default", fps: float | None = None) -> None:
     """Load ``blend`` (read only) or a fresh scene holding the default head, at ``fps``, ready to render.
 
@@ -214,6 +239,8 @@ def open_scene(blend: str | None, head: str = "default", fps: float | None = Non
         set_scene_fps(scene, fps)
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.render.resolution_x = scene.render.resolution_y = 512
+    scene.world = bpy.data.worlds.new("FaceMap_World")  # an opaque grey backdrop (no world renders transparent)
+    scene.world.color = BACKDROP
     ready_to_render(scene, obj)
 
 

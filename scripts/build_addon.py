@@ -49,7 +49,7 @@ CORE = ROOT / "facemap_core"
 
 #: facemap_core modules the add-on needs (paths inside the package); they must import only numpy and the stdlib.
 VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/files", "io/trajectories",
-            "io/livelinkface", "targets/arkit",
+            "io/livelinkface", "targets/arkit", "targets/framing",
             "targets/__init__", "targets/mapping", "targets/table", "targets/weights", "targets/gaps",
             "targets/automap", "targets/presets", "targets/head", "targets/head_relief", "targets/head_targets",
             "targets/head_rotation")

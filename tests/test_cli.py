@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,6 +65,12 @@ def test_build_project_report(tmp_path: Path, synth_training: Path, synth_perfor
                 "trajectories.png"):
         img = cv2.imread(str(out / png))
         assert img is not None and img.shape[0] > 200 and img.std() > 5, png
+    page = (out / "index.html").read_text()  # the same figures and numbers as a page
+    srcs = re.findall(r'<img src="([^"]+)"', page)
+    assert sorted(srcs) == sorted(["orthogonality.png", "isolation.png", "modes_standard.png",
+                                   "modes_action_specific.png", "trajectories.png"])
+    assert f"{rep['mean_off_diagonal']:.3f}" in page and "Table 2" in page and "Fig. 10" in page
+    assert f"{rep['correlations']['smile']:.3f}" in page
 
 
 def _truncate_video(src: Path, dst: Path, n: int) -> None:

@@ -69,9 +69,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     k.add_argument("--take", default=None, help="take name (the action is FaceMap_<take>; default: file stem)")
     k.add_argument("--render", metavar="DIR", default=None, help="also render frames to DIR as PNG")
     k.add_argument("--frames", metavar="A:B", default=None,
-                   help="scene frames to render, A:B or A:B:STEP (default: the whole take)")
-    k.add_argument("--engine", choices=["WORKBENCH", "CYCLES"], default="WORKBENCH", type=str.upper,
-                   help="render engine (default WORKBENCH)")
+                   help="scene frames to render, A:B or A:B:STEP (default: every frame of the bake; frames past "
+                        "the bake, e.g. of a take retimed to a slower scene, are left out with a note)")
+    k.add_argument("--engine", choices=["WORKBENCH", "CYCLES"], default=None, type=str.upper,
+                   help="render engine (default: the --blend's own, Workbench or Cycles; Workbench for the "
+                        "default head, or where the .blend uses EEVEE, which needs a GPU)")
     k.add_argument("--resolution", metavar="WxH", default="256x256", help="render size (default 256x256)")
     k.add_argument("--samples", type=int, default=4, help="Cycles samples (default 4)")
     k.set_defaults(func=cmd_keyframe)

@@ -102,7 +102,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     given = read_trajectories(args.trajectories) if args.trajectories else None  # read before writing anything
     truth_file = read_trajectories(args.truth, require_all=True) if args.truth else None
     figures = ["modes_action_specific.png", "modes_standard.png"] if model.kind != "standard" else ["modes.png"]
-    check_outputs(args.force, folders={args.output: ["report.json", "orthogonality.png", "isolation.png",
+    check_outputs(args.force, folders={args.output: ["report.json", "index.html", "orthogonality.png", "isolation.png",
                                                      "trajectories.png", *figures]})
     out = _out_dir(args.output)
     frames, points = read_any_landmarks(args.landmarks)
@@ -153,6 +153,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     rp.plot_trajectories(values, times, out / "trajectories.png", truth, title, actions=names,
                          truth_actions=list(truth_file.actions) if truth_file is not None else None)
     rp.write_report_json(out / "report.json", result)
+    from ..evaluate.page import write_html_report
+    from ..evaluate.report_page import report_sections
+
+    page = write_html_report(out, report_sections(out, result, title), title=f"FaceMap report: {Path(args.model).name}")
     print(f"orthogonality (Eq. 2), mean off-diagonal: {result['mean_off_diagonal']:.3f} ({model.kind})"
           + (f", {result['mean_off_diagonal_standard']:.3f} (standard)" if other is not None else ""))
     if "correlations" in result:
@@ -160,7 +164,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         absent = [a for a, v in r.items() if not np.isfinite(v)]
         print("trajectory r vs truth: " + ", ".join(f"{a} {v:.2f}" for a, v in r.items() if np.isfinite(v))
               + (f"; not in the trajectories: {', '.join(absent)}" if absent else ""))
-    print(f"report written to {out}/ (report.json, orthogonality.png, isolation.png, modes*.png, trajectories.png)")
+    print(f"report written to {out}/: open {page} (report.json, orthogonality.png, isolation.png, modes*.png, "
+          "trajectories.png)")
     return 0
 
 
