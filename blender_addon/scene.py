@@ -109,6 +109,7 @@ def make_default_head(name: str = DEFAULT_HEAD_NAME, arkit: bool = False, dense:
     for tname, co in h.targets.items():
         kb = obj.shape_key_add(name=tname, from_mix=False)
         kb.data.foreach_set("co", co.astype(np.float32).ravel())
+        kb.value = 0.0  # the neutral face: Blender 5.0 gives a new key the value 1 (4.2 gave 0)
     me.shape_keys.name = f"{name}_Key"
     me.update()
     with contextlib.suppress(RuntimeError, AttributeError):

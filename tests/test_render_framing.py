@@ -136,3 +136,9 @@ def test_a_users_blend_renders_with_its_own_engine(tmp_path: Path) -> None:
         assert r.returncode == 0, r.stderr
         assert f"with {expect}" in r.stdout
         assert ("needs a GPU" in r.stderr) == note
+
+
+def test_the_default_head_starts_neutral() -> None:
+    """Every key of a new default head is at 0 before any bake (Blender 5.0 gives a new key the value 1)."""
+    obj = fm.make_default_head("Actor", arkit=True)
+    assert [k.value for k in obj.data.shape_keys.key_blocks[1:]] == [0.0] * (len(obj.data.shape_keys.key_blocks) - 1)
