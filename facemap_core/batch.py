@@ -205,19 +205,18 @@ def _blender() -> ModuleType:
 
 def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
     """``facemap fit``'s tracking and writer: ``work/trajectories.csv``; returns (frames, lost)."""
-    from .fit.threads import set_threads
+    from .fit.threads import limited_threads
     from .fit.track import TrackWriter
     from .fit.tracking import fit_video
     from .io.video import VideoReader
     from .model.storage import load_model
 
-    if threads is not None:
-        set_threads(threads)
     model = load_model(take.model)
     reader = VideoReader(take.video)
     writer = TrackWriter.for_model(work / "trajectories.csv", model, reader.size)
     try:
-        track = fit_video(model, reader, keep=False, sink=writer, progress=False, threads=threads)
+        with limited_threads(threads):
+            track = fit_video(model, reader, keep=False, sink=writer, progress=False, threads=threads)
     except BaseException:
         writer.abort()
         raise

@@ -26,6 +26,16 @@ SEEDS = (1, 2, 5)
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _environment_kept() -> object:
+    """A dask cluster started in this process sets OMP_NUM_THREADS=1 in its environment; later tests' subprocesses
+    would inherit it (and compute with other thread counts than the test process): put the environment back."""
+    before = dict(os.environ)
+    yield
+    os.environ.clear()
+    os.environ.update(before)
+
+
 @pytest.fixture(scope="module")
 def takes_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from facemap_core.synth import make_take, write_take

@@ -423,3 +423,17 @@ def test_real_video_from_detection(real_model, short_clip: Path):
     assert np.isfinite(track.params[ok]).all()
     clip = fit_video(real_model, short_clip)  # the same face, re-encoded: same result
     assert clip.n_lost == 0 and np.median(errors_iod(clip.landmarks, ref[:60], real_model.scheme)) <= 0.02
+
+
+def test_limited_threads_restores_the_counts() -> None:
+    """A block run with limited threads (a batch take run in the caller's process) leaves the counts as they were."""
+    import cv2
+
+    from facemap_core.fit import threads as T
+
+    before = (cv2.getNumThreads(), T._BLAS[0]() if T._BLAS is not None else None)
+    with T.limited_threads(1):
+        assert cv2.getNumThreads() == 1
+        if T._BLAS is not None:
+            assert T._BLAS[0]() == 1
+    assert (cv2.getNumThreads(), T._BLAS[0]() if T._BLAS is not None else None) == before

@@ -58,6 +58,23 @@ def set_threads(n: int) -> None:
         _BLAS[1](int(n))
 
 
+@contextlib.contextmanager
+def limited_threads(n: int | None) -> Iterator[None]:
+    """``set_threads(n)`` for a block, the counts restored after it (None: unchanged), so that a job run in the
+    caller's own process (a batch take run serially) leaves the process as it found it."""
+    if n is None:
+        yield
+        return
+    before = (cv2.getNumThreads(), int(_BLAS[0]()) if _BLAS is not None else None)
+    set_threads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before[0])
+        if _BLAS is not None and before[1] is not None:
+            _BLAS[1](before[1])
+
+
 _END = object()
 
 
@@ -96,4 +113,4 @@ def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarra
         t.join(timeout=5)
 
 
-__all__ = ["blas_threads", "prefetch", "set_threads"]
+__all__ = ["blas_threads", "limited_threads", "prefetch", "set_threads"]
