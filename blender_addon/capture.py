@@ -2,7 +2,7 @@
 
 ``bpy.ops.facemap.track(video=..., model=...)`` runs ``facemap_core.fit.tracking.fit_video`` with
 the CLI's own sink (``TrackWriter``), so the trajectories file is the one ``facemap fit`` writes,
-and keeps the take in memory as that file holds it; then it bakes that take with the panel's mapping
+and takes the trajectories from that writer as the file holds them; then it bakes that take with the panel's mapping
 (``takes.bake_take``, as the Bake operator does), so the curves are ``facemap keyframe``'s.
 Invoked from the panel (not in background mode) the fit runs in a background thread that only
 runs core code; a timer polls it, drives ``wm.progress_*`` and Esc cancels it. Called from a script
@@ -13,10 +13,11 @@ writes no file and changes nothing but the panel's status. Design: docs/blender.
 from __future__ import annotations
 
 import importlib
-import math
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import bpy
 import numpy as np
@@ -35,7 +36,7 @@ _LOST_ITEMS = [("nan", "NaN", "Lost frames get no value (no key)"),
                ("hold", "Hold", "Lost frames repeat the last tracked frame's values")]
 
 
-def core(name: str) -> object:
+def core(name: str) -> ModuleType:
     """A facemap_core module by dotted name, from the same copy the add-on uses (vendored or the repository's)."""
     base = actions.__name__.rpartition(".")[0]
     try:
@@ -43,56 +44,6 @@ def core(name: str) -> object:
     except ModuleNotFoundError as e:
         raise FaceMapError(f"this build of the FaceMap extension cannot track ({e.name} is missing): install the "
                            "zip for your platform, facemap-<version>-<platform>.zip") from None
-
-
-def _rounded(v: float, decimals: int) -> float:
-    return float(f"{v:.{decimals}f}") if math.isfinite(v) else math.nan
-
-
-class _KeptTake:
-    """The take as ``facemap fit``'s trajectories file holds it, kept from the frames its writer is given.
-
-    ``TrackWriter`` rounds what it writes (time to 6 decimals, the actions to 5, quality and the head
-    pose to 4, the pose solved for ``HEAD_BATCH`` frames at a time); the take kept here has the same
-    numbers and the frame rate ``read_trajectories`` infers from them, so baking it is baking the file
-    (``facemap keyframe``), without reading it back (``tests/test_addon_track.py``).
-    """
-
-    def __init__(self, model: object, size: tuple[int, int]):
-        self._head = core("fit.headpose").HeadPose.from_model(model, size)
-        self._batch = core("fit.track").HEAD_BATCH
-        self.actions: tuple[str, ...] = ()
-        self._rows: list[tuple[int, float, list[float], float, float]] = []
-        self._points: list[np.ndarray | None] = []
-        self._pose: list[np.ndarray] = []
-
-    def add(self, ff: object) -> None:
-        self._rows.append((int(ff.index), _rounded(ff.time_s, 6), [_rounded(float(v), 5) for v in ff.values],
-                           _rounded(ff.quality, 4), float(int(ff.lost))))
-        self._points.append(None if ff.lost else np.array(ff.points, dtype=np.float64))
-        if len(self._points) >= self._batch:
-            self._solve_pose()
-
-    def _solve_pose(self) -> None:
-        if self._points:
-            n = self._head.n
-            pts = np.stack([np.full((n, 2), np.nan) if p is None else p[:n] for p in self._points])
-            self._pose.append(self._head.frames(pts))
-            self._points.clear()
-
-    def trajectories(self) -> object:
-        """The kept take, a ``Trajectories``."""
-        self._solve_pose()
-        frames = np.array([r[0] for r in self._rows], dtype=np.int64)
-        time_s = np.array([r[1] for r in self._rows], dtype=np.float64)
-        values = np.array([r[2] for r in self._rows], dtype=np.float64).reshape(len(self._rows), len(self.actions))
-        pose = np.concatenate(self._pose) if self._pose else np.zeros((0, len(core_traj.HEAD_COLUMNS)))
-        pose = np.vectorize(lambda v: _rounded(float(v), 4), otypes=[np.float64])(pose)
-        extra = {"quality": np.array([r[3] for r in self._rows]), "lost": np.array([r[4] for r in self._rows]),
-                 **{k: pose[:, j] for j, k in enumerate(core_traj.HEAD_COLUMNS)}}
-        fps = float((frames[-1] - frames[0]) / (time_s[-1] - time_s[0])) if len(frames) > 1 and \
-            time_s[-1] > time_s[0] else 25.0
-        return core_traj.Trajectories(frames, time_s, values, self.actions, fps, extra)
 
 
 class TrackJob(Job):
@@ -110,20 +61,15 @@ class TrackJob(Job):
         self.total = max(self.reader.frame_count, 1)
         self.frames = 0
         self.truncated = False
-        self.take: object = None
-
-    @property
-    def fraction(self) -> float:
-        return min(self.frames / self.total, 1.0)
+        self.take: core_traj.Trajectories | None = None
 
     def describe(self) -> str:
         return f"Tracking {self.frames} of {self.total} frames (Esc cancels)"
 
     def run(self, progress: Callable[[float], None] | None = None) -> None:
         """Fit every frame (synchronously); sets ``error`` / ``cancelled``; files exist only on success."""
-        self._writer = core("fit.track").TrackWriter.for_model(self.output, self.model, self.reader.size,
-                                                               landmarks=self.landmarks)  # facemap fit's own writer
-        self._kept = _KeptTake(self.model, self.reader.size)
+        writer = core("fit.track").TrackWriter  # facemap fit's own writer, keeping its rows for ``take``
+        self._writer = writer.for_model(self.output, self.model, self.reader.size, landmarks=self.landmarks, keep=True)
         try:
             super().run(progress)
         finally:
@@ -133,40 +79,34 @@ class TrackJob(Job):
         writer = self._writer
         try:
             track = core("fit.tracking").fit_video(self.model, self.reader, lost=self.lost, smooth=self.smooth,
-                                                   keep=False, sink=_Sink(self, writer, self._kept, progress))
+                                                   keep=False, sink=_Sink(self, writer, progress))
             writer.close()
         except Exception:  # cancelled or failed: no file
             writer.abort()
             raise
         self.truncated = track.truncated
-        self.take = self._kept.trajectories()
+        self.take = writer.trajectories()  # the numbers of the file it wrote
 
 
 running_job = TrackJob.running  # the track in progress (a script or another thread may ``cancel()`` it), or None
 
 
 class _Sink:
-    """The writer as ``fit_video``'s sink, keeping the take, counting frames and stopping on cancel; the
-    writer's other methods (e.g. ``reads_params``) pass through, as the CLI's sink has them."""
+    """The writer as ``fit_video``'s sink, counting frames and stopping on cancel; the writer's other
+    methods (e.g. ``set_actions``, ``reads_params``) pass through, as the CLI's sink has them."""
 
-    def __init__(self, job: TrackJob, writer: object, kept: _KeptTake,
-                 progress: Callable[[float], None] | None = None):
-        self._job, self._writer, self._kept, self._progress = job, writer, kept, progress
+    def __init__(self, job: TrackJob, writer: Any, progress: Callable[[float], None] | None = None):
+        self._job, self._writer, self._progress = job, writer, progress
 
-    def set_actions(self, names: tuple[str, ...] | list[str]) -> None:
-        """The take's columns, the model's actions (``fit_video`` calls this before the first frame)."""
-        self._writer.set_actions(names)
-        self._kept.actions = tuple(names)
-
-    def __call__(self, ff: object) -> None:
+    def __call__(self, ff: Any) -> None:
         self._job.check_cancel()
         self._writer(ff)
-        self._kept.add(ff)
         self._job.frames += 1
+        self._job.fraction = min(self._job.frames / self._job.total, 1.0)
         if self._progress is not None:
             self._progress(self._job.fraction)
 
-    def __getattr__(self, name: str) -> object:
+    def __getattr__(self, name: str) -> Any:
         return getattr(self._writer, name)
 
 
@@ -183,6 +123,8 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
     bl_label = "Track"
     bl_options = {"REGISTER", "UNDO"}
     job_title = "Track"
+    if TYPE_CHECKING:  # set by ``_prepare``
+        _job: TrackJob
 
     video: StringProperty(name="Video", subtype="FILE_PATH", description="Video to track (default: the panel's)")
     model: StringProperty(name="Model", subtype="FILE_PATH", description="The person's model, .npz (default: the panel's)")
@@ -242,6 +184,7 @@ class FACEMAP_OT_track(JobOperator, bpy.types.Operator):
         try:  # the table's mapping, or the auto-match as the table will hold it
             m = mapping_from_settings(s) if self._auto is None else core_mapping.Mapping(
                 list(self._auto.entries), self._auto.sign_mode, timing_from_settings(s))
+            assert job.take is not None  # set by a job that ended without error or cancel
             result = bake_take(obj, job.take, options_from_settings(s, m, take), scene=context.scene)
         except FaceMapError as e:
             self._fail(s, f"tracked into {job.output}, but the bake failed: {e}")

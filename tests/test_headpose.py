@@ -124,6 +124,39 @@ def test_track_writer_writes_head_columns_nan_on_lost_frames(tmp_path: Path) -> 
     assert np.isnan(t.extra["head_yaw"][1]) and t.extra["head_yaw"][2] == pytest.approx(10.0, abs=0.6)
 
 
+def test_track_writer_keeps_the_trajectories_it_wrote(tmp_path: Path) -> None:
+    """``keep=True``: after close, ``trajectories()`` is the file as ``read_trajectories`` reads it, number for
+    number (the rounding of every column, the head pose of every batch, NaN on lost frames, the frame rate)."""
+    from facemap_core.fit.track import HEAD_BATCH
+
+    rng = np.random.default_rng(3)
+    hp = HeadPose(projected(), (36, 45), SIZE)
+    actions = ("jaw_open", "smile", "left_eye_blink")
+    w = TrackWriter(tmp_path / "t.csv", 68, 3, head=hp, actions=actions, keep=True)
+    n = HEAD_BATCH + 11
+    for i in range(n):
+        lost = i % 40 == 7
+        pts = np.full((68, 2), np.nan) if lost else projected(yaw=rng.uniform(-15, 15), pitch=rng.uniform(-8, 8))
+        values = np.full(3, np.nan) if lost else rng.uniform(-1, 1, 3)
+        w(FrameFit(i + 4, (i + 4) / 30, pts, np.zeros(3), values, rng.uniform(), 0.1, lost, False, 1))
+    with pytest.raises(RuntimeError):
+        w.trajectories()  # not before the file is complete
+    w.close()
+    kept, read = w.trajectories(), read_trajectories(tmp_path / "t.csv")
+    assert kept.actions == read.actions == actions and kept.fps == read.fps == pytest.approx(30.0)
+    np.testing.assert_array_equal(kept.frames, read.frames)
+    np.testing.assert_array_equal(kept.time_s, read.time_s)
+    np.testing.assert_array_equal(kept.values, read.values)  # NaN where lost, equal elsewhere
+    assert list(kept.extra) == list(read.extra) == ["quality", "lost", *HEAD_COLUMNS]
+    for k in read.extra:
+        np.testing.assert_array_equal(kept.extra[k], read.extra[k], err_msg=k)
+    assert np.isnan(kept.values[7]).all() and np.isnan(kept.extra["head_yaw"][7]) and kept.extra["lost"][7] == 1
+    plain = TrackWriter(tmp_path / "u.csv", 68, 3, head=hp)
+    plain.close()
+    with pytest.raises(RuntimeError):
+        plain.trajectories()  # only a writer made with keep=True keeps its rows
+
+
 def test_track_writer_batches_head_pose_over_many_frames(tmp_path: Path) -> None:
     """Rows wait for their batch of head poses (``HEAD_BATCH``), and are written in order with each frame's own
     pose, the same as one frame at a time; an aborted writer leaves no file."""

@@ -10,12 +10,17 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..actions import ACTIONS
 from ..io.files import check_writable
-from ..io.trajectories import HEAD_COLUMNS, Trajectories
+from ..io.trajectories import HEAD_COLUMNS, Trajectories, fps_from_times
+
+if TYPE_CHECKING:
+    from ..model.appearance import AppearanceModel
+    from .headpose import HeadPose
 
 
 @dataclass
@@ -66,7 +71,7 @@ class Track:
     def lost_fraction(self) -> float:
         return self.n_lost / max(len(self.frames), 1)
 
-    def to_trajectories(self, head=None) -> Trajectories:
+    def to_trajectories(self, head: HeadPose | None = None) -> Trajectories:
         """``head`` (a ``fit.headpose.HeadPose``) adds the head pose columns, NaN on lost frames."""
         extra = {"quality": self.quality.copy(), "lost": self.lost.astype(np.int64)}
         if head is not None:
@@ -155,11 +160,13 @@ class TrackWriter:
     Memory stays constant. Files appear only on ``close()`` (atomically); ``abort()`` leaves none.
     ``params`` may be ``.csv`` (written as it goes) or ``.npz`` (c is spooled to a temporary
     float32 file on disk and packed on close). ``head`` (a ``fit.headpose.HeadPose``) adds the head
-    pose columns ``HEAD_COLUMNS``, NaN on lost frames.
+    pose columns ``HEAD_COLUMNS``, NaN on lost frames. ``keep`` also keeps the trajectory rows it writes,
+    for :meth:`trajectories` after ``close()``.
     """
 
     def __init__(self, trajectories: str | Path, n_points: int, k: int, landmarks: str | Path | None = None,
-                 params: str | Path | None = None, head=None, actions: tuple[str, ...] | list[str] | None = None):
+                 params: str | Path | None = None, head: HeadPose | None = None,
+                 actions: tuple[str, ...] | list[str] | None = None, keep: bool = False):
         from ..io.landmarks import landmarks_header
         from ..io.trajectories import csv_preamble
 
@@ -189,16 +196,19 @@ class TrackWriter:
                 self._pc = _RowFile(p, _params_header(k))
                 self._files.append(self._pc)
         self.n = 0
+        self._kept: list[list[int | str]] | None = [] if keep else None
+        self._closed = False
 
     @classmethod
-    def for_model(cls, trajectories: str | Path, model, size: tuple[int, int], landmarks: str | Path | None = None,
-                  params: str | Path | None = None) -> TrackWriter:
+    def for_model(cls, trajectories: str | Path, model: AppearanceModel, size: tuple[int, int],
+                  landmarks: str | Path | None = None, params: str | Path | None = None,
+                  keep: bool = False) -> TrackWriter:
         """``facemap fit``'s writer for ``model`` on frames of ``size`` (width, height): its actions' columns
         and the head pose (``fit.headpose``); the CLI, ``facemap batch`` and the add-on's Track all use it."""
         from .headpose import HeadPose
 
         return cls(trajectories, model.scheme.n_points, model.n_modes, landmarks=landmarks, params=params,
-                   head=HeadPose.from_model(model, size), actions=model.action_names)
+                   head=HeadPose.from_model(model, size), actions=model.action_names, keep=keep)
 
     @property
     def reads_params(self) -> bool:
@@ -221,9 +231,10 @@ class TrackWriter:
         if len(ff.values) != len(self._actions):
             raise ValueError(f"the model gives {len(ff.values)} action values but the writer's columns are "
                              f"{len(self._actions)}: pass the model's actions (actions=model.action_names)")
-        row = [ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values], f"{ff.quality:.4f}", int(ff.lost)]
+        row: list[int | str] = [ff.index, f"{ff.time_s:.6f}", *[_num(v, 5) for v in ff.values],
+                                f"{ff.quality:.4f}", int(ff.lost)]
         if self._head is None:
-            self._traj.row(row)
+            self._traj_row(row)
         else:  # the head pose is solved for HEAD_BATCH frames at once (fit.pnp)
             self._pending.append((row, None if ff.lost else np.array(ff.points, dtype=np.float64)))
             if len(self._pending) >= HEAD_BATCH:
@@ -238,13 +249,18 @@ class TrackWriter:
             self._spool.write(np.r_[float(ff.index), np.asarray(ff.c, dtype=np.float64)].tobytes())
         self.n += 1
 
+    def _traj_row(self, row: list[int | str]) -> None:
+        self._traj.row(row)
+        if self._kept is not None:
+            self._kept.append(row)
+
     def _flush_head(self) -> None:
-        if not self._pending:
+        if not self._pending or self._head is None:
             return
         n = self._head.n
         pts = np.stack([np.full((n, 2), np.nan) if p is None else p[:n] for _, p in self._pending])
         for (row, _), pose in zip(self._pending, self._head.frames(pts)):
-            self._traj.row([*row, *[_num(float(v), 4) for v in pose]])
+            self._traj_row([*row, *[_num(float(v), 4) for v in pose]])
         self._pending.clear()
 
     def close(self) -> None:
@@ -256,6 +272,22 @@ class TrackWriter:
             rec = np.fromfile(self._spool_path, dtype=np.float64).reshape(-1, self.k + 1)
             _save_params_npz(self._npz, rec[:, 0], rec[:, 1:])
             self._spool_path.unlink()
+        self._closed = True
+
+    def trajectories(self) -> Trajectories:
+        """The take as the closed trajectories file holds it (made with ``keep=True``), built from the rows
+        it wrote, so its numbers are the file's and ``read_trajectories`` of the file gives the same."""
+        if self._kept is None or not self._closed:
+            raise RuntimeError("trajectories() needs a TrackWriter made with keep=True, after close()")
+        header = self._traj_header()
+        frames = np.array([int(r[0]) for r in self._kept], dtype=np.int64)
+        cols = np.array([[float(v) for v in r[1:]] for r in self._kept], dtype=np.float64).reshape(
+            len(self._kept), len(header) - 1)
+        a = len(self._actions)
+        extra = {k: cols[:, 1 + a + j].copy() for j, k in enumerate(header[2 + a:])}
+        time_s = cols[:, 0].copy()
+        return Trajectories(frames, time_s, cols[:, 1:1 + a].copy(), self._actions,
+                            fps_from_times(time_s, frames), extra)
 
     def abort(self) -> None:
         self._pending.clear()

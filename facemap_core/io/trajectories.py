@@ -66,7 +66,8 @@ class Trajectories:
         return {a: self.values[:, i] for i, a in enumerate(self.actions)}
 
 
-def _fps_from_times(time_s: np.ndarray, frames: np.ndarray) -> float:
+def fps_from_times(time_s: np.ndarray, frames: np.ndarray) -> float:
+    """A CSV's frame rate, from its first and last frames and times (25 where they do not tell)."""
     if len(frames) > 1 and time_s[-1] > time_s[0]:
         return float((frames[-1] - frames[0]) / (time_s[-1] - time_s[0]))
     return 25.0
@@ -189,7 +190,7 @@ def _parse_csv(text: str, p: Path, known: tuple[str, ...] = ()) -> Trajectories:
     frames = np.zeros(n, dtype=np.int64)
     time_s = np.zeros(n)
     values = np.zeros((n, len(actions)))
-    extra = {k: [] for k in others}
+    extra: dict[str, list[str]] = {k: [] for k in others}
     for r, row in enumerate(rows[1:]):
         line = r + 1 + hl
         if len(row) != len(header):
@@ -213,7 +214,7 @@ def _parse_csv(text: str, p: Path, known: tuple[str, ...] = ()) -> Trajectories:
             ex[k] = np.array([float(x) for x in v])
         except ValueError:
             ex[k] = np.array(v)
-    return Trajectories(frames, time_s, values, tuple(actions), _fps_from_times(time_s, frames), ex)
+    return Trajectories(frames, time_s, values, tuple(actions), fps_from_times(time_s, frames), ex)
 
 
 def _parse_json(text: str, p: Path, known: tuple[str, ...] = ()) -> Trajectories:
@@ -235,7 +236,7 @@ def _parse_json(text: str, p: Path, known: tuple[str, ...] = ()) -> Trajectories
     unknown = [a for a in vals if a not in names]
     if unknown:
         raise FaceMapError(f"unknown action(s) {unknown}", p)
-    order = d.get("actions") if isinstance(d.get("actions"), list) else list(vals)
+    order = d["actions"] if isinstance(d.get("actions"), list) else list(vals)
     actions = tuple(a for a in order if a in vals) + tuple(a for a in vals if a not in order)
     if not actions:
         raise FaceMapError("no action values", p)
