@@ -8,7 +8,7 @@ WHEELS_STAMP := $(WHEELS)/.linux-x64
 BPY42 := build/bpy42
 BPY42_STAMP := $(BPY42)/.installed
 
-.PHONY: demo test lint bench addon clean
+.PHONY: demo test lint typecheck bench addon clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "Python 3.11 is needed (set PY=/path/to/python3.11)"; exit 1; }
@@ -30,11 +30,16 @@ $(BPY42_STAMP):
 	$(BPY42)/bin/python -m pip install --quiet bpy==4.2.0 numpy==1.26.4
 	@touch $(BPY42_STAMP)
 
-test: $(STAMP) $(WHEELS_STAMP) $(BPY42_STAMP)
+# The type check first (mypy, configured in pyproject.toml; its cache in .mypy_cache/), then the suite.
+test: $(STAMP) $(WHEELS_STAMP) $(BPY42_STAMP) typecheck
 	FACEMAP_BPY_PYTHONS=$(abspath $(BPY42))/bin/python $(VENV)/bin/python -m pytest -q -ra
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check facemap_core blender_addon tests scripts
+	$(VENV)/bin/mypy
 
 bench: $(STAMP)
 	$(VENV)/bin/python scripts/bench_build.py
@@ -44,4 +49,4 @@ addon: $(STAMP)
 	$(VENV)/bin/python scripts/build_addon.py --wheels $(WHEELS) --fetch
 
 clean:
-	rm -rf $(VENV) demo_out build dist *.egg-info
+	rm -rf $(VENV) demo_out build dist *.egg-info .mypy_cache

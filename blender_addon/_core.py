@@ -8,16 +8,23 @@ repository (``import blender_addon`` with the venv's bpy), the top-level
 
 from __future__ import annotations
 
-try:
-    from ._vendor.facemap_core import actions, errors, progress  # type: ignore[import-not-found]
-    from ._vendor.facemap_core.io import livelinkface, trajectories  # type: ignore[import-not-found]
-    from ._vendor.facemap_core.targets import arkit, head, mapping  # type: ignore[import-not-found]
-except ModuleNotFoundError as _e:  # not the built extension: the repository layout
-    if "_vendor" not in str(_e.name):
-        raise
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the type checker reads the repository's copy (the vendored one is the same code)
     from facemap_core import actions, errors, progress
     from facemap_core.io import livelinkface, trajectories
     from facemap_core.targets import arkit, head, mapping
+else:
+    try:
+        from ._vendor.facemap_core import actions, errors, progress
+        from ._vendor.facemap_core.io import livelinkface, trajectories
+        from ._vendor.facemap_core.targets import arkit, head, mapping
+    except ModuleNotFoundError as _e:  # not the built extension: the repository layout
+        if "_vendor" not in str(_e.name):
+            raise
+        from facemap_core import actions, errors, progress
+        from facemap_core.io import livelinkface, trajectories
+        from facemap_core.targets import arkit, head, mapping
 
 FaceMapError = errors.FaceMapError
 

@@ -24,6 +24,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import bpy
 import numpy as np
@@ -120,7 +121,7 @@ def check_weights(obj: bpy.types.Object, frames: np.ndarray, weights: dict[str, 
 # --------------------------------------------------------------------------- writing F-curves
 
 
-def _new_action(key: bpy.types.ID, name: str, id_type: str = "KEY") -> tuple[bpy.types.Action, object]:
+def _new_action(key: bpy.types.ID, name: str, id_type: str = "KEY") -> tuple[bpy.types.Action, Any]:
     """A new action assigned to ``key`` (a Key, or an Object with ``id_type="OBJECT"``); returns (action,
     F-curve collection)."""
     act = bpy.data.actions.new(name)
@@ -137,7 +138,7 @@ def _new_action(key: bpy.types.ID, name: str, id_type: str = "KEY") -> tuple[bpy
     return act, act.fcurves
 
 
-def write_fcurves(fcurves: object, frames: np.ndarray, weights: dict[str, np.ndarray],
+def write_fcurves(fcurves: Any, frames: np.ndarray, weights: dict[str, np.ndarray],
                   progress: ProgressFn | None = None) -> None:
     """One LINEAR F-curve per shape key, written in bulk."""
     n = len(frames)

@@ -14,6 +14,7 @@ import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import capture
 from ._core import FaceMapError
@@ -118,7 +119,8 @@ class BuildJob(Job):
         self.plan = plan
         made = plan.landmarks is None
         self.stages = (["landmarks"] if made else []) + ["labels", "label sheets", "training frames", "model"]
-        self.stage, self.bar = "", ("", 0, None)
+        self.stage = ""
+        self.bar: tuple[str, int, int | None] = ("", 0, None)  # the core's bar: label, count, total
         self.fraction = 0.0
         self.labels_note = ""
         self.sheets: list[Path] = []
@@ -184,7 +186,7 @@ class BuildJob(Job):
             core("io.landmark_formats").write_landmarks(p.made_landmarks, ls)
         return p.made_landmarks, True
 
-    def _labels(self, ls: object, landmarks: Path) -> tuple[dict, list[int] | None]:
+    def _labels(self, ls: Any, landmarks: Path) -> tuple[dict, list[int] | None]:
         """The labels the model is built from, and the neutral frames the sheets show beside each segment."""
         p = self.plan
         io_labels = core("io.labels")
@@ -199,7 +201,7 @@ class BuildJob(Job):
         labels = io_labels.read_labels(p.labels or p.labels_json)
         return labels, [(a + b) // 2 for a, b in labels.get("neutral", [])] or None
 
-    def _propose(self, ls: object, landmarks: Path) -> tuple[dict, list[int]]:
+    def _propose(self, ls: Any, landmarks: Path) -> tuple[dict, list[int]]:
         """``facemap label VIDEO --landmarks L -o labels.json`` for one clip, with its defaults."""
         p = self.plan
         io_labels = core("io.labels")
@@ -240,7 +242,7 @@ class BuildJob(Job):
 running_build = BuildJob.running  # the build in progress (a script or another thread may ``cancel()`` it), or None
 
 
-def _summary(model: object, n_frames: int) -> str:
+def _summary(model: Any, n_frames: int) -> str:
     """The model's actions and, as facemap build warns, those left out or that will read poorly."""
     cli_build = core("cli.build")
     table = model.actions

@@ -23,6 +23,7 @@ build writes no model. Design: docs/blender.md.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import bpy
 from bpy.props import BoolProperty, IntProperty, StringProperty
@@ -65,6 +66,8 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
     bl_label = "Build Model"
     bl_options = {"REGISTER", "UNDO"}
     job_title = "Build Model"
+    if TYPE_CHECKING:  # set by ``_prepare``
+        _job: BuildJob
 
     video: StringProperty(name="Video", subtype="FILE_PATH", description="Training video (default: the panel's)")
     landmarks: StringProperty(name="Landmarks", subtype="FILE_PATH", description="Its landmarks (default: the panel's)")

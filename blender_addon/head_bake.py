@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import json
+from typing import Any
 
 import bpy
 import numpy as np
@@ -48,7 +49,7 @@ def head_target(obj: bpy.types.Object, bone: str = "") -> tuple[bpy.types.Object
     return arm, pb
 
 
-def _mat(m: object) -> np.ndarray:
+def _mat(m: Any) -> np.ndarray:
     return np.array([list(row) for row in m], dtype=np.float64)
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import Self
+from typing import TYPE_CHECKING, Any, Self, cast
 
 import bpy
 
@@ -46,7 +46,7 @@ class Job:
     @classmethod
     def running(cls) -> Self | None:
         """The job of this kind in progress (a script or another thread may ``cancel()`` it), or None."""
-        return cls._running[0] if cls._running else None
+        return cast(Self, cls._running[0]) if cls._running else None  # a kind's list holds its own jobs
 
     def describe(self) -> str:
         """The panel's status while the job runs."""
@@ -95,6 +95,11 @@ class JobOperator:
 
     #: The words that start the status of a failed job ("Track", "Build Model").
     job_title = "FaceMap"
+    if TYPE_CHECKING:  # set by ``_prepare``; ``report`` is bpy.types.Operator's
+        _job: Job
+        _obj_name: str
+
+        def report(self, level: set[str], message: str) -> None: ...
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
@@ -103,7 +108,7 @@ class JobOperator:
     def _prepare(self, context: bpy.types.Context) -> bool:
         raise NotImplementedError
 
-    def _fail(self, s: object, msg: str, level: str = "ERROR") -> bool:
+    def _fail(self, s: Any, msg: str, level: str = "ERROR") -> bool:
         """Show ``msg`` in the object's status (``s``, its settings) and Blender's report; False, for ``_prepare``."""
         s.status = f"{self.job_title} failed: {msg}" if level == "ERROR" else msg
         self.report({level}, s.status)

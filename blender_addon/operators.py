@@ -21,7 +21,7 @@ from ._core import livelinkface as core_llf
 from ._core import mapping as core_mapping
 from .head_bake import clear_take
 from .properties import mapping_from_settings, options_from_settings, settings_from_mapping
-from .takes import bake_take
+from .takes import Take, bake_take
 
 
 def _mesh_poll(context: bpy.types.Context) -> bool:
@@ -44,9 +44,9 @@ def _is_livelinkface(traj: object) -> bool:
     return isinstance(traj, core_llf.LiveLinkFaceTake)
 
 
-def _traj_summary(traj: object) -> str:
+def _traj_summary(traj: Take) -> str:
     """One line on a take: frames, rate, actions with values, lost frames (NaN rows)."""
-    if _is_livelinkface(traj):  # a Live Link Face CSV: ARKit curves, baked by name (no mapping table)
+    if isinstance(traj, core_llf.LiveLinkFaceTake):  # ARKit curves, baked by name (no mapping table)
         moving = sum(1 for v in traj.shapes.values() if np.nanmax(np.abs(v), initial=0.0) > 0)
         return f"{len(traj)} frames at {traj.fps:g} fps, Live Link Face: {moving} of {len(traj.shapes)} shapes move"
     empty = core_mapping.empty_actions(traj.values, traj.actions)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import textwrap
+from typing import Any
 
 import bpy
 
@@ -23,7 +24,7 @@ from .operators import (
 class FACEMAP_UL_mapping(bpy.types.UIList):
     """One row per mapping entry: action -> shape key, then side, gain, offset and clamp."""
 
-    def draw_item(self, context: bpy.types.Context, layout: bpy.types.UILayout, data: object, item: object,
+    def draw_item(self, context: bpy.types.Context, layout: bpy.types.UILayout, data: Any, item: Any,
                   icon: int, active_data: object, active_propname: str, index: int = 0) -> None:
         obj = context.object
         key = obj.data.shape_keys if obj is not None and obj.type == "MESH" else None

@@ -112,7 +112,7 @@ def bake_trajectories(obj: bpy.types.Object, traj: str | Path | Take,
     name = take_name or (Path(source).stem if source else "take")
     result = _bake.bake_weights(obj, plan.frames, plan.weights, name, source=source, scene=scene,
                                 set_frame_range=set_frame_range, progress=progress)
-    miss = core_mapping.missing_actions(t, m) if m is not None else []
+    miss = core_mapping.missing_actions(t, m) if m is not None and isinstance(t, core_traj.Trajectories) else []
     if miss:
         result.notes.append(f"Actions {miss} are not in the trajectories; their rows were skipped.")
     result.notes += [n[0].upper() + n[1:] + "." for n in plan.notes]

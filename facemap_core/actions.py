@@ -14,6 +14,7 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeGuard
 
 from .errors import FaceMapError
 
@@ -85,7 +86,7 @@ class ActionSet:
         return ActionSet(self.actions + other.actions, self.source)
 
 
-def is_well_formed(name: object) -> bool:
+def is_well_formed(name: object) -> TypeGuard[str]:
     """A usable action name: a lower-case identifier, not a reserved column name or prefix."""
     return (isinstance(name, str) and NAME_PATTERN.fullmatch(name) is not None and name not in RESERVED_NAMES
             and not name.startswith(RESERVED_PREFIXES))

@@ -70,7 +70,8 @@ def _names(rows: list[dict[str, str]]) -> list[str]:
     """A unique name per row: the ``take`` column, else the video's stem (``<folder>_<stem>`` where stems repeat),
     then ``_2``, ``_3``.. by order."""
     stems = [Path(r["video"]).stem or f"row{i + 1}" for i, r in enumerate(rows)]
-    out, seen = [], {}
+    out: list[str] = []
+    seen: dict[str, int] = {}
     for r, stem in zip(rows, stems):
         name = r.get("take") or (f"{Path(r['video']).parent.name}_{stem}" if stems.count(stem) > 1
                                  and Path(r["video"]).parent.name else stem)
@@ -253,7 +254,7 @@ def run_take(take: Take, outdir: str, options: BatchOptions = BatchOptions(), th
         frames, lost = _fit(take, work, threads)
         row.update(frames=frames, lost=lost)
         keys, files = _bake(take, work, options)
-        info = {"take": asdict(take), "frames": frames, "lost": lost, "keys": keys,
+        info: dict[str, Any] = {"take": asdict(take), "frames": frames, "lost": lost, "keys": keys,
                 "files": ["trajectories.csv", *files], "seconds": round(time.perf_counter() - t0, 3)}
         (work / f".{MARKER}.tmp").write_text(json.dumps(info, indent=1) + "\n")
         os.replace(work / f".{MARKER}.tmp", work / MARKER)

@@ -8,8 +8,8 @@ Library code calls ``Progress(total, label)`` (``.update()``, ``.close()``), ``p
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator
-from typing import Protocol, TypeVar
+from collections.abc import Callable, Iterable, Iterator, Sized
+from typing import Protocol, TypedDict, TypeVar
 
 T = TypeVar("T")
 
@@ -23,28 +23,34 @@ class Bar(Protocol):
 BarFactory = Callable[[int | None, str], Bar]
 NoteHandler = Callable[[str], None]
 
-_HOOKS: dict[str, object] = {"bar": None, "note": None}
+
+class _Hooks(TypedDict):
+    bar: BarFactory | None
+    note: NoteHandler | None
+
+
+_HOOKS: _Hooks = {"bar": None, "note": None}
 
 
 def set_bar_factory(factory: BarFactory | None) -> BarFactory | None:
     """Install ``factory(total, label) -> bar`` for every later ``Progress``; returns the previous one."""
     previous = _HOOKS["bar"]
     _HOOKS["bar"] = factory
-    return previous  # type: ignore[return-value]
+    return previous
 
 
 def set_note_handler(handler: NoteHandler | None) -> NoteHandler | None:
     """Install ``handler(msg)`` for ``note``; returns the previous one."""
     previous = _HOOKS["note"]
     _HOOKS["note"] = handler
-    return previous  # type: ignore[return-value]
+    return previous
 
 
 def note(msg: str) -> None:
     """A message for the user from library code (e.g. frames left out); dropped unless a handler is installed."""
     handler = _HOOKS["note"]
     if handler is not None:
-        handler(msg)  # type: ignore[operator]
+        handler(msg)
 
 
 class Progress:
@@ -55,7 +61,7 @@ class Progress:
         self.n = 0
         factory = _HOOKS["bar"]
         on = factory is not None and os.environ.get("FACEMAP_PROGRESS") != "0"
-        self._bar: Bar | None = factory(total, label) if on else None  # type: ignore[operator]
+        self._bar: Bar | None = factory(total, label) if factory is not None and on else None
 
     def update(self, k: int = 1) -> None:
         self.n += k
@@ -69,7 +75,7 @@ class Progress:
 
 
 def progress(items: Iterable[T], total: int | None = None, label: str = "") -> Iterator[T]:
-    bar = Progress(total if total is not None else (len(items) if hasattr(items, "__len__") else None), label)
+    bar = Progress(total if total is not None else (len(items) if isinstance(items, Sized) else None), label)
     try:
         for it in items:
             yield it

@@ -214,10 +214,10 @@ def _cprofile_stages(prof: Path) -> tuple[dict[str, float], float]:
     st = pstats.Stats(str(prof))
     out: dict[str, float] = {}
     for stage, funcs in STAGES:
-        for (fname, _, func), (_, _, _, ct, _) in st.stats.items():  # type: ignore[attr-defined]
+        for (fname, _, func), (_, _, _, ct, _) in st.stats.items():  # type: ignore[attr-defined]  # pstats' raw table
             if any(fname.replace("\\", "/").endswith(suf) and func == fn for suf, fn in funcs):
                 out[stage] = out.get(stage, 0.0) + ct
-    return out, float(st.total_tt)  # type: ignore[attr-defined]
+    return out, float(st.total_tt)  # type: ignore[attr-defined]  # typeshed leaves Stats' totals out
 
 
 def _median_nme(fitted: Path, reference: Path) -> tuple[float, int]:

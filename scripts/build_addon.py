@@ -344,11 +344,23 @@ def blender_ext_script() -> Path:
     return hits[-1]
 
 
+def _type_checking(node: ast.stmt) -> bool:
+    """``if TYPE_CHECKING:`` (its body is read by the type checker only)."""
+    test = node.test if isinstance(node, ast.If) else None
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or \
+        (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
 def _toplevel_imports(path: Path) -> list[tuple[str, int]]:
-    """(module, line) of the absolute imports a module runs when it is imported (not those inside functions)."""
+    """(module, line) of the absolute imports a module runs when it is imported (not those inside functions,
+    nor those under ``if TYPE_CHECKING:``)."""
     out = []
     for node in ast.parse(path.read_text(), str(path)).body:
-        for n in ast.walk(node) if isinstance(node, (ast.If, ast.Try)) else [node]:
+        if isinstance(node, ast.If) and _type_checking(node):
+            nodes = [n for s in node.orelse for n in ast.walk(s)]
+        else:
+            nodes = list(ast.walk(node)) if isinstance(node, (ast.If, ast.Try)) else [node]
+        for n in nodes:
             if isinstance(n, ast.Import):
                 out += [(a.name, n.lineno) for a in n.names]
             elif isinstance(n, ast.ImportFrom) and n.level == 0:

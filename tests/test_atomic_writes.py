@@ -71,9 +71,9 @@ def test_write_helpers_fail_without_touching_the_target(tmp_path: Path):
     target = tmp_path / "t.txt"
     target.write_text(OLD)
     with pytest.raises(TypeError):
-        write_text_atomic(target, b"bytes are not text")  # type: ignore[arg-type]
+        write_text_atomic(target, b"bytes are not text")  # type: ignore[arg-type]  # the wrong type on purpose
     with pytest.raises(TypeError):
-        write_bytes_atomic(target, "text is not bytes")  # type: ignore[arg-type]
+        write_bytes_atomic(target, "text is not bytes")  # type: ignore[arg-type]  # the wrong type on purpose
     assert target.read_text() == OLD and _listing(tmp_path) == ["t.txt"]
     write_text_atomic(target, "replaced\n")
     assert target.read_text() == "replaced\n" and _listing(tmp_path) == ["t.txt"]

@@ -141,9 +141,9 @@ def test_a_renamed_or_missing_key_is_an_error_naming_the_file(extended_model_pat
 def test_the_table_is_frozen(extended_model_path: Path) -> None:
     t = load_model(extended_model_path).actions
     with pytest.raises(FrozenInstanceError):
-        t.signed = True  # type: ignore[misc]
+        t.signed = True  # type: ignore[misc]  # the write a frozen table refuses
     with pytest.raises(TypeError):
-        t.modes["smile"] = t.modes["frown"]  # type: ignore[index]
+        t.modes["smile"] = t.modes["frown"]  # type: ignore[index]  # a read-only mapping, on purpose
     with pytest.raises(ValueError):
         t.directions["smile"][0] = 1.0
 

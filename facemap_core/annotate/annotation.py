@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -114,7 +115,7 @@ def annotate_video(video: str | Path, keyframes: str | Path | LandmarkSet, schem
                    rounds: int = DEFAULT_ROUNDS, augment: int | None = None, texture_width: int = TEXTURE_WIDTH,
                    max_model_frames: int = MAX_MODEL_FRAMES, seed: int = 0, progress: bool = False,
                    log: Callable[[str], object] | None = None, store: FrameStore | None = None,
-                   deinterlace: bool = False, **tracking_options) -> Annotation:
+                   deinterlace: bool = False, **tracking_options: Any) -> Annotation:
     """Propagate keyframe landmarks through every frame of ``video`` (docs/notes/annotation.md).
 
     ``keyframes``: a landmarks file (any format ``read_landmarks`` reads) holding only the keyframes'

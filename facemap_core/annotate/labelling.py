@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -342,9 +343,9 @@ def propose_labels(points: np.ndarray, scheme: Scheme | str | None = None,
     peaks = {a: [int(x + np.nanargmax(scores[a][x:y + 1])) for x, y in labels[a]] for a in scores}
     peaks["neutral"] = [next((r for r in refs if a <= r <= b), (a + b) // 2) for a, b in labels["neutral"]]
     warnings = []
-    for ref, (a, b) in zip(refs, pieces):
+    for ref, (first, last) in zip(refs, pieces):
         if np.isfinite(p[ref]).all():
-            for problem in neutral_problems(p[a:b + 1], ref - a, scheme=scheme):
+            for problem in neutral_problems(p[first:last + 1], ref - first, scheme=scheme):
                 warnings.append(f"neutral frame {ref} does not look neutral: {problem}")
     return LabelProposal(labels, measures, scores, refs[0], thresholds, peaks, refs, pieces,
                          {k: base[:, i] for i, k in enumerate(measures)}, flags, warnings, rest)
@@ -367,7 +368,7 @@ def labels_for_clip(points: np.ndarray, action: str, scheme: Scheme | str | None
     """
     if action not in DEFAULT_ACTIONS:
         raise FaceMapError(f"unknown action {action!r}; known actions are {list(DEFAULT_ACTIONS)}")
-    kw = {"high": high, "low": low, "min_length": min_length, "smooth": smooth, "cuts": False}
+    kw: dict[str, Any] = {"high": high, "low": low, "min_length": min_length, "smooth": smooth, "cuts": False}
     if neutral_frame is None:
         first = propose_labels(points, scheme, **kw).scores[action]
         with np.errstate(invalid="ignore"):

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import html
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..io.files import atomic_path, write_text_atomic
 from ..io.protocol import Protocol
 from .prompt_video import KIND_COLOURS, clock, font, wrap
 from .protocol import prompt_title
+
+if TYPE_CHECKING:
+    from PIL.Image import Image
 
 HOW_TO = (
     "Sit facing the light (a window or a lamp in front of you), your whole face in the camera's view, "
@@ -122,7 +126,7 @@ tr.rest td {{ color: #8a909b; font-size: 0.85rem; }}
 """
 
 
-def sheet_image(protocol: Protocol):
+def sheet_image(protocol: Protocol) -> Image:
     """The sheet as a Pillow image (white, A4 width at 150 dpi)."""
     from PIL import Image, ImageDraw
 

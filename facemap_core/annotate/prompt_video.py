@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,10 @@ from ..io.protocol import Protocol, Segment
 from ..io.video import VideoWriter
 from ..progress import Progress
 from .protocol import prompt_title
+
+if TYPE_CHECKING:
+    from PIL.ImageDraw import ImageDraw
+    from PIL.ImageFont import FreeTypeFont
 
 DEFAULT_SIZE = (1280, 720)
 DEFAULT_FPS = 20.0
@@ -36,7 +41,7 @@ KIND_COLOURS = {"neutral": (96, 110, 132), "expression": (240, 160, 48), "action
 
 
 @lru_cache(maxsize=64)
-def font(size: int, bold: bool = True):
+def font(size: int, bold: bool = True) -> FreeTypeFont:
     """DejaVu Sans (shipped with matplotlib) at ``size`` pixels."""
     from matplotlib import font_manager
     from PIL import ImageFont
@@ -52,14 +57,14 @@ def clock(t: float) -> str:
     return f"{int(t // 60)}:{int(t % 60):02d}"
 
 
-def fit_font(draw, text: str, size: int, width: int, bold: bool = True):
+def fit_font(draw: ImageDraw, text: str, size: int, width: int, bold: bool = True) -> FreeTypeFont:
     """The font of at most ``size`` pixels in which ``text`` fits ``width``."""
     while size > 12 and draw.textlength(text, font=font(size, bold)) > width:
         size = int(size * 0.92)
     return font(size, bold)
 
 
-def wrap(draw, text: str, f, width: float) -> list[str]:
+def wrap(draw: ImageDraw, text: str, f: FreeTypeFont, width: float) -> list[str]:
     """``text`` broken into lines of at most ``width`` pixels in font ``f``."""
     lines: list[str] = []
     for word in text.split():
@@ -163,7 +168,7 @@ class PromptVideo:
         self._timeline(d, t, pad, int(650 * u), w - pad, int(680 * u))
         return np.asarray(img)
 
-    def _timeline(self, d, t: float, x0: int, y0: int, x1: int, y1: int) -> None:
+    def _timeline(self, d: ImageDraw, t: float, x0: int, y0: int, x1: int, y1: int) -> None:
         total = self.protocol.duration_s
         for s in self.protocol.segments:
             a = x0 + (x1 - x0) * s.start_s / total

@@ -57,7 +57,7 @@ def _read_frames(video_path: str | Path, wanted: set[int]) -> dict[int, np.ndarr
     return out
 
 
-def _sheet_frames(ranges: Sequence[tuple[int, int]], per_segment: int) -> list[list[int]]:
+def _sheet_frames(ranges: Sequence[Sequence[int]], per_segment: int) -> list[list[int]]:
     rows = []
     for a, b in ranges:
         k = min(per_segment, b - a + 1)

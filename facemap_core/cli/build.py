@@ -183,6 +183,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     if labels:
         print("action modes (mode 1 = the first mode, as in modes*.png):")
         print("\n".join(label_report(model)))
+        assert model.actions is not None  # a model built with labels has its action table
         missing = model.actions.missing
         if missing:
             print(f"warning: no labelled frames for {', '.join(missing)}: left out of the model's actions",

@@ -14,6 +14,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +125,7 @@ def run_demo(out: Path, fast: bool = False) -> int:
     steps.start("baking the trajectories onto the default 3D head and rendering it (Blender, Workbench)")
     head_dir: Path | None = out / "head_frames"
     try:
-        _bake_and_render_head(traj_path, out / "head.blend", head_dir, len(traj_a))
+        _bake_and_render_head(traj_path, out / "head.blend", out / "head_frames", len(traj_a))
         steps.done(f"{len(traj_a)} frames -> {head_dir}")
     except Exception as e:  # a Blender problem must not hide the rest of the demo
         print(f"      warning: head render skipped ({type(e).__name__}: {e})", file=sys.stderr)
@@ -141,7 +142,7 @@ def run_demo(out: Path, fast: bool = False) -> int:
             titles=["performer (A)", "A -> B's appearance model", "A -> 3D head"], progress=False)
     page_video = copy_video(out / "montage.mp4", out / "montage.webm")  # VP8: the page's <video> player
     fit = results["fit"]
-    sections = [
+    sections: list[dict[str, Any]] = [
         {"title": "The pipeline",
          "text": "Synthetic actor A performs; FaceMap builds A's action-specific appearance model from A's "
                  "labelled training take (§2, §3.1), tracks A's performance video from face detection alone, reads "

@@ -7,10 +7,18 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import FaceMapError
 from . import common
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ..io.video import VideoWriter
+    from ..live.livelink import LiveLinkSender
+    from ..live.pipeline import LivePipeline
+    from ..live.sources import FrameSource
 
 LIVE_HELP = """\
 Track a camera live with the person's model: the same tracker as `facemap fit`,
@@ -100,7 +108,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     return _track(args)
 
 
-def _source(args: argparse.Namespace):
+def _source(args: argparse.Namespace) -> FrameSource:
     from ..live.sources import CameraSource, VideoSource, parse_camera
 
     if args.video:
@@ -149,10 +157,11 @@ def _track(args: argparse.Namespace) -> int:
             pipeline.record(args.record, landmarks=args.landmarks_out)
         pipeline.start(max_frames=args.frames, max_seconds=args.seconds)
         if want_window:
-            drawer, shown = PreviewDrawer(model), [None]
+            drawer = PreviewDrawer(model)
+            shown: list[object] = [None]  # the sample last drawn
             window = PreviewWindow(f"FaceMap live: {Path(args.model).name}")
 
-            def poll():
+            def poll() -> np.ndarray | None | bool:
                 if not pipeline.running:
                     return False
                 sample = pipeline.latest()
@@ -185,7 +194,8 @@ def _track(args: argparse.Namespace) -> int:
     return 0
 
 
-def _summary(args, pipeline, source, video, sender, interrupted: bool) -> None:
+def _summary(args: argparse.Namespace, pipeline: LivePipeline, source: FrameSource, video: VideoWriter | None,
+             sender: LiveLinkSender | None, interrupted: bool) -> None:
     st = pipeline.stats
     how = " (stopped by Ctrl-C)" if interrupted else ""
     print(f"tracked {st.samples} of {st.grabbed} frames in {st.elapsed:.1f} s{how}: {st.dropped} dropped, "

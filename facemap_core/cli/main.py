@@ -98,6 +98,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     model = load_model(args.model)
     check_model_has_actions(model, args.model)
+    assert model.actions is not None  # checked just above
     labels = read_labels(args.labels)
     given = read_trajectories(args.trajectories) if args.trajectories else None  # read before writing anything
     truth_file = read_trajectories(args.truth, require_all=True) if args.truth else None

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import FaceMapError
 from . import common
+
+if TYPE_CHECKING:
+    from ..io.protocol import Protocol
 
 PROTOCOL_HELP = """\
 Write a recording protocol: a timed sequence of prompts to follow while
@@ -88,7 +91,7 @@ def _positive(name: str, value: float | None, zero_ok: bool = False) -> None:
         raise FaceMapError(f"{name} must be {'0 or more' if zero_ok else 'more than 0'}, got {value:g}")
 
 
-def _make(args: argparse.Namespace):
+def _make(args: argparse.Namespace) -> Protocol:
     from ..actions import ActionSet, read_actions_file
     from ..annotate import protocol as ap
     from ..io.protocol import read_protocol

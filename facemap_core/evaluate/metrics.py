@@ -51,6 +51,7 @@ def isolation(model: AppearanceModel, action: str) -> tuple[np.ndarray, np.ndarr
     The mode is set to its training-set extreme in the action's direction; the
     mean shape and texture are subtracted.
     """
+    assert model.actions is not None  # a model with action modes
     e = model.actions.modes[action]
     c = np.zeros(model.n_modes)
     c[e.mode] = e.sign * e.max
@@ -63,6 +64,7 @@ def isolation(model: AppearanceModel, action: str) -> tuple[np.ndarray, np.ndarr
 def region_isolation(model: AppearanceModel, action: str) -> float:
     """Share of an action mode's texture change that falls inside the action's own region (0..1)."""
     _, tex = isolation(model, action)
+    assert model.actions is not None  # a model with action modes
     mask = model.region_masks[model.actions.action_regions[action]]
     return float((tex * mask).sum() / max(tex.sum(), 1e-12))
 
@@ -77,7 +79,7 @@ def pearson(a: np.ndarray, b: np.ndarray) -> float:
 def _named(x: object, names: tuple[str, ...] | list[str] | None) -> dict[str, np.ndarray]:
     """Columns by name of a ``Trajectories`` or an (F, A) array (names default: the built-in actions in order)."""
     if hasattr(x, "actions") and hasattr(x, "values"):
-        return {a: x.values[:, i] for i, a in enumerate(x.actions)}  # type: ignore[attr-defined]
+        return {a: x.values[:, i] for i, a in enumerate(x.actions)}
     arr = np.asarray(x, dtype=np.float64)
     names = tuple(names) if names is not None else DEFAULT_ACTIONS[:arr.shape[1]]
     if len(names) != arr.shape[1]:

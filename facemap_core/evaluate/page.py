@@ -200,7 +200,8 @@ def write_html_report(out_dir: str | Path, sections: Sequence[Section | Mapping[
     """Write the page and return its path (see the module notes)."""
     out = Path(out_dir)
     secs = [as_section(s) for s in sections]
-    missing = [str(f.path) for s in secs for f in [*s.figures, *s.videos] if not Path(f.path).is_file()]
+    paths = [p for s in secs for p in [*(f.path for f in s.figures), *(v.path for v in s.videos)]]
+    missing = [str(p) for p in paths if not Path(p).is_file()]
     if missing:
         raise FaceMapError(f"report figure(s) or video(s) not found: {', '.join(missing)}")
     _check_videos(secs)

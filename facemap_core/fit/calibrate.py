@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +48,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
             fitted_points[j] = points[int(f)]
     neutral = neutral_frames(labels, data.frames)
     table = model.actions
+    assert table is not None  # a model built with labels
     lids = table.lids
     if lids:
         ok = np.isfinite(fitted_points).all(axis=(1, 2))
@@ -58,7 +60,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
 
 def build_tracked_model(data: TrainingData, labels: dict | None = None, *, tracking_noise: bool = True,
                         tracker: bool = True, note: Callable[[str], None] | None = None,
-                        **kwargs: object) -> AppearanceModel:
+                        **kwargs: Any) -> AppearanceModel:
     """``model.build.build_model``, then the tracker and, for a labelled model, the tracked read-out.
 
     ``tracker``: an action-specific model carries a standard model of the same frames (§2), which
@@ -66,14 +68,14 @@ def build_tracked_model(data: TrainingData, labels: dict | None = None, *, track
     model at the tracked landmarks (§3.2). The tracker keeps at least the action model's number of
     shape modes, so that it can follow every shape the action model reads. The tracked read-out is measured along the same path.
     """
-    model = build_model(data, labels=labels, **kwargs)  # type: ignore[arg-type]
+    model = build_model(data, labels=labels, **kwargs)
     if tracker and model.kind != "standard":
         opts = {k: v for k, v in kwargs.items() if k in ("variance", "max_texture_modes")}
         # as many shape modes as the action model: at the same share of the variance a standard model
         # keeps fewer (its expressions move together), and a shape it cannot take (a nose wrinkle without
         # the annoyed forehead it was trained with) it cannot track
         model.tracker = build_model(data, standard=True, min_shape_modes=model.shape_pca.n_modes,
-                                    **opts)  # type: ignore[arg-type]
+                                    **opts)
     if labels and tracking_noise and model.actions is not None:
         add_tracked_readout(model, data, labels, note)
     return model

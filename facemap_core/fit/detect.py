@@ -25,11 +25,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from ..errors import FaceMapError
+
+if TYPE_CHECKING:
+    from ..model.appearance import AppearanceModel
 
 #: The cascade used (shipped with opencv-python in cv2.data).
 CASCADE = "haarcascade_frontalface_default.xml"
@@ -124,7 +128,7 @@ class FaceDetector:
         return boxes[order[:max_faces]]
 
 
-def calibrate_detector(model, video: str | Path, landmarks: str | Path, every: int = 5,
+def calibrate_detector(model: AppearanceModel, video: str | Path, landmarks: str | Path, every: int = 5,
                        max_frames: int = 200, detector: FaceDetector | None = None) -> BoxCalibration:
     """Measure the box -> shape mapping on a training take and store it in ``model.info["detector"]``.
 
@@ -163,7 +167,7 @@ def calibrate_detector(model, video: str | Path, landmarks: str | Path, every: i
     return cal
 
 
-def model_calibration(model) -> BoxCalibration:
+def model_calibration(model: AppearanceModel) -> BoxCalibration:
     """The model's stored calibration, or the default one."""
     return BoxCalibration.from_json(getattr(model, "info", {}).get("detector"))
 

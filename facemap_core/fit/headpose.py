@@ -32,11 +32,15 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..io.trajectories import HEAD_COLUMNS
 from .pnp import solve_pnp
+
+if TYPE_CHECKING:
+    from ..model.appearance import AppearanceModel
 
 #: iBUG-68 points solved for yaw and pitch: the nose (27-35) and the eyes (36-47). Rigid on the
 #: skull; the jaw line slides round the silhouette as the head turns, and the brows and the mouth
@@ -94,12 +98,13 @@ class HeadPose:
         self.object = generic_landmarks_3d()[self.pnp] if self.pnp else np.zeros((0, 3))
 
     @classmethod
-    def from_model(cls, model, size: tuple[int, int]) -> HeadPose:
+    def from_model(cls, model: AppearanceModel, size: tuple[int, int]) -> HeadPose:
         """The pose against ``model``'s neutral face, for frames of ``size`` (width, height) pixels."""
         n = model.scheme.n_points
         nc = model.actions.neutral_c if model.actions is not None else None
         shape = model.shape_from_params(np.asarray(nc, dtype=np.float64)) if nc is not None else model.mean_shape
-        return cls(np.asarray(shape)[:n], tuple(model.scheme.inter_ocular), size)
+        a, b = model.scheme.inter_ocular
+        return cls(np.asarray(shape)[:n], (int(a), int(b)), size)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """``(roll, yaw, pitch, x, y, scale)`` of one frame's landmarks (n, 2); all NaN if any is not finite."""

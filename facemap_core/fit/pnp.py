@@ -31,7 +31,8 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * k + b * (k @ k)
 
 
-def _project(obj: np.ndarray, r: np.ndarray, t: np.ndarray, cam: np.ndarray, img: np.ndarray):
+def _project(obj: np.ndarray, r: np.ndarray, t: np.ndarray, cam: np.ndarray,
+             img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     y = obj @ r.transpose(0, 2, 1) + t[:, None]
     res = np.concatenate([cam[0, 0] * y[..., 0] / y[..., 2] + cam[0, 2] - img[..., 0],
                           cam[1, 1] * y[..., 1] / y[..., 2] + cam[1, 2] - img[..., 1]], 1)

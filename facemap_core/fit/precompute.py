@@ -7,6 +7,7 @@ model, and the folded colour projector for c; the design is in docs/notes/fittin
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -21,7 +22,7 @@ LUMA_BGR = np.array([0.114, 0.587, 0.299])
 @dataclass
 class Level:
     frame: ReferenceFrame
-    sample_map: object  # sparse (P_used, n): positions of the reference pixels the search uses
+    sample_map: Any  # a scipy.sparse matrix (P_used, n): positions of the reference pixels the search uses
     scale: float  # aligned units -> this level's reference pixels
     offset: np.ndarray  # (2,) aligned -> level pixels: u = (x - lo) * scale + margin, offset = margin - lo*scale
     template: np.ndarray  # (P,) float32, normalised luminance mean
@@ -285,7 +286,7 @@ def make_level(index: int, frame: ReferenceFrame, scale: float, offset: np.ndarr
                  jac_xy=np.concatenate([jx, jy], axis=0).astype(np.float32))
 
 
-def _coord_rows(sample_map, shape_basis: np.ndarray, s0: np.ndarray | None) -> np.ndarray:
+def _coord_rows(sample_map: Any, shape_basis: np.ndarray, s0: np.ndarray | None) -> np.ndarray:
     """(3 + 2k, P) float32 rows whose combination [a, -b, a p, -b p, tx] is the sample x (y: [b, a, b p, a p, ty]).
 
     Sample positions are ``sample_map @ pose(s0 + basis p)``; the barycentric rows sum to 1, so the

@@ -82,7 +82,7 @@ class CombinedRefiner:
         # evidence of an action (forehead lines) moves c along that action rather than along another.
         cov = np.diag(sd**2)
         table = model.actions
-        if table is not None and table.directions and off_action is not None:
+        if table is not None and table.directions and table.metric is not None and off_action is not None:
             d = np.array([table.directions[a] * table.metric.direction_max[a] for a in table.directions])
             if table.metric.whitener is not None and self.noise_prior:
                 w = table.metric.whitener

@@ -9,7 +9,7 @@ matrices come from ``precompute.py``. Design notes: docs/notes/fitting.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -94,7 +94,7 @@ class Fitter:
         self.refine = int(refine)
         self.track_levels = tuple(v for v in track_levels if v < n_levels)
         self.detect_levels = tuple(v for v in detect_levels if v < n_levels)
-        tol = (tolerance,) if np.isscalar(tolerance) else tuple(tolerance)  # type: ignore[arg-type]
+        tol = (tolerance,) if isinstance(tolerance, int | float | np.floating) else tuple(tolerance)
         self.tolerances = tuple(float(tol[min(i, len(tol) - 1)]) for i in range(n_levels))
         self.tolerance = self.tolerances[0]
         self.n_points = model.scheme.n_model_points
@@ -214,6 +214,8 @@ class Fitter:
             pyramid: list[np.ndarray] | None = None, levels: tuple[int, ...] | None = None) -> FitResult:
         """Fit from an initial pose (and shape); ``image`` BGR or grey (or give its ``pyramid``)."""
         if pyramid is None:
+            if image is None:
+                raise ValueError("fit needs an image or its pyramid")
             pyramid = self.prepare(image)
         p = np.zeros(self.n_shape) if p is None else np.clip(np.asarray(p, dtype=np.float64), -self.p_limit,
                                                                 self.p_limit)
@@ -390,7 +392,7 @@ class Fitter:
 _FITTERS: ModelCache[Fitter] = ModelCache(Fitter)
 
 
-def get_fitter(model: AppearanceModel, **options) -> Fitter:
+def get_fitter(model: AppearanceModel, **options: Any) -> Fitter:
     """The model's fitter with these ``Fitter`` options, built on first use and kept while the model lives."""
     return _FITTERS.get(model, **options)
 

@@ -12,6 +12,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +24,10 @@ from .detect import BoxCalibration, FaceDetector, model_calibration
 from .search import FitResult, Fitter, get_fitter, pose_from_params, pose_params
 from .threads import blas_threads, prefetch
 from .track import FrameFit, Track
+
+if TYPE_CHECKING:
+    from ..model.schemes import Scheme
+    from ..progress import Progress
 
 #: Lost-threshold floor on the residual, its multiple of the take's median residual, and its cap.
 DEFAULT_LOST_RESIDUAL = 0.15
@@ -57,7 +62,7 @@ class OneEuroFilter:
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
-        if self._x is None or self._t is None:
+        if self._x is None or self._dx is None or self._t is None:
             self._x, self._dx, self._t = x.copy(), np.zeros_like(x), t
             return x.copy()
         dt = max(t - self._t, 1e-6)
@@ -222,7 +227,7 @@ POLISH_MAX_MOVE = 0.05  # nor one that moves the points by more than this (mean,
 
 
 def _polish(reader: Fitter, tracker: Fitter, image: np.ndarray, pyr: list[np.ndarray], fit: FitResult,
-            scheme) -> np.ndarray:
+            scheme: Scheme) -> np.ndarray:
     """The model's own fit at its finest level, started from the tracker's; kept where both models agree.
 
     ``pyr`` is the tracker's pyramid of ``image``. Kept only if it stays close (``POLISH_MAX_MOVE``), fits
@@ -319,7 +324,7 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
 
 
 def _collect(fits: Iterable[FrameFit], rows: dict[str, list], sink: Callable[[FrameFit], None] | None, keep: bool,
-             bar) -> None:
+             bar: Progress | None) -> None:
     for ff in fits:
         if sink is not None:
             sink(ff)
@@ -351,7 +356,7 @@ def _no_face_message(n: int, stats: dict) -> str:
 def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterable[np.ndarray], *,
               fps: float | None = None, lost: str = "nan", smooth: bool = False, keep: bool = True,
               sink: Callable[[FrameFit], None] | None = None, progress: bool = False,
-              require_face: bool = True, threads: int | None = None, **options) -> Track:
+              require_face: bool = True, threads: int | None = None, **options: Any) -> Track:
     """Track a face through ``frames`` (a path, a ``VideoReader`` or an iterable of BGR images).
 
     Returns a ``Track`` with per-frame landmarks (the scheme's stored points),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -92,7 +93,7 @@ def format_landmarks_json(landmarks: LandmarkSet, decimals: int = 3, **meta: obj
     return "\n".join(parts) + "\n"
 
 
-def write_landmarks_json(path: str | Path, landmarks: LandmarkSet, **meta: object) -> None:
+def write_landmarks_json(path: str | Path, landmarks: LandmarkSet, **meta: Any) -> None:
     write_text_atomic(path, format_landmarks_json(landmarks, **meta))
 
 

@@ -125,9 +125,9 @@ def read_pts_files(files: list[Path], frame_base: int = 0, source: str | Path | 
             raise FaceMapError(f"two .pts files for frame {a}: {fa.name} and {fb.name}", fb)
     arrays = [read_pts(f) for _, f in numbered]
     n = len(arrays[0])
-    for (_, f), a in zip(numbered, arrays):
-        if len(a) != n:
-            raise FaceMapError(f"wrong point count: this file has {len(a)} points but {numbered[0][1].name} has {n}",
+    for (_, f), pts in zip(numbered, arrays):
+        if len(pts) != n:
+            raise FaceMapError(f"wrong point count: this file has {len(pts)} points but {numbered[0][1].name} has {n}",
                                f, 2)
     src = str(source) if source is not None else str(numbered[0][1])
     return LandmarkSet(np.array([k for k, _ in numbered]), np.stack(arrays), src,

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TypeGuard
 
 from ..actions import (
     DEFAULT_SET,
@@ -110,7 +112,7 @@ def _round(x: float) -> float:
     return round(float(x), 6)
 
 
-def _number(v: object) -> bool:
+def _number(v: object) -> TypeGuard[int | float]:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -151,8 +153,8 @@ def parse_protocol(d: object, source: str | Path = "<protocol>") -> Protocol:
     if not isinstance(entries, list) or not entries:
         raise fail('"segments" must be a non-empty list')
     segments: list[Segment] = []
-    for i, e in enumerate(entries):
-        segments.append(_parse_segment(e, i + 1, known, exprs, fail))
+    for i, entry in enumerate(entries):
+        segments.append(_parse_segment(entry, i + 1, known, exprs, fail))
     if abs(segments[0].start_s) > TIME_TOLERANCE:
         raise fail(f"segment 1 starts at {segments[0].start_s:g} s; the timeline starts at 0")
     for k, (a, b) in enumerate(zip(segments, segments[1:]), start=2):
@@ -170,7 +172,8 @@ def parse_protocol(d: object, source: str | Path = "<protocol>") -> Protocol:
     return Protocol(tuple(segments), name.strip(), float(lead_in), ActionSet(user.actions))
 
 
-def _parse_segment(e: object, k: int, known: ActionSet, exprs: dict[str, tuple[str, ...]], fail) -> Segment:
+def _parse_segment(e: object, k: int, known: ActionSet, exprs: dict[str, tuple[str, ...]],
+                   fail: Callable[[str], FaceMapError]) -> Segment:
     where = f"segment {k}"
     if not isinstance(e, dict):
         raise fail(f"{where} must be an object with start_s, end_s and prompt")

@@ -8,6 +8,7 @@ live pipeline"). Nothing here imports bpy. The names load their module on first 
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 _WHERE = {
     "CameraSource": "sources", "Frame": "sources", "FrameSource": "sources", "VideoSource": "sources",
@@ -22,7 +23,7 @@ _WHERE = {
 __all__ = sorted(_WHERE)
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _WHERE:
         return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,13 +14,19 @@ import struct
 import threading
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import FaceMapError
 from ..io.livelinkface import ANGLE_COLUMNS, ANGLE_UNIT_DEGREES, ARKIT_SHAPES, HEAD_POSE
+
+if TYPE_CHECKING:
+    from ..targets.table import Mapping as TargetMapping
+    from .pipeline import LiveSample
 
 #: The packet version this module reads and writes (Unreal's ``BLEND_SHAPE_PACKET_VER``).
 PACKET_VERSION = 6
@@ -60,7 +66,7 @@ class LiveLinkPacket:
             return {}
         return {n: float(v) for n, v in zip(WIRE_SHAPES, self.values[:52])}
 
-    def shape_key_weights(self, shape_keys) -> dict[str, float]:
+    def shape_key_weights(self, shape_keys: Iterable[str]) -> dict[str, float]:
         """The weights of the mesh's shape keys named like ARKit's blendshapes (``eyeBlinkLeft``,
         ``EyeBlinkLeft``, ``eyeBlink_L``: the Live Link Face CSV import's name matching,
         ``targets.arkit.match_columns``); keys that match no blendshape are left out."""
@@ -279,7 +285,7 @@ class LiveLinkReceiver:
     def __enter__(self) -> LiveLinkReceiver:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
@@ -291,17 +297,17 @@ class LiveLinkOut:
     never freezes on the last tracked frame. Frames are stamped with their grab time of day.
     """
 
-    def __init__(self, actions, sender: LiveLinkSender, mapping=None):
+    def __init__(self, actions: Sequence[str], sender: LiveLinkSender, mapping: TargetMapping | None = None):
         from .weights import ArkitWeights
 
         self.sender = sender
         self.weights = ArkitWeights(actions, mapping)
 
-    def values(self, sample) -> np.ndarray:
+    def values(self, sample: LiveSample) -> np.ndarray:
         """The 61 packet values of a ``LiveSample``."""
         return wire_values(self.weights.array(sample.values), sample.head_pose())
 
-    def __call__(self, sample) -> None:
+    def __call__(self, sample: LiveSample) -> None:
         wall = time.time() - (time.perf_counter() - sample.grabbed)
         self.sender.send(self.values(sample), time_of_day(wall))
 
@@ -346,7 +352,7 @@ class LiveLinkTake:
     def __len__(self) -> int:
         return len(self.times)
 
-    def write(self, path) -> None:
+    def write(self, path: str | Path) -> None:
         """The take as a Live Link Face CSV, atomically (FaceMapError if it has no rows)."""
         from ..io.livelinkface import write_livelinkface
 

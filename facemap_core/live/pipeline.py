@@ -17,6 +17,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from ..fit.track import FrameFit, TrackWriter
 from ..fit.tracking import check_frame_size, track_frames
 from .smoothing import LiveFilter, LiveFilterSettings
 from .sources import Frame, FrameSource
+
+if TYPE_CHECKING:
+    from ..model.appearance import AppearanceModel
 
 Sink = Callable[["LiveSample"], None]
 #: Latencies kept for the statistics (the most recent ones).
@@ -109,9 +113,9 @@ class LivePipeline:
     keyword options go to the tracker (``track_frames``' thresholds, ``detector``, ...).
     """
 
-    def __init__(self, model, source: FrameSource, settings: LiveFilterSettings | None = None, *,
+    def __init__(self, model: AppearanceModel, source: FrameSource, settings: LiveFilterSettings | None = None, *,
                  tracker: Callable[..., Iterator[FrameFit]] = track_frames, keep_images: bool = True,
-                 **track_options):
+                 **track_options: Any):
         self.model, self.source = model, source
         self.actions = model.action_names
         self.settings = settings or LiveFilterSettings()

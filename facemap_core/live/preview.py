@@ -7,11 +7,15 @@ check the drawing itself.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from .pipeline import LiveSample, LiveStats
+
+if TYPE_CHECKING:
+    from ..model.appearance import AppearanceModel
 
 #: Colours (BGR): the mesh while tracking, while holding a lost face, the bars' positive and negative parts.
 MESH = (80, 220, 80)
@@ -38,7 +42,7 @@ class PreviewDrawer:
     Only the actions the model reads (a finite value on a tracked frame) get a bar.
     """
 
-    def __init__(self, model, height: int = 360, panel_width: int = 280):
+    def __init__(self, model: AppearanceModel, height: int = 360, panel_width: int = 280):
         self.scheme = model.scheme
         self.edges = mesh_edges(model.frame.triangles)
         self.height, self.panel_width = int(height), int(panel_width)

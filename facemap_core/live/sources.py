@@ -179,7 +179,7 @@ class FrameSource:
     def __enter__(self) -> FrameSource:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 

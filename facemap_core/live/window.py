@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
+from types import TracebackType
 
 import numpy as np
 
@@ -53,13 +54,13 @@ class PreviewWindow:
         self.closed = False
         self.interrupted = False
         self.error: BaseException | None = None
-        self._photo = None
+        self._photo: object = None  # the image shown: Tk draws it only while a reference to it is kept
         self.root.protocol("WM_DELETE_WINDOW", self.close)
         for key in ("<Escape>", "q"):
             self.root.bind(key, lambda _e: self.close())
         self.root.report_callback_exception = self._report
 
-    def _report(self, exc_type, exc, tb) -> None:
+    def _report(self, exc_type: type[BaseException], exc: BaseException, tb: TracebackType | None) -> None:
         if issubclass(exc_type, KeyboardInterrupt):
             self.interrupted = True
             self.close()

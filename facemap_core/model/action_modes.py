@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,13 +23,16 @@ from .action_table import ActionTable, ModeEntry, ReadoutMetric, TrackedReadout,
 from .label_overlap import overlapping_labels, separate_effects
 from .lids import with_lids
 
+if TYPE_CHECKING:
+    from .appearance import AppearanceModel
+
 #: Regions whose actions' directions are measured over further regions too (docs/method.md, "Extended
 #: actions"): R1's forehead actions move both brows and stretch the lids below them, which the eye regions'
 #: blinks would otherwise read; the effect is measured where the lids are, not guessed.
 SPANS: dict[str, tuple[str, ...]] = {"forehead": ("left_eye", "right_eye")}
 
 
-def action_directions(model, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
+def action_directions(model: AppearanceModel, shapes: np.ndarray, textures: np.ndarray, frames: np.ndarray,
                       labels: dict[str, list[tuple[int, int]]], region_specific: bool = True,
                       action_region: dict[str, str] | None = None, regions: dict[str, list[int]] | None = None,
                       realign: bool = True) -> tuple[dict[str, np.ndarray], dict[str, int]]:
@@ -95,7 +99,7 @@ def neutral_frames(labels: dict, frames: np.ndarray) -> np.ndarray:
     return neutral
 
 
-def model_regions(model) -> dict[str, list[int]]:
+def model_regions(model: AppearanceModel) -> dict[str, list[int]]:
     """A model's regions as point indices: R1-R4 from its scheme, plus those its action table stores."""
     out = {r: list(model.scheme.regions[r]) for r in REGIONS}
     if model.actions is not None:
@@ -210,6 +214,7 @@ def raw_action_values(c: np.ndarray, table: ActionTable, readout: str | None = N
     out = np.full((len(c), len(table.columns)), np.nan)
     if table.reads_directions(readout):
         metric = metric or table.metric
+        assert metric is not None  # a table with directions has a metric
         d, w = table.direction_matrix, metric.weights
         if metric.neutral_c is not None:  # the directions are offsets from neutral: so is c
             c = c - metric.neutral_c[None, :]
@@ -240,6 +245,7 @@ def with_training_limits(table: ActionTable, training_c: np.ndarray) -> ActionTa
     """``table`` with each direction's largest value over the training frames ``training_c`` (F, k) in its metric."""
     alpha = raw_action_values(training_c, table, "directions")
     limits = _direction_limits(alpha, table.directions, table.columns)
+    assert table.metric is not None  # a table with directions has a metric
     return replace(table, metric=replace(table.metric, direction_max=limits))
 
 
@@ -291,7 +297,8 @@ def normalise_values(raw: np.ndarray, table: ActionTable, limits: str = "trainin
     """
     out = np.full_like(raw, np.nan)
     by_directions = table.reads_directions(readout)
-    direction_max = (metric or table.metric).direction_max if by_directions else {}
+    metric = metric or table.metric
+    direction_max = metric.direction_max if by_directions and metric is not None else {}
     for i, a in enumerate(table.columns):
         e = table.modes.get(a)
         if e is None:
@@ -320,7 +327,7 @@ def nonnegative_weights(values: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
 
 
-def action_values(model, c: np.ndarray, limits: str = "training", readout: str | None = None,
+def action_values(model: AppearanceModel, c: np.ndarray, limits: str = "training", readout: str | None = None,
                   tracked: bool = False, points: np.ndarray | None = None) -> np.ndarray:
     """The model's normalised action values for parameters c (F, k) -> (F, A), in its column order.
 
@@ -328,7 +335,8 @@ def action_values(model, c: np.ndarray, limits: str = "training", readout: str |
     metric that also allows for the tracker's errors (``tracked_readout``), if the model has it.
     ``points`` (F, n, 2): the frames' landmarks; the blinks are then read from the lids too (``lids``).
     """
-    table: ActionTable = model.actions
+    table = model.actions
+    assert table is not None  # a model with action modes
     metric = table.metric_for(tracked)
     values = normalise_values(raw_action_values(c, table, readout, metric), table, limits, readout, metric)
     if points is None:
@@ -346,6 +354,7 @@ def readout_noise(table: ActionTable, tracked: bool = True) -> dict[str, float]:
     if not acts:
         return {}
     metric = table.metric_for(tracked)
+    assert metric is not None  # a table with directions has a metric
     d = np.stack([table.directions[a] * float(metric.direction_max[a]) for a in acts], axis=1)
     wd = metric.weights @ d
     cov = np.linalg.pinv(wd.T @ wd)

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -133,7 +133,7 @@ class ReadoutMetric:
         if self.neutral_c is not None:
             object.__setattr__(self, "neutral_c", _array(self.neutral_c, 1, "neutral_c", k))
         object.__setattr__(self, "direction_max", _frozen({a: float(v) for a, v in self.direction_max.items()}))
-        weights = np.array(whitener_matrix(w if w is not None else self.mode_sd))
+        weights = np.array(whitener_matrix(w if w is not None else cast(np.ndarray, self.mode_sd)))  # one is set
         weights.flags.writeable = False
         object.__setattr__(self, "weights", weights)
 

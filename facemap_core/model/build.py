@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -114,7 +115,7 @@ def load_training_data(video: str | Path, landmarks: str | Path, scheme: str | S
     return TrainingData(sch, frames, pts, aligned, mean, frame, textures, photometric, channels, fps, str(video))
 
 
-def load_training_takes(takes: list[tuple[str | Path, str | Path]], scheme: str | Scheme | None = None,
+def load_training_takes(takes: Sequence[tuple[str | Path, str | Path]], scheme: str | Scheme | None = None,
                         every: int = 1, texture_width: int = DEFAULT_TEXTURE_WIDTH, channels: int = 3,
                         skip_missing: bool = False) -> TrainingData:
     """Several clips of one person (video, landmarks) as one training set (§2): one alignment, one frame.

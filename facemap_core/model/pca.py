@@ -94,7 +94,7 @@ def fit_pca(data: np.ndarray, variance: float = DEFAULT_VARIANCE, max_modes: int
     """
     if not 0.0 < variance <= 1.0:
         raise ValueError(f"variance fraction must be in (0, 1], got {variance}")
-    x = np.asarray(data, dtype=dtype)
+    x: np.ndarray = np.asarray(data, dtype=dtype)
     mean = x.mean(axis=0)
     x = x - mean
     n, d = x.shape

@@ -100,7 +100,7 @@ class PixelMap:
         gathered = np.take(x, self._flat, axis=0).reshape(self.shape[0], 3, *x.shape[1:])
         return np.einsum("pk,pk...->p...", self.weights, gathered)
 
-    def __getitem__(self, rows) -> PixelMap:
+    def __getitem__(self, rows: np.ndarray | slice) -> PixelMap:
         return PixelMap(self.index[rows], self.weights[rows], self.shape[1])
 
     def toarray(self) -> np.ndarray:
@@ -122,6 +122,10 @@ class ReferenceFrame:
     pixel_rows, pixel_cols : (P,) coordinates of the covered pixels (texture order).
     pixel_map : ``PixelMap`` (P, n): pixel position = pixel_map @ landmark coordinate.
     """
+
+    #: (scale, the shape's lower corner, margin in pixels): shape coordinates to this frame's pixels
+    #: (set by ``from_shape``, or read from a model file)
+    shape_to_frame: tuple[float, np.ndarray, float]
 
     def __init__(self, points: np.ndarray, triangles: np.ndarray, size: tuple[int, int]):
         self.points = np.asarray(points, dtype=np.float64)

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
 from ..model.warp import rasterize_triangles
@@ -82,7 +83,7 @@ def spline(pts: np.ndarray, n: int = 32, closed: bool = False) -> np.ndarray:
     return cs(np.linspace(0, t[-1], n))
 
 
-def bezier(p0: Sequence[float], p1: Sequence[float], p2: Sequence[float], n: int = 20) -> np.ndarray:
+def bezier(p0: ArrayLike, p1: ArrayLike, p2: ArrayLike, n: int = 20) -> np.ndarray:
     t = np.linspace(0, 1, n)[:, None]
     a, b, c = np.asarray(p0, float), np.asarray(p1, float), np.asarray(p2, float)
     return (1 - t) ** 2 * a + 2 * (1 - t) * t * b + t ** 2 * c

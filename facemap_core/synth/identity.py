@@ -54,7 +54,7 @@ class Identity:
 
 
 def seed_words(*parts: int | str) -> list[int]:
-    out = []
+    out: list[int] = []
     for p in parts:
         if isinstance(p, str):
             out.extend(p.encode())
@@ -76,7 +76,7 @@ def synth_identity(identity: int) -> Identity:
     lip = skin * np.array([0.72, 0.66, 0.98]) + np.array([10.0, 5.0, 12.0]) + rng.normal(0, 4, 3)
     hair = np.array(_HAIR_PALETTE[int(rng.integers(len(_HAIR_PALETTE)))], float) + rng.normal(0, 6, 3)
     iris = np.array(_IRIS_PALETTE[int(rng.integers(len(_IRIS_PALETTE)))], float) + rng.normal(0, 6, 3)
-    hsv = np.uint8([[[int(u(0, 180)), int(u(40, 130)), int(u(120, 215))]]])
+    hsv = np.array([[[int(u(0, 180)), int(u(40, 130)), int(u(120, 215))]]], np.uint8)
     bg = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0].astype(float)
     eye_y = u(106.0, 114.0)
     nose_length = u(38.0, 50.0)

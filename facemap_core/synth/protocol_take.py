@@ -72,7 +72,7 @@ class ProtocolTruth:
 
 
 def _check_segments(segments: Sequence[Segment]) -> list[tuple[float, float, dict[str, float]]]:
-    out = []
+    out: list[tuple[float, float, dict[str, float]]] = []
     for k, seg in enumerate(segments):
         try:
             s0, s1, acts = seg

@@ -128,10 +128,10 @@ def _room(identity: int, detail_seed: int, bg: tuple[float, float, float], size:
     k = scale
     hw = (h, w)
     rng = np.random.default_rng(seed_words(detail_seed, "second session room"))
-    hsv = cv2.cvtColor(np.uint8([[bg]]), cv2.COLOR_BGR2HSV)[0, 0].astype(int)
+    hsv = cv2.cvtColor(np.array([[bg]], np.uint8), cv2.COLOR_BGR2HSV)[0, 0].astype(int)
     # the wall: another hue, greyer and darker than the first session's backdrop
-    wall_hsv = np.uint8([[[(hsv[0] + 60 + int(rng.integers(0, 60))) % 180, int(rng.uniform(25, 70)),
-                           int(rng.uniform(120, 170))]]])
+    wall_hsv = np.array([[[(hsv[0] + 60 + int(rng.integers(0, 60))) % 180, int(rng.uniform(25, 70)),
+                           int(rng.uniform(120, 170))]]], np.uint8)
     wall = cv2.cvtColor(wall_hsv, cv2.COLOR_HSV2BGR)[0, 0].astype(np.float32)
     xx = np.linspace(-1.0, 1.0, w, dtype=np.float32)[None, :]
     yy = np.linspace(-1.0, 1.0, h, dtype=np.float32)[:, None]
@@ -245,7 +245,7 @@ def draw_glasses(img: np.ndarray, g: Glasses, pose_fn: Callable[[np.ndarray], np
     x1, y1 = min(w, int(np.ceil(every[:, 0].max() + 8 * k))), min(h, int(np.ceil(every[:, 1].max() + 8 * k)))
     box = (slice(y0, max(y0, y1)), slice(x0, max(x0, x1)))
     roi = img[box]
-    hw = roi.shape[:2]
+    hw = (roi.shape[0], roi.shape[1])
     if hw[0] == 0 or hw[1] == 0:
         return box, np.zeros(hw + (3,), np.float32)
     off = np.array([x0, y0], np.float64)

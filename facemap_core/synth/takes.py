@@ -14,9 +14,9 @@ has the actor follow a timed prompt list. ``files.write_take`` writes a take out
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -159,7 +159,8 @@ def _labels_from_truth(truth: np.ndarray, actions: tuple[str, ...]) -> dict[str,
     return labels
 
 
-def _order_without_repeats(items: list, rng: np.random.Generator, key=lambda x: x) -> list:
+def _order_without_repeats(items: list, rng: np.random.Generator,
+                           key: Callable[[Any], object] = lambda x: x) -> list:
     best, best_rep = items, len(items) + 1
     for _ in range(40):
         perm = [items[i] for i in rng.permutation(len(items))]

@@ -147,6 +147,7 @@ def neutral_texture(idn: Identity, points: np.ndarray, hair_outline: np.ndarray,
         phil = np.array([(cx + side * 2.0 * k, p[33, 1] + 2 * k), p[50 if side < 0 else 52]])
         shade(img, line_mask(hw, [phil], 1.0, 1.0 * k), -9.0, tint)
     # eyes
+    idx: tuple[int, ...]
     for side, idx in ((-1, (36, 37, 38, 39, 40, 41)), (1, (42, 43, 44, 45, 46, 47))):
         e = p[list(idx)]
         poly = spline(e, 40, closed=True)
@@ -320,7 +321,7 @@ def action_overlay(action: str, idn: Identity, points: np.ndarray, size: tuple[i
             shade(d, line_mask(hw, [line], 1.5 * k, 1.0 * k), -28.0, tint)
         shade(d, blob(hw, (cx, p[33, 1] + 3.5 * k), 8 * k, 2.5 * k), -12.0, tint)
     elif action in ("left_brow_raise", "right_brow_raise"):
-        idx = (22, 23, 24, 25, 26) if action.startswith("left") else (21, 20, 19, 18, 17)
+        idx: tuple[int, ...] = (22, 23, 24, 25, 26) if action.startswith("left") else (21, 20, 19, 18, 17)
         curves = []
         for lift, trim in ((6.0, 0.12), (11.0, 0.22)):
             c = brow_top(idx, lift)

@@ -219,7 +219,7 @@ def montage(source_video: str | Path, target_video: str | Path, head: str | Path
             img = sheet([sheet_cols[k] for k in keys], names, [f"frame {k} ({k / src.fps:.2f} s)" for k in keys],
                         height=min(h, 200))
             stage.write_named(SHEET_NAME, img)
-            sheet_path = Path(png) / SHEET_NAME
+            sheet_path = stage.dest / SHEET_NAME  # the PNG folder
         if writer is not None:
             writer.close()
             writer = None

@@ -12,7 +12,7 @@ _FG = (235, 235, 235)
 _GAP = 4
 
 
-def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour=_FG, thick: int = 1) -> None:
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour: tuple[int, ...] = _FG, thick: int = 1) -> None:
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick, cv2.LINE_AA)
 
 

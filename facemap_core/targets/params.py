@@ -93,11 +93,13 @@ def params_from_values(values: np.ndarray, model: AppearanceModel, readout: str,
                        names: tuple[str, ...] | None = None) -> tuple[np.ndarray, int]:
     """c (F, k) from values (F, A) whose columns are ``names`` (default: the model's actions)."""
     table = model.actions
+    assert table is not None  # a target model (check_target_model)
     names = model.action_names if names is None else tuple(names)
     k = model.n_modes
     c = np.zeros((len(values), k))
     clipped = 0
     if readout == "directions":
+        assert table.metric is not None  # a table with directions has a metric
         if table.neutral_c is not None:  # no action = the target's neutral face, not its mean sample
             c += table.neutral_c[None, :]
         for j, a in enumerate(names):
@@ -139,7 +141,7 @@ def param_limits(model: AppearanceModel) -> np.ndarray:
         a, b = sorted((e.sign * e.max, e.sign * e.min))
         lo[e.mode], hi[e.mode] = min(lo[e.mode], a), max(hi[e.mode], b)
     dirs = table.directions
-    if dirs:
+    if dirs and table.metric is not None:  # a table with directions has a metric
         dmax = table.metric.direction_max
         region_of = table.action_regions
 
@@ -176,7 +178,7 @@ def trajectories_to_params(traj: Trajectories, target_model: AppearanceModel, re
     lim = param_limits(target_model)
     c_clipped = np.clip(c, lim[:, 0], lim[:, 1])
     if stats is not None:
-        have = target_model.actions.modes
+        have = target_model.actions.modes if target_model.actions is not None else {}
         stats.update(nan_values=n_nan, clipped_values=clipped,
                      clipped_params=int(np.sum(np.abs(c_clipped - c) > 1e-12)), readout=r,
                      actions=[a for a in names if a in traj.actions],

@@ -242,7 +242,7 @@ def render_frame(model: AppearanceModel, c: np.ndarray | None, pose: Similarity,
     f_crop, m_crop, (x0, y0, x1, y1), dst = _render_crop(model, shape, texture, pose, (w, h), offset, gain, refine,
                                                          background, feather, ring)
     out = background.copy()
-    if f_crop is not None:
+    if f_crop is not None and m_crop is not None:  # both None when the face is off the image
         out[y0:y1, x0:x1] = composite(f_crop, m_crop, background[y0:y1, x0:x1], feather)
     return out, dst
 

@@ -187,7 +187,7 @@ def retarget_video(traj: Trajectories | str | Path, target_model: AppearanceMode
         if bg_points is not None:
             bg_points = bg_points * np.array([sx, sy])
     if offset is None or gain is None:
-        if bg_points is not None:
+        if bg_points is not None and bg_img is not None:  # landmarks come with their image
             d_off, d_gain = photometry_from_image(model, bg_img, bg_points)
         else:
             d_off, d_gain = render_defaults(model)
