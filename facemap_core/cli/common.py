@@ -96,6 +96,22 @@ def check_suffix(path: PathLike, suffixes: tuple[str, ...], what: str) -> Path:
     return p
 
 
+def parse_size(text: str, option: str, example: str, smallest: tuple[int, int],
+               largest: tuple[int, int] | None = None) -> tuple[int, int]:
+    """``WxH`` (e.g. ``example``) as (width, height), from ``smallest`` up to ``largest``; else a FaceMapError
+    naming ``option``."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise FaceMapError(f"{option} must look like {example}, got {text!r}") from None
+    if largest is not None and not (smallest[0] <= w <= largest[0] and smallest[1] <= h <= largest[1]):
+        raise FaceMapError(f"{option} {text} is out of range ({smallest[0]}x{smallest[1]} to "
+                           f"{largest[0]}x{largest[1]})")
+    if w < smallest[0] or h < smallest[1]:
+        raise FaceMapError(f"{option} {text} is too small (at least {smallest[0]}x{smallest[1]})")
+    return w, h
+
+
 def check_distinct(*paths: PathLike | None) -> None:
     names = [Path(p).resolve() for p in paths if p is not None]
     if len(set(names)) != len(names):

@@ -118,13 +118,7 @@ def _source(args: argparse.Namespace) -> FrameSource:
 
 
 def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FaceMapError(f"--size must look like 640x480, got {text!r}") from None
-    if w < 16 or h < 16:
-        raise FaceMapError(f"--size {text} is too small")
-    return w, h
+    return common.parse_size(text, "--size", "640x480", (16, 16))
 
 
 def _track(args: argparse.Namespace) -> int:

@@ -31,7 +31,7 @@ def _out_dir(path: str | Path) -> Path:
 def cmd_synth(args: argparse.Namespace) -> int:
     from ..synth import make_take, write_take
 
-    size = _parse_size(args.size)
+    size = common.parse_size(args.size, "size", "256x256", (64, 64))
     names = ["video.mp4", "landmarks.csv", "truth.csv"] + (["labels.json"] if args.take == "training" else [])
     names += ["keyframes.csv"] if args.keyframes is not None else []
     check_outputs(args.force, folders={args.output: names})
@@ -47,16 +47,6 @@ def cmd_synth(args: argparse.Namespace) -> int:
     for name, p in files.items():
         print(f"  {name:<10} {p}")
     return 0
-
-
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FaceMapError(f"size must look like 256x256, got {text!r}") from None
-    if w < 64 or h < 64:
-        raise FaceMapError(f"size {text} is too small (at least 64x64)")
-    return w, h
 
 
 # --- project -----------------------------------------------------------------

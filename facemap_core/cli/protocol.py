@@ -76,16 +76,6 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_protocol)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FaceMapError(f"--video-size must look like 1280x720, got {text!r}") from None
-    if w < 320 or h < 180:
-        raise FaceMapError(f"--video-size {text} is too small to read (at least 320x180)")
-    return w, h
-
-
 def _positive(name: str, value: float | None, zero_ok: bool = False) -> None:
     if value is not None and not (value >= 0 if zero_ok else value > 0):
         raise FaceMapError(f"{name} must be {'0 or more' if zero_ok else 'more than 0'}, got {value:g}")
@@ -135,7 +125,7 @@ def cmd_protocol(args: argparse.Namespace) -> int:
     from ..io.files import ensure_dir
     from ..io.protocol import write_protocol
 
-    size = _size(args.video_size)
+    size = common.parse_size(args.video_size, "--video-size", "1280x720", (320, 180))  # big enough to read
     if not 1 <= args.video_fps <= 60:
         raise FaceMapError(f"--video-fps must be between 1 and 60, got {args.video_fps:g}")
     protocol = _make(args)

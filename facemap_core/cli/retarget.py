@@ -12,20 +12,10 @@ from ..errors import FaceMapError
 from . import common
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FaceMapError(f"size must look like 256x256, got {text!r}") from None
-    if w < 64 or h < 64 or w > 8192 or h > 8192:
-        raise FaceMapError(f"size {text} is out of range (64x64 to 8192x8192)")
-    return w, h
-
-
 def cmd_retarget(args: argparse.Namespace) -> int:
     from ..targets.retarget import retarget_video
 
-    size = parse_size(args.size) if args.size else None
+    size = common.parse_size(args.size, "size", "256x256", (64, 64), (8192, 8192)) if args.size else None
     if args.background_landmarks and not args.background:
         raise FaceMapError("--background-landmarks needs --background")
     common.check_outputs(args.force, args.output, args.landmarks_out,

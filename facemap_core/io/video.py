@@ -62,22 +62,31 @@ def _quiet_stderr() -> Iterator[None]:
         os.close(saved)
 
 
+def check_video_file(path: str | Path) -> Path:
+    """``path`` as a Path; a FaceMapError naming it if it is missing or a folder."""
+    p = Path(path)
+    if not p.exists():
+        raise FaceMapError("no such video file", p)
+    if p.is_dir():
+        raise FaceMapError("is a folder, not a video file", p)
+    return p
+
+
+def open_capture(path: Path) -> tuple[cv2.VideoCapture, np.ndarray]:
+    """The file opened by OpenCV, with its first frame decoded; a FaceMapError naming it if no frame decodes."""
+    cap = cv2.VideoCapture(str(path))
+    ok, frame = cap.read() if cap.isOpened() else (False, None)
+    if not ok or frame is None:
+        cap.release()
+        raise FaceMapError("unreadable video: OpenCV cannot decode any frame from it", path)
+    return cap, frame
+
+
 class VideoReader:
     def __init__(self, path: str | Path):
-        self.path = Path(path)
-        if not self.path.exists():
-            raise FaceMapError("no such video file", self.path)
-        if self.path.is_dir():
-            raise FaceMapError("is a folder, not a video file", self.path)
-        self._cap = cv2.VideoCapture(str(self.path))
-        ok = self._cap.isOpened()
-        frame = None
-        if ok:
-            ok, frame = self._cap.read()
-        if not ok or frame is None:
-            self._cap.release()
-            raise FaceMapError("unreadable video: OpenCV cannot decode any frame from it", self.path)
-        self._first = frame
+        self.path = check_video_file(path)
+        self._cap, frame = open_capture(self.path)
+        self._first: np.ndarray | None = frame
         fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
         self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from ..errors import FaceMapError
+from ..io.video import check_video_file, open_capture
 
 #: Frame rate assumed for a camera that does not report one.
 DEFAULT_CAMERA_FPS = 30.0
@@ -197,11 +198,7 @@ class VideoSource(FrameSource):
 
     def __init__(self, path: str | Path, fps: float | None = None, realtime: bool = True, loop: bool = False):
         super().__init__()
-        self.path = Path(path)
-        if not self.path.exists():
-            raise FaceMapError("no such video file", self.path)
-        if self.path.is_dir():
-            raise FaceMapError("is a folder, not a video file", self.path)
+        self.path = check_video_file(path)
         if fps is not None and not (math.isfinite(fps) and fps > 0):
             raise FaceMapError(f"the playback frame rate must be positive, not {fps}", self.path)
         self._fps_override = fps
@@ -225,11 +222,7 @@ class VideoSource(FrameSource):
 
     def _capture(self) -> tuple[cv2.VideoCapture, np.ndarray]:
         """The file opened, with its first frame decoded (never a seek: frames decode as VideoReader's do)."""
-        cap = cv2.VideoCapture(str(self.path))
-        ok, first = cap.read() if cap.isOpened() else (False, None)
-        if not ok or first is None:
-            cap.release()
-            raise FaceMapError("unreadable video: OpenCV cannot decode any frame from it", self.path)
+        cap, first = open_capture(self.path)
         self._file_index = 0
         return cap, first
 
