@@ -13,7 +13,7 @@ action-specific model is built from every ``--every``-th training frame, and the
 other part is tracked from detection alone. Prints, per split, Pearson r of the
 smile trajectory with the reference landmarks' mouth-corner spread and of the
 surprised-forehead trajectory with their brow height (``geometric_measures``),
-over the tracked frames, and the frames lost. The extended actions (issue 12) against geometry:
+over the tracked frames, and the frames lost. The actions beyond Table 1 against geometry:
 ``jaw_open`` with the inner-lip gap, each blink with its eye's closing (minus the lid gap, and minus
 the eye aspect ratio), and ``head_yaw`` with the nose tip's offset from the jaw's centre line.
 """

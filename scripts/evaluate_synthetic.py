@@ -6,7 +6,7 @@ Usage: .venv/bin/python scripts/evaluate_synthetic.py [--identities 21,22] [--se
 
 For each identity: the training take builds the action-specific and the
 standard model; the performance take is projected with its true landmarks
-(issue 2) and tracked from detection alone (issue 3). Prints one table row
+(the read-out alone, §3.2) and tracked from detection alone (the whole of ``facemap fit``). Prints one table row
 per identity and model, and the lowest Pearson r over the 10 actions. ``--extended`` uses takes in
 which the actor also opens its jaw and blinks (``make_take(..., extended=True)``), so the models
 gain ``jaw_open`` and the blinks; with ``--extended`` a third model per identity is built from the

@@ -1,4 +1,4 @@
-"""The extended actions (jaw, blinks) read correctly from detection alone, and do not take over Table 1's (issue 12).
+"""The extended actions (jaw, blinks) read correctly from detection alone, and do not take over Table 1's.
 
 The test identity's model tracks a short performance take in which the jaw opens while the face frowns and
 the eyes blink while the brows are up; the read-out must follow the truth for the jaw and the blinks, and

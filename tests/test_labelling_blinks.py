@@ -1,4 +1,4 @@
-"""Blink proposals (issue 12): a blink is the lids' closing measured against the eye's open level, not the
+"""Blink proposals: a blink is the lids' closing measured against the eye's open level, not the
 other actions' 0.04 floor, and the frown's squint is taken off only inside a proposed annoyed forehead
 (``proposals_extended.blink_thresholds``, ``blink_beyond_squint``); on generated landmarks and on the real
 clips' reference landmarks."""

@@ -1,4 +1,4 @@
-"""`facemap label` beyond Table 1 (issue 12): the jaw from the inner-lip gap, each blink from its eye's
+"""`facemap label` beyond Table 1: the jaw from the inner-lip gap, each blink from its eye's
 opening, on the synthetic actor's takes and on real clips with reference landmarks."""
 
 from __future__ import annotations

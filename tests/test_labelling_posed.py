@@ -1,4 +1,4 @@
-"""`facemap label` on posed clips (issue 11): a sneer's parted lips are the nose wrinkle's, not a jaw opening
+"""`facemap label` on posed clips: a sneer's parted lips are the nose wrinkle's, not a jaw opening
 (proposals_extended.jaw_beyond_wrinkle), so a model built from the proposals reads a frown as the annoyed
 forehead; on generated landmarks and on real clips with reference landmarks."""
 

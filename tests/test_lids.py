@@ -1,4 +1,4 @@
-"""The blinks' lid read-out (model/lids.py): the fitted lids' closing, averaged with the model's read-out (issue 12)."""
+"""The blinks' lid read-out (model/lids.py): the fitted lids' closing, averaged with the model's read-out."""
 
 from __future__ import annotations
 

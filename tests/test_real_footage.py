@@ -1,4 +1,4 @@
-"""Real footage (issue 5's must-show checks), on ``../shared/data`` (skipped where it is absent).
+"""What FaceMap must do on real footage, on ``../shared/data`` (skipped where it is absent).
 
 * Semi-automatic annotation: from 5 keyframes of ``person_c_take1.mp4`` given
   their reference landmarks, the propagated landmarks of the whole clip have a
@@ -134,7 +134,7 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
 
 
 def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same_frames(other_take: dict):
-    """Head turns (issue 11): the action model tracks with its standard-model tracker, so it keeps every frame
+    """Head turns: the action model tracks with its standard-model tracker, so it keeps every frame
     a standard model of the same training frames keeps."""
     from facemap_core.model.build import build_model
 
@@ -146,7 +146,7 @@ def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same
 
 
 def test_jaw_open_follows_the_inner_lip_gap(other_take: dict):
-    """Issue 12: the first half's talking is proposed as jaw_open, and its trajectory follows the gap."""
+    """The first half's talking is proposed as jaw_open, and its trajectory follows the gap."""
     assert other_take["labels"].get("jaw_open"), "the label proposals found no jaw_open in the first half"
     v = _trajectory(other_take, "jaw_open")
     r = _r(v, other_take["measures"]["inner_lip_gap"])
@@ -190,9 +190,9 @@ def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
 
 
 def test_the_blinks_peak_at_the_second_halfs_blink_and_follow_the_eye_aspect_ratio(other_take: dict):
-    """Issue 12: the first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
+    """The first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
     half, each blink trajectory peaks at his one blink there (frames 425-431, seen in the video), frame by
-    frame, and follows the eye aspect ratio at r >= 0.6 (the issue's bar; most of that ratio's variance is
+    frame, and follows the eye aspect ratio at r >= 0.6 (a loose bar, since most of that ratio's variance is
     not his blink but narrowings the fitted lids follow: ``model.lids``)."""
     from facemap_core.annotate.measures import eye_aspect_ratio
 

@@ -1,4 +1,4 @@
-"""The synthetic actor beyond Table 1 (issue 12): the jaw opening onto a dark mouth with teeth, the eyelids
+"""The synthetic actor beyond Table 1: the jaw opening onto a dark mouth with teeth, the eyelids
 closing, their truth columns, training segments, talking and blinks in performances."""
 
 from __future__ import annotations

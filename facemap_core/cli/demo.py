@@ -1,4 +1,4 @@
-"""``make demo``: the whole pipeline on two built-in synthetic actors (issue 6).
+"""``make demo``: the whole pipeline on two built-in synthetic actors, with nothing to download or label.
 
 1. Generate synthetic actors A and B (training takes; a performance take of A).
 2. Build both action-specific models (§2, §3.1).

@@ -28,7 +28,7 @@ BASE = 256.0  # all geometry is specified in pixels of a 256 x 256 image, then s
 PAPER_ACTIONS: tuple[str, ...] = ("surprised_forehead", "smile", "sad_forehead", "frown", "annoyed_forehead",
                                   "nose_wrinkle", "left_brow_raise", "left_brow_lower", "right_brow_raise",
                                   "right_brow_lower")
-#: What else the actor can do (issue 12); takes use these where ``actions.DEFAULT_ACTIONS`` names them.
+#: What else the actor can do, beyond Table 1; takes use these where ``actions.DEFAULT_ACTIONS`` names them.
 EXTRA_ACTIONS: tuple[str, ...] = ("jaw_open", "left_eye_blink", "right_eye_blink")
 
 

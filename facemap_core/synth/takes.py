@@ -3,7 +3,7 @@
 A *training* take follows §2: the three expressions of Table 1 (each a forehead
 action with a lower-face action), then the four eyebrow actions one at a time,
 each ramping up, holding and ramping down between neutral frames; then, where
-``make_take(extended=True)``, the jaw dropping and the eyes closing (issue 12). A
+``make_take(extended=True)``, the jaw dropping and the eyes closing (actions beyond Table 1). A
 *performance* take has smooth, random, overlapping trajectories of all 10
 actions, and, extended, talking (the jaw) and blinks of a few frames; its truth has
 ``TRUTH_ACTIONS`` columns. A take of a later ``session`` (2: glasses, another light and
@@ -33,7 +33,7 @@ __all__ = ["EXTENDED_TRAINING_FRAMES", "LABEL_THRESHOLD", "PERFORMANCE_FRAMES", 
            "TRUTH_ACTIONS", "SynthTake", "make_take"]
 
 #: The truth's columns (and the labels' actions) of an extended take (``make_take(extended=True)``):
-#: Table 1's ten, then the jaw and the blinks (issue 12). A default take has Table 1's ten alone.
+#: Table 1's ten, then the jaw and the blinks. A default take has Table 1's ten alone.
 TRUTH_ACTIONS: tuple[str, ...] = DEFAULT_ACTIONS
 
 
@@ -46,7 +46,7 @@ def _segments(actions: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
         ("left_brow_lower",),
         ("right_brow_raise",),
         ("right_brow_lower",),
-        # beyond Table 1 (issue 12), where ``actions`` names them: the jaw alone, then both eyes closed
+        # beyond Table 1, where ``actions`` names them: the jaw alone, then both eyes closed
         *(seg for seg in (tuple(a for a in extra if a in actions)
                           for extra in (("jaw_open",), ("left_eye_blink", "right_eye_blink"))) if seg),
     )
