@@ -2,8 +2,8 @@
 
 ``bpy.ops.facemap.track(video=..., model=...)`` runs ``facemap_core.fit.tracking.fit_video`` with
 the CLI's own sink (``TrackWriter``), so the trajectories file is the one ``facemap fit`` writes,
-and takes the trajectories from that writer as the file holds them; then it bakes that take with the panel's mapping
-(``takes.bake_take``, as the Bake operator does), so the curves are ``facemap keyframe``'s.
+and takes the trajectories from that writer as the file holds them; then it bakes that take with the
+panel's mapping (``takes.bake_take``, as the Bake operator does), so the curves are ``facemap keyframe``'s.
 Invoked from the panel (not in background mode) the fit runs in a background thread that only
 runs core code; a timer polls it, drives ``wm.progress_*`` and Esc cancels it. Called from a script
 (``execute``, or any call in background mode) it runs synchronously. A cancelled or failed track
