@@ -136,7 +136,7 @@ def _face_box(objs: list[bpy.types.Object]) -> tuple[np.ndarray, np.ndarray, boo
     keys; else the objects' bounding box."""
     obj = objs[0] if len(objs) == 1 else None
     keys = obj.data.shape_keys if obj is not None and obj.type == "MESH" else None
-    if keys is None or len(keys.key_blocks) < 2:
+    if obj is None or keys is None or len(keys.key_blocks) < 2:
         lo, hi = _world_bbox(objs)
         return lo, hi, False
     mw = np.array(obj.matrix_world)
