@@ -1,10 +1,13 @@
-"""Shared fixtures: the real-data folder (skipped where absent) and small synthetic takes."""
+"""Shared fixtures: the real-data folder (skipped where absent), small synthetic takes and the models that several
+test files use, each built once per session (docs/development.md#shared-fixtures)."""
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -66,23 +69,71 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+# ------------------------------------------------------------------------------------ built once per run
+#: Where built test assets are kept across runs (``make test-fast`` sets it): unset, each run builds its own.
+CACHE = os.environ.get("FACEMAP_TEST_CACHE", "")
+
+
+def _cache_key(name: str, inputs: tuple[Path, ...]) -> str:
+    """A hash of everything that determines a built asset: facemap_core's sources, this file (the recipes), the
+    input files' bytes and the versions of Python, numpy, OpenCV and scipy."""
+    import hashlib
+
+    import cv2
+    import numpy as np
+    import scipy
+
+    h = hashlib.sha256(f"{name}|{sys.version}|{np.__version__}|{cv2.__version__}|{scipy.__version__}".encode())
+    for f in (*sorted((REPO / "facemap_core").rglob("*.py")), *sorted((REPO / "facemap_core").rglob("*.json")),
+              Path(__file__), *inputs):
+        h.update(str(f.relative_to(REPO) if f.is_relative_to(REPO) else f).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def built_once(tmp_path_factory: pytest.TempPathFactory, name: str, build: Callable[[Path], object],
+               inputs: tuple[Path, ...] = ()) -> Path:
+    """The folder that ``build(folder)`` fills, built once per test run and read-only to the tests.
+
+    pytest-xdist's workers share it (they run in subfolders of one base folder): a file lock makes the
+    first build it and the others wait for it and reuse it. Where ``FACEMAP_TEST_CACHE`` names a folder, it
+    is kept there across runs, under a hash of everything that determines it (``_cache_key``).
+    """
+    import fcntl
+    import shutil
+
+    if CACHE:
+        root, name = Path(CACHE).resolve(), f"{name}-{_cache_key(name, inputs)}"
+    else:
+        root = tmp_path_factory.getbasetemp()
+        root = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root  # the run's, not the worker's
+    root.mkdir(parents=True, exist_ok=True)
+    d = root / name
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file is closed
+        if not (d / ".built").exists():
+            shutil.rmtree(d, ignore_errors=True)
+            d.mkdir()
+            build(d)
+            (d / ".built").touch()
+    return d
+
+
+def _synth_take(name: str, tmp_path_factory: pytest.TempPathFactory, take: str, **kw: object) -> Path:
+    from facemap_core.synth import make_take, write_take
+
+    return built_once(tmp_path_factory, name, lambda d: write_take(make_take(TEST_IDENTITY, take, **kw), d))
+
+
 @pytest.fixture(scope="session")
 def synth_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A training take of the test identity, written as files."""
-    from facemap_core.synth import make_take, write_take
-
-    out = tmp_path_factory.mktemp("synth_training")
-    write_take(make_take(TEST_IDENTITY, "training"), out)
-    return out
+    return _synth_take("synth_training", tmp_path_factory, "training")
 
 
 @pytest.fixture(scope="session")
 def synth_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from facemap_core.synth import make_take, write_take
-
-    out = tmp_path_factory.mktemp("synth_performance")
-    write_take(make_take(TEST_IDENTITY, "performance", n_frames=200), out)
-    return out
+    return _synth_take("synth_performance", tmp_path_factory, "performance", n_frames=200)
 
 
 def _tracked_model(take_dir: Path, path: Path) -> Path:
@@ -99,30 +150,91 @@ def _tracked_model(take_dir: Path, path: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _tracked_model(synth_training, tmp_path_factory.mktemp("models") / "action.npz")
+    """The test identity's action-specific model (Table 1's ten actions) of ``synth_training``."""
+    d = built_once(tmp_path_factory, "action_model", lambda d: _tracked_model(synth_training, d / "action.npz"))
+    return d / "action.npz"
 
 
 @pytest.fixture(scope="session")
 def extended_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A training take of the test identity with the jaw and the eyes too (``make_take(extended=True)``)."""
-    from facemap_core.synth import make_take, write_take
-
-    out = tmp_path_factory.mktemp("synth_extended_training")
-    write_take(make_take(TEST_IDENTITY, "training", extended=True), out)
-    return out
+    return _synth_take("synth_extended_training", tmp_path_factory, "training", extended=True)
 
 
 @pytest.fixture(scope="session")
 def extended_performance(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 200-frame performance that also talks and blinks."""
-    from facemap_core.synth import make_take, write_take
-
-    out = tmp_path_factory.mktemp("synth_extended_performance")
-    write_take(make_take(TEST_IDENTITY, "performance", n_frames=200, extended=True), out)
-    return out
+    return _synth_take("synth_extended_performance", tmp_path_factory, "performance", n_frames=200, extended=True)
 
 
 @pytest.fixture(scope="session")
 def extended_model_path(extended_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The test identity's model with all 13 default actions (Table 1's ten, the jaw and the blinks)."""
-    return _tracked_model(extended_training, tmp_path_factory.mktemp("models") / "extended.npz")
+    d = built_once(tmp_path_factory, "extended_model",
+                   lambda d: _tracked_model(extended_training, d / "extended.npz"))
+    return d / "extended.npz"
+
+
+# ------------------------------------------------------------------------------------ person C, first half
+PERSON_C_VIDEO = SHARED_DATA / "person_c_take1.mp4"
+PERSON_C_REFERENCE = SHARED_DATA / "person_c_take1.landmarks68.csv"
+#: person_c_take1 has 765 frames: the first half (0-381) trains person C's model, the second (382-764) is
+#: "another take" of him.
+PERSON_C_HALF = 382
+
+
+def frames_from(video: Path, start: int) -> Iterator:
+    """The frames of ``video`` from frame ``start`` on, read in order."""
+    from facemap_core.io.video import VideoReader
+
+    reader = VideoReader(video)
+    for i, frame in enumerate(reader):
+        if i >= start:
+            yield frame
+    reader.close()
+
+
+@pytest.fixture(scope="session")
+def person_c_model(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Person C's model of the first half of person_c_take1, built as a user builds it: ``facemap label`` proposes
+    labels from the first half's reference landmarks, ``facemap build --every 2`` builds the action-specific
+    model (scripts/walkthrough_real.sh's recipe).
+
+    The model is the one ``build_tracked_model(load_training_data(video, first_half, "ibug68", every=2),
+    labels=propose_labels(first_half_points).labels)`` gives, array for array; the real-data tests of
+    test_real_footage, test_real_chain, test_headpose and test_addon_track all read it. Returns the folder
+    (read-only: ``built_once``), the paths of ``first_half.csv``, ``labels.json`` and ``model.npz``, and the two
+    commands' output.
+    """
+    if not (PERSON_C_VIDEO.exists() and PERSON_C_REFERENCE.exists()):
+        pytest.skip(f"real videos not present at {SHARED_DATA}")
+
+    def run(*args: object) -> str:
+        p = subprocess.run([sys.executable, "-m", "facemap_core.cli", *map(str, args)], capture_output=True,
+                           text=True)
+        assert p.returncode == 0, f"facemap {' '.join(map(str, args))}: rc {p.returncode}\n{p.stderr}"
+        return p.stdout + p.stderr
+
+    def build(d: Path) -> None:
+        rows = PERSON_C_REFERENCE.read_text().splitlines(keepends=True)
+        (d / "first_half.csv").write_text("".join(rows[:1 + PERSON_C_HALF]))  # the header and frames 0-381
+        (d / "label.txt").write_text(run("label", PERSON_C_VIDEO, "--landmarks", d / "first_half.csv", "-o",
+                                         d / "labels.json"))
+        (d / "build.txt").write_text(run("build", "--video", PERSON_C_VIDEO, "--landmarks", d / "first_half.csv",
+                                         "--labels", d / "labels.json", "--scheme", "ibug68", "--every", "2", "-o",
+                                         d / "model.npz"))
+
+    d = built_once(tmp_path_factory, "person_c_half", build, inputs=(PERSON_C_VIDEO, PERSON_C_REFERENCE))
+    return {"dir": d, "first_half": d / "first_half.csv", "labels": d / "labels.json", "model": d / "model.npz",
+            "label": (d / "label.txt").read_text(), "build": (d / "build.txt").read_text()}
+
+
+@pytest.fixture(scope="session")
+def person_c_second_half(person_c_model: dict) -> tuple:
+    """``person_c_model`` loaded, and its track of the second half of person_c_take1 from detection alone
+    (``fit_video`` on the original video's frames 382-764, at 25 fps)."""
+    from facemap_core.fit.tracking import fit_video
+    from facemap_core.model.storage import load_model
+
+    model = load_model(person_c_model["model"])
+    return model, fit_video(model, frames_from(PERSON_C_VIDEO, PERSON_C_HALF), fps=25.0)

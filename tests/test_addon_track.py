@@ -246,38 +246,32 @@ open(sys.argv[2], "w").write(json.dumps(curves(bpy.data.objects[scene.DEFAULT_HE
 """
 
 
+@pytest.fixture(scope="module")
+def real_cli_bake(person_c_model: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """What the CLI chain bakes of person_c_take1 with conftest's ``person_c_model`` (the first half of its
+    reference landmarks, every 2nd frame, proposed labels): ``facemap fit`` of the whole clip, then ``facemap
+    keyframe``, and every curve of that .blend (read with this repository's add-on and bpy)."""
+    d = tmp_path_factory.mktemp("real_cli_bake")
+    for args in (["fit", person_c_model["model"], SHARED_DATA / "person_c_take1.mp4", "-o", d / "cli.csv"],
+                 ["keyframe", d / "cli.csv", "-o", d / "cli.blend"]):
+        r = subprocess.run([*FACEMAP, *map(str, args)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-c", READ_CLI_ALL_CURVES, str(d / "cli.blend"), str(d / "cli.json")],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return {"model": person_c_model["model"], "csv": d / "cli.csv", "curves": json.loads((d / "cli.json").read_text())}
+
+
 @pytest.mark.realdata
 @needs_real_data
 @pytest.mark.parametrize("blender_python", [None, *OTHER_BPY], ids=["this-bpy", *OTHER_BPY])
-def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip: Path, tmp_path: Path,
+def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip: Path, real_cli_bake: dict,
+                                                                       tmp_path: Path,
                                                                        blender_python: str | None) -> None:
-    """person_c_take1 with a model of person C (the first half of its reference landmarks, every 2nd frame,
-    proposed labels: the recipe of test_headpose's real test), tracked by the installed zip's Track operator:
-    the trajectories file is facemap fit's and every baked curve facemap keyframe's, to 1e-6."""
-    from facemap_core.annotate.labelling import propose_labels
-    from facemap_core.fit.calibrate import build_tracked_model
-    from facemap_core.io.labels import read_labels, write_labels
-    from facemap_core.io.landmark_formats import write_landmarks
-    from facemap_core.io.landmark_set import LandmarkSet
-    from facemap_core.model.build import load_training_data, read_any_landmarks
-    from facemap_core.model.storage import save_model
-
-    video = SHARED_DATA / "person_c_take1.mp4"
-    frames, points = read_any_landmarks(SHARED_DATA / "person_c_take1.landmarks68.csv")
-    cut = len(frames) // 2
-    write_landmarks(tmp_path / "train.csv", LandmarkSet(frames[:cut], points[:cut]))
-    labels = propose_labels(points[:cut], "ibug68").labels
-    write_labels(tmp_path / "labels.json", {a: [(int(s), int(e)) for s, e in v] for a, v in labels.items()})
-    model = tmp_path / "person_c.npz"
-    save_model(model, build_tracked_model(load_training_data(video, tmp_path / "train.csv", "ibug68", every=2),
-                                          labels=read_labels(tmp_path / "labels.json")))
-    for args in (["fit", model, video, "-o", tmp_path / "cli.csv"],
-                 ["keyframe", tmp_path / "cli.csv", "-o", tmp_path / "cli.blend"]):
-        r = subprocess.run([*FACEMAP, *map(str, args)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr
-    r = subprocess.run([sys.executable, "-c", READ_CLI_ALL_CURVES, str(tmp_path / "cli.blend"),
-                        str(tmp_path / "cli.json")], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-3000:]
+    """person_c_take1 with a model of person C (conftest's ``person_c_model``: the recipe of test_headpose's
+    real test), tracked by the installed zip's Track operator: the trajectories file is facemap fit's and every
+    baked curve facemap keyframe's, to 1e-6."""
+    video, model = SHARED_DATA / "person_c_take1.mp4", real_cli_bake["model"]
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
     env.update(HOME=str(tmp_path / "home"), PYTHONNOUSERSITE="1")
     if blender_python is None:
@@ -290,10 +284,10 @@ def test_track_operator_on_real_footage_bakes_what_the_cli_chain_bakes(linux_zip
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
     res = json.loads(lines[-1][len("RESULT "):])
-    res["cli"] = json.loads((tmp_path / "cli.json").read_text())
+    res["cli"] = real_cli_bake["curves"]
 
     assert res["ret"] == ["FINISHED"], res["status"]
-    assert (tmp_path / "blender.csv").read_text() == (tmp_path / "cli.csv").read_text()
+    assert (tmp_path / "blender.csv").read_text() == real_cli_bake["csv"].read_text()
     b, c = res["blender"], res["cli"]
     assert sorted(b) == sorted(c)
     assert any(k.startswith("rotation_euler") for k in c) and any(k.startswith("key_blocks") for k in c)

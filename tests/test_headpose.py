@@ -3,13 +3,12 @@ against the synthetic actor's true roll, real footage against landmark proxies, 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, needs_real_data
+from conftest import PERSON_C_HALF, PERSON_C_REFERENCE, needs_real_data
 
 from facemap_core.actions import ACTIONS
 from facemap_core.cli.main import main as cli_main
@@ -190,43 +189,20 @@ def test_live_link_face_export_then_import_reproduces_the_head(tmp_path: Path) -
 
 # --------------------------------------------------------------------------------------------- real footage
 
-VIDEO = SHARED_DATA / "person_c_take1.mp4"
-REFERENCE = SHARED_DATA / "person_c_take1.landmarks68.csv"
-
-
-def _second_half(n: int) -> Iterator[np.ndarray]:
-    from facemap_core.io.video import VideoReader
-
-    reader = VideoReader(VIDEO)
-    for i, frame in enumerate(reader):
-        if i >= n:
-            yield frame
-    reader.close()
-
-
 @pytest.mark.realdata
 @pytest.mark.slow
 @needs_real_data
-def test_real_yaw_and_roll_against_the_reference_landmarks(tmp_path: Path) -> None:
+def test_real_yaw_and_roll_against_the_reference_landmarks(person_c_second_half: tuple) -> None:
     """A first-half model of person_c_take1 tracks the second half from detection alone; its head_yaw
     follows the nose tip's offset from the face's centre line (jaw points 0-16) in the reference
-    landmarks, over the face's width, and its head_roll their eye line's angle."""
-    from facemap_core.annotate.labelling import propose_labels
-    from facemap_core.fit.calibrate import build_tracked_model
-    from facemap_core.fit.tracking import fit_video
-    from facemap_core.io.labels import read_labels, write_labels
-    from facemap_core.io.landmark_formats import write_landmarks
-    from facemap_core.io.landmark_set import LandmarkSet
-    from facemap_core.model.build import load_training_data, read_any_landmarks
+    landmarks, over the face's width, and its head_roll their eye line's angle. The model (proposed labels,
+    every 2nd frame) and its track are conftest's ``person_c_second_half``."""
+    from facemap_core.model.build import read_any_landmarks
 
-    frames, points = read_any_landmarks(REFERENCE)
+    frames, points = read_any_landmarks(PERSON_C_REFERENCE)
     cut = len(frames) // 2
-    write_landmarks(tmp_path / "train.csv", LandmarkSet(frames[:cut], points[:cut]))
-    labels = propose_labels(points[:cut], "ibug68").labels
-    write_labels(tmp_path / "labels.json", {a: [(int(s), int(e)) for s, e in v] for a, v in labels.items()})
-    model = build_tracked_model(load_training_data(VIDEO, tmp_path / "train.csv", "ibug68", every=2),
-                                labels=read_labels(tmp_path / "labels.json"))
-    track = fit_video(model, _second_half(cut), fps=25.0)
+    assert cut == PERSON_C_HALF
+    model, track = person_c_second_half
     pose = track.to_trajectories(head=HeadPose.from_model(model, (400, 300))).extra
     ref = points[cut:cut + len(track)]
     jaw = ref[:, 16] - ref[:, 0]

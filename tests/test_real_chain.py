@@ -19,6 +19,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import shutil
 import stat
 import struct
 import subprocess
@@ -103,17 +104,18 @@ def _r(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.fixture(scope="module")
-def chain(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+def chain(shared_data: Path, person_c_model: dict, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The chain's first two steps are conftest's ``person_c_model``: ``facemap label`` on frames 0-381's
+    reference landmarks, then ``facemap build --every 2``."""
     d = tmp_path_factory.mktemp("real_chain")
     video, reference = shared_data / "person_c_take1.mp4", shared_data / "person_c_take1.landmarks68.csv"
     rows = reference.read_text().splitlines(keepends=True)
-    (d / "first_half.csv").write_text("".join(rows[:1 + HALF]))  # the header and frames 0-381
+    assert person_c_model["first_half"].read_text() == "".join(rows[:1 + HALF])  # the header and frames 0-381
+    shutil.copy(person_c_model["labels"], d / "labels.json")
     n_take = cut_video(video, d / "take2.mp4", HALF)
     out = {"dir": d, "take_frames": n_take}
-    out["label"] = run("label", video, "--landmarks", d / "first_half.csv", "-o", d / "labels.json")
-    out["build"] = run("build", "--video", video, "--landmarks", d / "first_half.csv", "--labels", d / "labels.json",
-                       "--scheme", "ibug68", "--every", "2", "-o", d / "model.npz")
-    out["fit"] = run("fit", d / "model.npz", d / "take2.mp4", "-o", d / "take2.csv")
+    out["label"], out["build"] = person_c_model["label"], person_c_model["build"]
+    out["fit"] = run("fit", person_c_model["model"], d / "take2.mp4", "-o", d / "take2.csv")
     out["keyframe"] = run("keyframe", d / "take2.csv", "--head", "arkit", "-o", d / "take2.blend",
                           "--render", d / "head_frames", "--frames", f"1:{n_take}:16")
     out["export"] = run("export", d / "take2.csv", "-o", d / "exports", "--head", "arkit")

@@ -18,23 +18,21 @@ Run with ``-s`` to see the measured numbers.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PERSON_C_HALF, frames_from
 
 from facemap_core.annotate.annotation import annotate_video
 from facemap_core.annotate.labelling import propose_labels
 from facemap_core.annotate.measures import geometric_measures
 from facemap_core.annotate.propagate import KEYFRAME, LOST
 from facemap_core.annotate.review import landmark_error
-from facemap_core.fit.calibrate import build_tracked_model
 from facemap_core.fit.tracking import fit_video
-from facemap_core.io.labels import read_labels, write_labels
+from facemap_core.io.labels import read_labels
 from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
 from facemap_core.io.landmark_set import LandmarkSet
-from facemap_core.io.video import VideoReader
 from facemap_core.model.build import load_training_data
 from facemap_core.model.schemes import load_scheme
 
@@ -104,27 +102,21 @@ def test_review_ranks_the_worst_frames_first(annotation, reference: LandmarkSet)
 # ------------------------------------------------------------------------------------------ real actions
 
 
-def _frames_from(video: Path, start: int) -> Iterator[np.ndarray]:
-    reader = VideoReader(video)
-    for i, frame in enumerate(reader):
-        if i >= start:
-            yield frame
-    reader.close()
-
-
 @pytest.fixture(scope="module")
-def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """Model from the first half (labels proposed from its landmarks), fitted to the second half."""
-    d = tmp_path_factory.mktemp("real_actions")
+def other_take(reference: LandmarkSet, person_c_model: dict, person_c_second_half: tuple) -> dict:
+    """Model from the first half (labels proposed from its landmarks), fitted to the second half.
+
+    The labels, the model and its track are conftest's (``person_c_model``: ``facemap label`` and ``facemap
+    build --every 2`` on the first half, the model ``build_tracked_model`` gives from the proposals).
+    """
     half = reference.n_frames // 2
+    assert half == PERSON_C_HALF
     first = LandmarkSet(reference.frames[:half], reference.points[:half])
-    write_landmarks(d / "first_half.csv", first)
     proposal = propose_labels(first.points, "ibug68")
-    write_labels(d / "labels.json", {k: [(int(a), int(b)) for a, b in v] for k, v in proposal.labels.items()})
-    labels = read_labels(d / "labels.json")
-    data = load_training_data(VIDEO, d / "first_half.csv", "ibug68", every=2)
-    model = build_tracked_model(data, labels=labels)
-    track = fit_video(model, _frames_from(VIDEO, half), fps=25.0)
+    labels = read_labels(person_c_model["labels"])
+    assert labels == {a: [(int(s), int(e)) for s, e in v] for a, v in proposal.labels.items()}  # facemap label's
+    data = load_training_data(VIDEO, person_c_model["first_half"], "ibug68", every=2)
+    model, track = person_c_second_half
     measures = geometric_measures(reference.points, "ibug68", reference.points[proposal.neutral_frame])
     second = {k: v[half:] for k, v in measures.items()}
     # is each action present in the other take? (the same proposals, on its own landmarks)
@@ -139,7 +131,7 @@ def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same
     from facemap_core.model.build import build_model
 
     standard = build_model(other_take["data"], standard=True)
-    std_track = fit_video(standard, _frames_from(VIDEO, other_take["half"]), fps=25.0)
+    std_track = fit_video(standard, frames_from(VIDEO, other_take["half"]), fps=25.0)
     print(f"\n[actions] lost frames of the second half: action model {other_take['track'].n_lost}, standard model "
           f"{std_track.n_lost}, of {len(std_track)}")
     assert other_take["track"].n_lost <= std_track.n_lost
