@@ -8,7 +8,7 @@ WHEELS_STAMP := $(WHEELS)/.linux-x64
 BPY42 := build/bpy42
 BPY42_STAMP := $(BPY42)/.installed
 
-.PHONY: demo test lint bench addon clean
+.PHONY: demo test test-fast lint bench addon clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "Python 3.11 is needed (set PY=/path/to/python3.11)"; exit 1; }
@@ -30,8 +30,18 @@ $(BPY42_STAMP):
 	$(BPY42)/bin/python -m pip install --quiet bpy==4.2.0 numpy==1.26.4
 	@touch $(BPY42_STAMP)
 
+# The suite on TEST_WORKERS pytest-xdist processes (0: in pytest's own process). --dist loadgroup keeps each test
+# file on one worker; the models that several files use are built once per run (tests/conftest.py: built_once).
+TEST_WORKERS ?= 2
+PYTEST := $(VENV)/bin/python -m pytest -q -ra -n $(TEST_WORKERS) --dist loadgroup
+
 test: $(STAMP) $(WHEELS_STAMP) $(BPY42_STAMP)
-	FACEMAP_BPY_PYTHONS=$(abspath $(BPY42))/bin/python $(VENV)/bin/python -m pytest -q -ra
+	FACEMAP_BPY_PYTHONS=$(abspath $(BPY42))/bin/python $(PYTEST)
+
+# The inner loop: the tests not marked slow, Blender 5.0 only, with the built test assets kept in build/test-cache
+# across runs (keyed by a hash of facemap_core and the inputs, so a change to the code rebuilds them).
+test-fast: $(STAMP)
+	FACEMAP_TEST_CACHE=$(abspath build/test-cache) $(PYTEST) -m "not slow"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check facemap_core blender_addon tests scripts

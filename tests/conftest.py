@@ -64,6 +64,22 @@ def write_v1_model(src: Path, dst: Path, table: Callable[[dict], dict] | None = 
     return dst
 
 
+#: Session fixtures kept in memory rather than in files (``built_once``): under pytest-xdist the tests that use
+#: one run on one worker, so that each is made once.
+IN_MEMORY = ("person_c_second_half",)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under ``pytest -n N --dist loadgroup`` (``make test``): each test file runs on one worker, in order, so
+    that its module fixtures are made once; the tests of an ``IN_MEMORY`` fixture run on one worker."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            group = next((f for f in IN_MEMORY if f in getattr(item, "fixturenames", ())), item.nodeid.split("::")[0])
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     return SHARED_DATA
@@ -75,7 +91,7 @@ CACHE = os.environ.get("FACEMAP_TEST_CACHE", "")
 
 
 def _cache_key(name: str, inputs: tuple[Path, ...]) -> str:
-    """A hash of everything that determines a built asset: facemap_core's sources, this file (the recipes), the
+    """A hash of everything that determines a built asset: facemap_core's files, this file (the recipes), the
     input files' bytes and the versions of Python, numpy, OpenCV and scipy."""
     import hashlib
 
@@ -84,8 +100,8 @@ def _cache_key(name: str, inputs: tuple[Path, ...]) -> str:
     import scipy
 
     h = hashlib.sha256(f"{name}|{sys.version}|{np.__version__}|{cv2.__version__}|{scipy.__version__}".encode())
-    for f in (*sorted((REPO / "facemap_core").rglob("*.py")), *sorted((REPO / "facemap_core").rglob("*.json")),
-              Path(__file__), *inputs):
+    core = sorted(f for f in (REPO / "facemap_core").rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+    for f in (*core, Path(__file__), *inputs):
         h.update(str(f.relative_to(REPO) if f.is_relative_to(REPO) else f).encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
@@ -149,10 +165,29 @@ def _tracked_model(take_dir: Path, path: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
-def action_model_path(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def action_model_build(synth_training: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``facemap build`` of ``synth_training`` with its labels: the test identity's action-specific model (Table
+    1's ten actions; its arrays are ``_tracked_model``'s), and the command's output (``stdout``, ``stderr``)."""
+
+    def build(d: Path) -> None:
+        p = subprocess.run([sys.executable, "-m", "facemap_core.cli.main", "build", "--video",
+                            str(synth_training / "video.mp4"), "--landmarks", str(synth_training / "landmarks.csv"),
+                            "--labels", str(synth_training / "labels.json"), "-o", str(d / "action.npz")],
+                           capture_output=True, text=True, env={"FACEMAP_PROGRESS": "0", "PATH": "/usr/bin:/bin"},
+                           cwd=REPO)
+        assert p.returncode == 0, p.stderr
+        (d / "stdout.txt").write_text(p.stdout)
+        (d / "stderr.txt").write_text(p.stderr)
+
+    d = built_once(tmp_path_factory, "action_model", build)
+    return {"model": d / "action.npz", "stdout": (d / "stdout.txt").read_text(),
+            "stderr": (d / "stderr.txt").read_text()}
+
+
+@pytest.fixture(scope="session")
+def action_model_path(action_model_build: dict) -> Path:
     """The test identity's action-specific model (Table 1's ten actions) of ``synth_training``."""
-    d = built_once(tmp_path_factory, "action_model", lambda d: _tracked_model(synth_training, d / "action.npz"))
-    return d / "action.npz"
+    return action_model_build["model"]
 
 
 @pytest.fixture(scope="session")

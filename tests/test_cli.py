@@ -38,12 +38,10 @@ def test_help_for_every_command():
         assert proc.returncode == 0 and "usage: facemap" in proc.stdout
 
 
-def test_build_project_report(tmp_path: Path, synth_training: Path, synth_performance: Path):
-    model = tmp_path / "m.npz"
-    proc = run("build", "--video", synth_training / "video.mp4", "--landmarks", synth_training / "landmarks.csv",
-               "--labels", synth_training / "labels.json", "-o", model)
-    assert proc.returncode == 0, proc.stderr
-    assert "action-specific model" in proc.stdout and model.exists()
+def test_build_project_report(tmp_path: Path, synth_training: Path, synth_performance: Path,
+                              action_model_build: dict):
+    model = action_model_build["model"]  # conftest's: facemap build of synth_training with its labels
+    assert "action-specific model" in action_model_build["stdout"] and model.exists()
     traj = tmp_path / "t.csv"
     proc = run("project", model, "--video", synth_performance / "video.mp4", "--landmarks",
                synth_performance / "landmarks.csv", "-o", traj)
