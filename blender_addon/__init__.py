@@ -12,9 +12,9 @@ Blender's own numpy is used either way.
 
 from __future__ import annotations
 
-from . import build_model, capture, operators, panel, properties
+from . import build_model, capture, live_ops, operators, panel, properties
 
-_MODULES = (properties, operators, capture, build_model, panel)
+_MODULES = (properties, operators, capture, build_model, live_ops, panel)
 
 
 def register() -> None:

@@ -7,6 +7,7 @@ import textwrap
 import bpy
 
 from . import bake as _bake
+from . import live
 from ._core import mapping as core_mapping
 from .operators import (
     FACEMAP_OT_auto_map,
@@ -51,6 +52,33 @@ def _wrap(layout: bpy.types.UILayout, text: str, width: int) -> None:
             layout.label(text=line)
 
 
+def _draw_live(box: bpy.types.UILayout, s: object, width: int) -> None:
+    """Live (live.py): the source, Live / Stop Live, Record / Stop, and the running session's status line."""
+    sess = live.session()
+    box.label(text="Live", icon="PLAY")
+    col = box.column()
+    col.enabled = sess is None  # the source is chosen before Live starts
+    col.row().prop(s, "live_source", expand=True)
+    if s.live_source == "camera":
+        col.prop(s, "live_camera")
+    elif s.live_source == "livelink":
+        col.prop(s, "live_port")
+    if s.live_source != "livelink":
+        col.prop(s, "live_smooth")
+    box.prop(s, "live_folder")
+    row = box.row(align=True)
+    row.scale_y = 1.4
+    row.operator("facemap.live", text="Stop Live" if sess else "Live", icon="PAUSE" if sess else "PLAY",
+                 depress=sess is not None)
+    rec = sess is not None and sess.recording is not None
+    sub = row.row(align=True)
+    sub.enabled = sess is not None
+    sub.operator("facemap.live_record", text="Stop" if rec else "Record", icon="RECORD_ON" if rec else "RECORD_OFF",
+                 depress=rec)
+    if sess is not None:
+        _wrap(box.column(align=True), sess.describe(), width)
+
+
 class VIEW3D_PT_facemap(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -80,6 +108,7 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         row.scale_y = 1.4
         row.operator("facemap.track", icon="TRACKER")
         row.operator("facemap.show_fit", icon="IMAGE_DATA")
+        _draw_live(box.box(), s, width)
         sub = box.box()  # Build Model (build_model.py): the Model above, from a training video
         sub.label(text="Build Model", icon="USER")
         sub.prop(s, "build_video")

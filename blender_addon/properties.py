@@ -47,6 +47,11 @@ _NEUTRAL_ITEMS = [
     ("frame", "Frame", "Subtract each action's value at one trajectory frame"),
     ("range", "Range", "Subtract each action's mean over a range of trajectory frames"),
 ]
+_LIVE_SOURCES = [
+    ("camera", "Camera", "A camera (OpenCV index or stream URL), tracked with the Model"),
+    ("video", "Video", "The Video above, played at its own frame rate as a stand-in camera, tracked with the Model"),
+    ("livelink", "Live Link", "Live Link Face packets from an iPhone (UDP): its ARKit values drive the keys by name"),
+]
 _LOST_ITEMS = [
     ("auto", "Auto", "No key on lost frames: short gaps interpolate, long ones (> 0.5 s) hold the last value"),
     ("gap", "Interpolate", "No key on lost frames: the curves interpolate across every gap"),
@@ -103,6 +108,18 @@ class FaceMapSettings(bpy.types.PropertyGroup):
     capture_replace: BoolProperty(name="Replace", default=False, description="Replace an existing trajectories file")
     capture_landmarks: StringProperty(name="Fitted Landmarks", subtype="FILE_PATH",
                                       description="Landmarks CSV written by the last track (for Show Fit)")
+    # Live (live.py): a source drives the mesh in real time, without keys; Record bakes what arrives as a take
+    live_source: EnumProperty(name="Live Source", items=_LIVE_SOURCES, default="camera")
+    live_camera: StringProperty(name="Camera", default="0",
+                                description="OpenCV camera index (0, 1, ...) or a stream URL")
+    live_port: IntProperty(name="UDP Port", default=11111, min=1, max=65535,
+                           description="Port the Live Link Face app sends to (its Live Link target's port)")
+    live_smooth: BoolProperty(name="Live Filter", default=True,
+                              description="Smooth the tracked values for live use (One Euro); a recorded take "
+                                          "stays raw, as facemap fit writes it")
+    live_folder: StringProperty(name="Takes Folder", subtype="DIR_PATH",
+                                description="Where Record writes its takes, live_NNN.csv or livelink_NNN.csv "
+                                            "(empty: beside the .blend, or Blender's temp folder)")
     # Build Model (build_model.py): the person's model from a training video, as facemap label + facemap build
     build_video: StringProperty(name="Training Video", subtype="FILE_PATH",
                                 description="Video of the person showing the actions, to build the model from")

@@ -52,7 +52,7 @@ VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/file
             "io/livelinkface", "targets/arkit",
             "targets/__init__", "targets/mapping", "targets/table", "targets/weights", "targets/gaps",
             "targets/automap", "targets/presets", "targets/head", "targets/head_relief", "targets/head_targets",
-            "targets/head_rotation")
+            "targets/head_rotation", "live/__init__", "live/livelink", "live/weights")
 ADDON_THIRD_PARTY = {"bpy", "bpy_extras", "numpy", "mathutils", "facemap_core"}
 CORE_THIRD_PARTY = {"numpy"}
 _TIMESTAMP = (1980, 1, 1, 0, 0, 0)  # fixed: the zip is reproducible
@@ -246,7 +246,8 @@ def check_zip(zpath: Path) -> list[str]:
         else:
             errs += validate_manifest(tomllib.loads(z.read("blender_manifest.toml").decode()), f"{zpath.name}!manifest")
         for need in ["__init__.py", "bake.py", "headless.py", "takes.py", "scene.py", "render.py", "export.py",
-                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py",
+                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py", "live.py", "live_feed.py",
+                     "live_ops.py",
                      *(f"_vendor/facemap_core/{n}.py" for n in VENDORED)]:
             if need not in names:
                 errs.append(f"{need} is missing from the zip")

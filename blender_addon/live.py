@@ -1,0 +1,429 @@
+"""Live in the Capture section (§3.2 on a camera, §3.3 Eq. 1): a source drives the mesh in real time; Record bakes it.
+
+**Live** starts a feed (``live_feed``: the person's model tracking a camera or a video played at its own
+rate, or Live Link Face packets) whose work runs off Blender's main thread. Blender's timer calls
+``LiveSession.tick``, which reads only the newest sample and sets the target mesh's shape-key values
+(through the panel's mapping, ``live.weights.SampleWeights``, as a bake maps them; Live Link by ARKit
+name, as the Live Link Face CSV import does) and the head rotation (onto the object or the Head Bone,
+``targets.head_rotation.rotation_keys``, as the bake keys it), without keys. Stop puts the mesh back as it
+was. **Record** has the feed write what arrives as a take file (``facemap fit``'s trajectories CSV, or a
+Live Link Face CSV); Stop bakes that file with ``takes.bake_take`` and the panel's settings, which is the
+bake of Load Trajectories. Design: docs/blender.md ("Live").
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import time
+from collections import deque
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Euler
+
+from . import bake as _bake
+from ._core import FaceMapError
+from ._core import mapping as core_mapping
+from .capture import core
+from .head_bake import head_target
+from .properties import mapping_from_settings, options_from_settings, settings_from_mapping
+from .takes import bake_take, load_trajectories
+
+#: Seconds between two timer ticks: a display's refresh; a tick with no new sample only reads a pointer.
+TIMER_STEP = 1.0 / 60.0
+#: Seconds between two redraws of the panel's status line.
+STATUS_STEP = 0.25
+#: Seconds Stop waits for the feed's thread to end (it ends after the frame being fitted).
+FEED_JOIN = 0.5
+_SESSIONS: list[LiveSession] = []
+_FEEDS: list[object] = []  # feeds started in this Python, joined at exit (a thread inside OpenCV must not be killed)
+
+
+def session() -> LiveSession | None:
+    """The running Live session, or None."""
+    return _SESSIONS[0] if _SESSIONS else None
+
+
+def _mat(m: object) -> np.ndarray:
+    return np.array([list(row) for row in m], dtype=np.float64)
+
+
+class Driver:
+    """Sets one mesh's shape-key values and head rotation without keys, and puts them back (``restore``)."""
+
+    def __init__(self, obj: bpy.types.Object):
+        self.obj_name = obj.name
+        self._keys: dict[str, tuple[float, float, float]] = {}  # value and slider range before Live
+        self._head: tuple | None = None  # (config, target name, bone name, basis, rest, saved rotation)
+        self._weights: tuple[tuple, object] | None = None  # (the table's signature, SampleWeights)
+        self.note = ""  # a problem with the table or the head bone, shown in the status
+
+    def obj(self) -> bpy.types.Object | None:
+        obj = bpy.data.objects.get(self.obj_name)
+        return obj if obj is not None and obj.type == "MESH" and obj.data.shape_keys is not None else None
+
+    # -- shape keys ------------------------------------------------------------------------------------
+    def weights_of(self, obj: bpy.types.Object, actions: tuple[str, ...]) -> object:
+        """The panel's table as ``SampleWeights`` (rebuilt when the table changes; the last good one on error)."""
+        s = obj.facemap
+        sig = (s.sign_mode, actions, *((it.action, it.shape_key, it.gain, it.offset, it.clamp_min, it.clamp_max,
+                                        it.side) for it in s.mapping))
+        if self._weights is None or self._weights[0] != sig:
+            try:
+                m = mapping_from_settings(s)
+                core_mapping.check_shape_keys(m, _bake.shape_key_names(obj), f"'{obj.name}'")
+                self._weights = (sig, core("live.weights").SampleWeights(m, actions))
+                self.note = ""
+            except FaceMapError as e:
+                self.note = f"the mapping table: {e}"
+                if self._weights is None:
+                    return None
+                self._weights = (sig, self._weights[1])
+        return self._weights[1]
+
+    def set_keys(self, obj: bpy.types.Object, weights: dict[str, float]) -> None:
+        blocks = obj.data.shape_keys.key_blocks
+        for name, w in weights.items():
+            kb = blocks.get(name)
+            if kb is None:
+                continue
+            if name not in self._keys:
+                self._keys[name] = (kb.value, kb.slider_min, kb.slider_max)
+            if w < kb.slider_min:  # the mapping's clamp may reach past the slider (as the bake widens it)
+                kb.slider_min = max(-10.0, math.floor(w * 100) / 100)
+            if w > kb.slider_max:
+                kb.slider_max = min(10.0, math.ceil(w * 100) / 100)
+            kb.value = w
+
+    # -- head rotation ---------------------------------------------------------------------------------
+    def set_head(self, obj: bpy.types.Object, angles: np.ndarray) -> None:
+        """``angles``: (roll, yaw, pitch) in degrees, onto the object or the Head Bone (as the bake keys them)."""
+        s = obj.facemap
+        config = (s.head_rotation, s.head_bone)
+        if self._head is not None and self._head[0] != config:
+            self._restore_head()
+        if not s.head_rotation or not np.isfinite(angles).all():
+            return
+        if self._head is None:
+            try:
+                target, pb = head_target(obj, s.head_bone)
+            except FaceMapError as e:
+                self.note = str(e)
+                return
+            owner = target if pb is None else pb
+            if pb is None:  # bake_head_rotation's axes: the parent's (or the world's), the rest before Live
+                basis = _mat(target.parent.matrix_world.to_3x3().normalized()) if target.parent else np.eye(3)
+            else:
+                basis = _mat((target.matrix_world.to_3x3() @ pb.bone.matrix_local.to_3x3()).normalized())
+            rest = _mat(owner.matrix_basis.to_3x3().normalized())
+            saved = (owner.rotation_mode, tuple(owner.rotation_euler), tuple(owner.rotation_quaternion),
+                     tuple(owner.rotation_axis_angle))
+            self._head = (config, target.name, pb.name if pb is not None else "", basis, rest, saved)
+        owner = self._owner()
+        if owner is None:
+            return
+        _, _, _, basis, rest, _ = self._head
+        euler = core("targets.head_rotation").rotation_keys(np.asarray(angles, dtype=np.float64)[None], basis,
+                                                            rest)[0]
+        _set_rotation(owner, euler)
+
+    def _owner(self) -> object:
+        if self._head is None:
+            return None
+        target = bpy.data.objects.get(self._head[1])
+        if target is None:
+            return None
+        return target.pose.bones.get(self._head[2]) if self._head[2] else target
+
+    def _restore_head(self) -> None:
+        owner, head = self._owner(), self._head
+        self._head = None
+        if owner is None or head is None:
+            return
+        mode, euler, quat, axis_angle = head[5]
+        owner.rotation_mode = mode
+        owner.rotation_euler, owner.rotation_quaternion, owner.rotation_axis_angle = euler, quat, axis_angle
+
+    def restore(self) -> None:
+        """Put back the values, slider ranges and head rotation the mesh had before Live set them."""
+        obj = self.obj()
+        if obj is not None:
+            blocks = obj.data.shape_keys.key_blocks
+            for name, (value, lo, hi) in self._keys.items():
+                kb = blocks.get(name)
+                if kb is not None:
+                    kb.slider_min, kb.slider_max = lo, hi
+                    kb.value = value
+        self._keys.clear()
+        self._restore_head()
+
+
+def _set_rotation(owner: object, euler_xyz: np.ndarray) -> None:
+    """An XYZ Euler rotation onto an object or pose bone in its own rotation mode (left as it is)."""
+    mode = owner.rotation_mode
+    if mode == "XYZ":
+        owner.rotation_euler = tuple(float(v) for v in euler_xyz)
+        return
+    m = Euler(tuple(float(v) for v in euler_xyz), "XYZ").to_matrix()
+    if mode == "QUATERNION":
+        owner.rotation_quaternion = m.to_quaternion()
+    elif mode == "AXIS_ANGLE":
+        axis, angle = m.to_quaternion().to_axis_angle()
+        owner.rotation_axis_angle = (angle, *axis)
+    else:
+        owner.rotation_euler = m.to_euler(mode)
+
+
+def take_path(folder: str, prefix: str) -> Path:
+    """``<folder>/<prefix>_NNN.csv``, the first number whose file and action ``FaceMap_<stem>`` do not exist;
+    the folder is the Takes Folder, else beside the saved .blend, else Blender's session temp folder."""
+    if folder:
+        d = Path(bpy.path.abspath(folder))
+        if not d.is_dir():
+            raise FaceMapError("the Takes Folder does not exist", d)
+    else:
+        d = Path(bpy.path.abspath("//")) if bpy.data.filepath else Path(bpy.app.tempdir or ".")
+    n = 1
+    while (d / f"{prefix}_{n:03d}.csv").exists() or f"{_bake.ACTION_PREFIX}{prefix}_{n:03d}" in bpy.data.actions:
+        n += 1
+    return d / f"{prefix}_{n:03d}.csv"
+
+
+class LiveSession:
+    """One Live run: a feed (``live_feed``) driving a mesh (``Driver``); ``tick`` is what Blender's timer runs."""
+
+    def __init__(self, obj: bpy.types.Object, feed: object, scene: bpy.types.Scene):
+        self.driver = Driver(obj)
+        self.feed, self.scene_name = feed, scene.name
+        self.latencies: deque[float] = deque(maxlen=10_000)  # seconds from grab (or arrival) to values set
+        self.applied = 0
+        self.state = ""  # the newest sample's (tracking, holding, easing, neutral; "no face" for Live Link)
+        self.ended = False
+        self.recording: Path | None = None
+        self._recording_since = 0.0
+        self._landmarks: Path | None = None
+        self.last: object = None  # the newest sample (or Live Link packet and arrival) set on the mesh
+
+    @property
+    def label(self) -> str:
+        return f"'{self.driver.obj_name}' from {self.feed.label}"
+
+    def tick(self) -> bool:
+        """Set the newest sample's values on the mesh (True if there was a new one); end when the feed ends."""
+        if self.ended:
+            return False
+        obj = self.driver.obj()
+        if obj is None:
+            self.stop(f"Live stopped: '{self.driver.obj_name}' is gone (or lost its shape keys)", bake=False)
+            return False
+        got = self.feed.latest()
+        fresh = got is not None and got is not self.last
+        if fresh:
+            self.last = got
+            if self.feed.kind == "track":
+                self._apply_sample(obj, got)
+            else:
+                self._apply_packet(obj, *got)
+        if self.feed.error or self.feed.ended:
+            why = f"Live failed: {self.feed.error}" if self.feed.error else f"Live stopped: {self.feed.label} ended"
+            self.stop(why, push_undo=True)
+        return fresh
+
+    def _apply_sample(self, obj: bpy.types.Object, sample: object) -> None:
+        weights = self.driver.weights_of(obj, tuple(sample.actions))
+        if weights is not None:
+            self.driver.set_keys(obj, weights(sample.values))
+        self.driver.set_head(obj, np.asarray(sample.head, dtype=np.float64))
+        self._done(sample.grabbed, sample.state)
+
+    def _apply_packet(self, obj: bpy.types.Object, packet: object, arrived: float) -> None:
+        if packet.values is None:  # the phone sees no face: the last values stay
+            self.state = "no face"
+            return
+        self.driver.set_keys(obj, packet.shape_key_weights(_bake.shape_key_names(obj)))
+        pose = packet.head_pose()
+        self.driver.set_head(obj, np.array([pose.get("head_roll", 0.0), pose.get("head_yaw", 0.0),
+                                            pose.get("head_pitch", 0.0)]))
+        self._done(arrived, "tracking")
+
+    def _done(self, since: float, state: str) -> None:
+        self.latencies.append(time.perf_counter() - since)
+        self.applied += 1
+        self.state = state
+
+    def latency_ms(self, percentile: float = 50.0) -> float:
+        """A percentile of grab (or packet arrival) to values set, through this timer, in ms (NaN before any)."""
+        return 1000.0 * float(np.percentile(np.array(self.latencies), percentile)) if self.latencies else math.nan
+
+    def describe(self) -> str:
+        """The panel's status line while Live runs."""
+        text = f"Live on {self.label}: {self.feed.stats_text()}"
+        if self.latencies:
+            text += f", {self.latency_ms(50):.0f} ms to Blender (95 %: {self.latency_ms(95):.0f})"
+        if self.state and self.state != "tracking":
+            text += f"; face {self.state}" if self.state != "no face" else "; the phone sees no face"
+        if self.recording is not None:
+            text += f". Recording {self.recording.name}: {time.perf_counter() - self._recording_since:.0f} s"
+        if self.driver.note:
+            text += f". Not applied: {self.driver.note}"
+        return text + ". Esc stops."
+
+    # -- recording -------------------------------------------------------------------------------------
+    def start_recording(self) -> Path:
+        obj = self.driver.obj()
+        if self.recording is not None or obj is None:
+            raise FaceMapError("already recording" if obj is not None else "the target mesh is gone")
+        if not self.feed.delivering:
+            raise FaceMapError("Live has not delivered values yet: wait for the first ones")
+        video = self.feed.kind == "track" and self.feed.source.name == "video"
+        path = take_path(obj.facemap.live_folder, "live" if self.feed.kind == "track" else "livelink")
+        landmarks = path.with_suffix(".landmarks.csv") if video else None  # Show Fit over the video's frames
+        self.feed.record(path, landmarks)
+        self.recording, self._landmarks, self._recording_since = path, landmarks, time.perf_counter()
+        return path
+
+    def stop_recording(self, bake: bool = True, push_undo: bool = False) -> str:
+        """End the take (its file is kept) and bake it as Load Trajectories would; the message says what happened."""
+        want, self.recording = self.recording, None
+        if want is None:
+            return ""
+        path, rows = self.feed.stop_recording()
+        if path is None and want.exists():  # the feed ended first and closed the take itself
+            path = want
+        if path is None:
+            return "Nothing was recorded (no frame arrived with a face)."
+        obj = self.driver.obj()
+        if not bake or obj is None:
+            return f"Recorded {path.name}, not baked (Live was interrupted)."
+        self.driver.restore()  # the bake's rest pose, and what Clear restores, are the mesh's own values
+        scene = bpy.data.scenes.get(self.scene_name) or bpy.context.scene
+        s = obj.facemap
+        try:
+            take = load_trajectories(path)
+            m = None if self.feed.kind == "livelink" else mapping_from_settings(s)
+            result = bake_take(obj, take, options_from_settings(s, m, path.stem), scene=scene)
+        except FaceMapError as e:
+            return f"Recorded {path.name}, but the bake failed: {e}"
+        from .operators import _traj_summary
+
+        s.filepath, s.take_name, s.traj_info = str(path), path.stem, _traj_summary(take)
+        s.capture_landmarks = str(self._landmarks) if self._landmarks and self._landmarks.exists() else ""
+        if push_undo and not bpy.app.background:
+            try:
+                bpy.ops.ed.undo_push(message=f"FaceMap Record {path.stem}")
+            except RuntimeError:
+                pass
+        n = rows or len(take)
+        dropped = f" ({self.feed.dropped} camera frames dropped in the session)" if self.feed.dropped else ""
+        return f"Recorded {n} frames into {path.name}{dropped}. {result.message}"
+
+    def stop(self, why: str = "Live stopped.", bake: bool = True, push_undo: bool = False) -> str:
+        """End the session: a take being recorded is ended (and baked), the mesh put back as it was."""
+        if self.ended:
+            return ""
+        self.ended = True
+        msg = self.stop_recording(bake, push_undo)
+        self.feed.stop()
+        self.feed.join(FEED_JOIN)  # the camera is released for the next session; at most a frame's fit
+        self.driver.restore()
+        if self in _SESSIONS:
+            _SESSIONS.remove(self)
+        text = why + (f" {msg}" if msg else "")
+        obj = self.driver.obj()
+        if obj is not None:
+            obj.facemap.status = text
+        _redraw()
+        return text
+
+
+def start_session(context: bpy.types.Context, obj: bpy.types.Object, source: str = "", camera: str = "",
+                  video: str = "", model: str = "", port: int = 0) -> LiveSession:
+    """Check everything, then start Live on ``obj`` (empty arguments: the panel's); FaceMapError if it cannot."""
+    from .live_feed import LinkFeed, TrackFeed
+
+    if session() is not None:
+        raise FaceMapError("Live is already running: stop it first")
+    _bake.shape_key_datablock(obj)
+    s = obj.facemap
+    source = source or s.live_source
+    if s.head_rotation and s.head_bone:
+        head_target(obj, s.head_bone)
+    auto = None
+    if source == "livelink":
+        arkit = core("targets.arkit")
+        if not arkit.match_columns(core("io.livelinkface").ARKIT_SHAPES, _bake.shape_key_names(obj)):
+            raise FaceMapError(f"no shape key of '{obj.name}' has an ARKit name (eyeBlinkLeft, jawOpen, "
+                               "mouthSmile_L, ...): Live Link drives the shape keys by their ARKit names")
+        feed = LinkFeed(int(port or s.live_port))
+    elif source in ("camera", "video"):
+        model, video = model or s.capture_model, video or s.capture_video
+        if not model or (source == "video" and not video):
+            raise FaceMapError("choose the person's model (.npz)" + (" and a video" if source == "video" else ""))
+        model, video = bpy.path.abspath(model), bpy.path.abspath(video) if video else ""
+        if len(s.mapping) == 0:
+            auto = core_mapping.auto_match(_bake.shape_key_names(obj), s.sign_mode)
+            if not auto.entries:
+                raise FaceMapError(f"the mapping table is empty and no shape key of '{obj.name}' matches an action "
+                                   "by name: fill the table or load a preset first")
+        else:
+            core_mapping.check_shape_keys(mapping_from_settings(s), _bake.shape_key_names(obj), f"'{obj.name}'")
+        feed = TrackFeed(model, source, camera or s.live_camera, video, s.live_smooth)
+    else:
+        raise FaceMapError(f"unknown Live source {source!r} (camera, video or livelink)")
+    if auto is not None:
+        settings_from_mapping(s, auto, with_timing=False)
+    for old in _FEEDS:  # a previous session's camera must be released before this one opens it
+        old.join(2.0)
+    sess = LiveSession(obj, feed, context.scene)
+    _SESSIONS[:] = [sess]
+    _FEEDS[:] = [feed]
+    feed.start()
+    if not bpy.app.background:  # the bpy module and blender -b have no event loop: scripts call tick()
+        bpy.app.timers.register(lambda: _timer(sess), first_interval=TIMER_STEP)
+    s.status = f"Live on {sess.label}" + (f"; auto-mapped {len(auto.entries)} row(s) by name" if auto else "")
+    return sess
+
+
+_last_redraw = [0.0]
+
+
+def _redraw(throttle: bool = False) -> None:
+    now = time.perf_counter()
+    if throttle and now - _last_redraw[0] < STATUS_STEP:
+        return
+    _last_redraw[0] = now
+    wm = getattr(bpy.context, "window_manager", None)
+    for window in wm.windows if wm is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+def _timer(sess: LiveSession) -> float | None:
+    """Blender's timer: one tick, then the next in ``TIMER_STEP`` seconds (None ends it)."""
+    if sess.ended or session() is not sess:
+        return None
+    try:
+        sess.tick()
+    except Exception as e:  # never raised into Blender's event loop: shown, and Live ends
+        sess.stop(f"Live failed: {type(e).__name__}: {e}", push_undo=True)
+    _redraw(throttle=True)
+    return None if sess.ended else TIMER_STEP
+
+
+@atexit.register
+def _join_feeds() -> None:
+    """Python is exiting: stop the feeds and let their threads end (a thread killed inside OpenCV aborts)."""
+    for feed in _FEEDS:
+        feed.stop()
+        feed.join(5.0)
+
+
+@bpy.app.handlers.persistent
+def _stop_on_load(*_args: object) -> None:
+    """A file is loaded: the session's mesh is going away (a take being recorded is kept as a file)."""
+    sess = session()
+    if sess is not None:
+        sess.stop("Live stopped: another file was loaded.", bake=False)
