@@ -2,11 +2,10 @@
 
 **Live** starts a feed (``live_feed``: the person's model tracking a camera or a video played at its own
 rate, or Live Link Face packets) whose work runs off Blender's main thread. Blender's timer calls
-``LiveSession.tick``, which reads only the newest sample and sets the target mesh's shape-key values
-(through the panel's mapping, ``live.weights.SampleWeights``, as a bake maps them; Live Link by ARKit
-name, as the Live Link Face CSV import does) and the head rotation (onto the object or the Head Bone,
-``targets.head_rotation.rotation_keys``, as the bake keys it), without keys. Stop puts the mesh back as it
-was. **Record** has the feed write what arrives as a take file (``facemap fit``'s trajectories CSV, or a
+``LiveSession.tick``, which reads only the newest sample and has ``live_driver.Driver`` set the target
+mesh's shape-key values (through the panel's mapping, as a bake maps them; Live Link by ARKit name, as
+the Live Link Face CSV import does) and the head rotation (onto the object or the Head Bone, as the bake
+keys it), without keys. Stop puts the mesh back as it was. **Record** has the feed write what arrives as a take file (``facemap fit``'s trajectories CSV, or a
 Live Link Face CSV); Stop bakes that file with ``takes.bake_take`` and the panel's settings, which is the
 bake of Load Trajectories. Design: docs/blender.md ("Live").
 """
@@ -21,13 +20,13 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Euler
 
 from . import bake as _bake
 from ._core import FaceMapError
 from ._core import mapping as core_mapping
 from .capture import core
 from .head_bake import head_target
+from .live_driver import Driver
 from .properties import mapping_from_settings, options_from_settings, settings_from_mapping
 from .takes import bake_take, load_trajectories
 
@@ -44,136 +43,6 @@ _FEEDS: list[object] = []  # feeds started in this Python, joined at exit (a thr
 def session() -> LiveSession | None:
     """The running Live session, or None."""
     return _SESSIONS[0] if _SESSIONS else None
-
-
-def _mat(m: object) -> np.ndarray:
-    return np.array([list(row) for row in m], dtype=np.float64)
-
-
-class Driver:
-    """Sets one mesh's shape-key values and head rotation without keys, and puts them back (``restore``)."""
-
-    def __init__(self, obj: bpy.types.Object):
-        self.obj_name = obj.name
-        self._keys: dict[str, tuple[float, float, float]] = {}  # value and slider range before Live
-        self._head: tuple | None = None  # (config, target name, bone name, basis, rest, saved rotation)
-        self._weights: tuple[tuple, object] | None = None  # (the table's signature, SampleWeights)
-        self.note = ""  # a problem with the table or the head bone, shown in the status
-
-    def obj(self) -> bpy.types.Object | None:
-        obj = bpy.data.objects.get(self.obj_name)
-        return obj if obj is not None and obj.type == "MESH" and obj.data.shape_keys is not None else None
-
-    # -- shape keys ------------------------------------------------------------------------------------
-    def weights_of(self, obj: bpy.types.Object, actions: tuple[str, ...]) -> object:
-        """The panel's table as ``SampleWeights`` (rebuilt when the table changes; the last good one on error)."""
-        s = obj.facemap
-        sig = (s.sign_mode, actions, *((it.action, it.shape_key, it.gain, it.offset, it.clamp_min, it.clamp_max,
-                                        it.side) for it in s.mapping))
-        if self._weights is None or self._weights[0] != sig:
-            try:
-                m = mapping_from_settings(s)
-                core_mapping.check_shape_keys(m, _bake.shape_key_names(obj), f"'{obj.name}'")
-                self._weights = (sig, core("live.weights").SampleWeights(m, actions))
-                self.note = ""
-            except FaceMapError as e:
-                self.note = f"the mapping table: {e}"
-                if self._weights is None:
-                    return None
-                self._weights = (sig, self._weights[1])
-        return self._weights[1]
-
-    def set_keys(self, obj: bpy.types.Object, weights: dict[str, float]) -> None:
-        blocks = obj.data.shape_keys.key_blocks
-        for name, w in weights.items():
-            kb = blocks.get(name)
-            if kb is None:
-                continue
-            if name not in self._keys:
-                self._keys[name] = (kb.value, kb.slider_min, kb.slider_max)
-            if w < kb.slider_min:  # the mapping's clamp may reach past the slider (as the bake widens it)
-                kb.slider_min = max(-10.0, math.floor(w * 100) / 100)
-            if w > kb.slider_max:
-                kb.slider_max = min(10.0, math.ceil(w * 100) / 100)
-            kb.value = w
-
-    # -- head rotation ---------------------------------------------------------------------------------
-    def set_head(self, obj: bpy.types.Object, angles: np.ndarray) -> None:
-        """``angles``: (roll, yaw, pitch) in degrees, onto the object or the Head Bone (as the bake keys them)."""
-        s = obj.facemap
-        config = (s.head_rotation, s.head_bone)
-        if self._head is not None and self._head[0] != config:
-            self._restore_head()
-        if not s.head_rotation or not np.isfinite(angles).all():
-            return
-        if self._head is None:
-            try:
-                target, pb = head_target(obj, s.head_bone)
-            except FaceMapError as e:
-                self.note = str(e)
-                return
-            owner = target if pb is None else pb
-            if pb is None:  # bake_head_rotation's axes: the parent's (or the world's), the rest before Live
-                basis = _mat(target.parent.matrix_world.to_3x3().normalized()) if target.parent else np.eye(3)
-            else:
-                basis = _mat((target.matrix_world.to_3x3() @ pb.bone.matrix_local.to_3x3()).normalized())
-            rest = _mat(owner.matrix_basis.to_3x3().normalized())
-            saved = (owner.rotation_mode, tuple(owner.rotation_euler), tuple(owner.rotation_quaternion),
-                     tuple(owner.rotation_axis_angle))
-            self._head = (config, target.name, pb.name if pb is not None else "", basis, rest, saved)
-        owner = self._owner()
-        if owner is None:
-            return
-        _, _, _, basis, rest, _ = self._head
-        euler = core("targets.head_rotation").rotation_keys(np.asarray(angles, dtype=np.float64)[None], basis,
-                                                            rest)[0]
-        _set_rotation(owner, euler)
-
-    def _owner(self) -> object:
-        if self._head is None:
-            return None
-        target = bpy.data.objects.get(self._head[1])
-        if target is None:
-            return None
-        return target.pose.bones.get(self._head[2]) if self._head[2] else target
-
-    def _restore_head(self) -> None:
-        owner, head = self._owner(), self._head
-        self._head = None
-        if owner is None or head is None:
-            return
-        mode, euler, quat, axis_angle = head[5]
-        owner.rotation_mode = mode
-        owner.rotation_euler, owner.rotation_quaternion, owner.rotation_axis_angle = euler, quat, axis_angle
-
-    def restore(self) -> None:
-        """Put back the values, slider ranges and head rotation the mesh had before Live set them."""
-        obj = self.obj()
-        if obj is not None:
-            blocks = obj.data.shape_keys.key_blocks
-            for name, (value, lo, hi) in self._keys.items():
-                kb = blocks.get(name)
-                if kb is not None:
-                    kb.slider_min, kb.slider_max = lo, hi
-                    kb.value = value
-        self._keys.clear()
-        self._restore_head()
-
-
-def _set_rotation(owner: object, euler_xyz: np.ndarray) -> None:
-    """An XYZ Euler rotation onto an object or pose bone in its own rotation mode (left as it is)."""
-    mode = owner.rotation_mode
-    if mode == "XYZ":
-        owner.rotation_euler = tuple(float(v) for v in euler_xyz)
-        return
-    m = Euler(tuple(float(v) for v in euler_xyz), "XYZ").to_matrix()
-    if mode == "QUATERNION":
-        owner.rotation_quaternion = m.to_quaternion()
-    elif mode == "AXIS_ANGLE":
-        axis, angle = m.to_quaternion().to_axis_angle()
-        owner.rotation_axis_angle = (angle, *axis)
-    else:
-        owner.rotation_euler = m.to_euler(mode)
 
 
 def take_path(folder: str, prefix: str) -> Path:
@@ -317,7 +186,9 @@ class LiveSession:
                 pass
         n = rows or len(take)
         dropped = f" ({self.feed.dropped} camera frames dropped in the session)" if self.feed.dropped else ""
-        return f"Recorded {n} frames into {path.name}{dropped}. {result.message}"
+        temp = bpy.app.tempdir and path.parent == Path(bpy.app.tempdir)
+        keep = " It is in Blender's temp folder: set a Takes Folder, or save the .blend, to keep takes." if temp else ""
+        return f"Recorded {n} frames into {path.name}{dropped}. {result.message}{keep}"
 
     def stop(self, why: str = "Live stopped.", bake: bool = True, push_undo: bool = False) -> str:
         """End the session: a take being recorded is ended (and baked), the mesh put back as it was."""
@@ -330,7 +201,7 @@ class LiveSession:
         self.driver.restore()
         if self in _SESSIONS:
             _SESSIONS.remove(self)
-        text = why + (f" {msg}" if msg else "")
+        text = f"{why.rstrip('.')}. {msg}" if msg else why
         obj = self.driver.obj()
         if obj is not None:
             obj.facemap.status = text
@@ -339,8 +210,9 @@ class LiveSession:
 
 
 def start_session(context: bpy.types.Context, obj: bpy.types.Object, source: str = "", camera: str = "",
-                  video: str = "", model: str = "", port: int = 0) -> LiveSession:
-    """Check everything, then start Live on ``obj`` (empty arguments: the panel's); FaceMapError if it cannot."""
+                  video: str = "", model: str = "", port: int = 0, video_fps: float | None = None) -> LiveSession:
+    """Check everything, then start Live on ``obj`` (empty arguments: the panel's; ``video_fps`` plays the
+    video at another rate than its own); FaceMapError if it cannot."""
     from .live_feed import LinkFeed, TrackFeed
 
     if session() is not None:
@@ -369,7 +241,7 @@ def start_session(context: bpy.types.Context, obj: bpy.types.Object, source: str
                                    "by name: fill the table or load a preset first")
         else:
             core_mapping.check_shape_keys(mapping_from_settings(s), _bake.shape_key_names(obj), f"'{obj.name}'")
-        feed = TrackFeed(model, source, camera or s.live_camera, video, s.live_smooth)
+        feed = TrackFeed(model, source, camera or s.live_camera, video, s.live_smooth, video_fps)
     else:
         raise FaceMapError(f"unknown Live source {source!r} (camera, video or livelink)")
     if auto is not None:

@@ -47,21 +47,21 @@ class TrackFeed:
     """The person's model tracking a live source, in a background thread (the model loads there too).
 
     ``source``: ``"camera"`` (``camera``: an OpenCV index or a URL) or ``"video"`` (``video``: a file
-    played in real time at its own rate, the stand-in camera). ``smooth``: the live filter on (off: the
-    tracker's values, as ``facemap live --no-filter``).
+    played in real time at its own rate, or ``video_fps``: the stand-in camera). ``smooth``: the live filter
+    on (off: the tracker's values, as ``facemap live --no-filter``).
     """
 
     kind = "track"
 
     def __init__(self, model: str | Path, source: str, camera: str = "0", video: str | Path = "",
-                 smooth: bool = True):
+                 smooth: bool = True, video_fps: float | None = None):
         sources = core("live.sources")
         self._pipeline_mod, self._settings = core("live.pipeline"), core("live.smoothing").LiveFilterSettings(
             smooth=smooth)
         if not Path(model).is_file():
             raise FaceMapError("no such model file", model)
         if source == "video":
-            self.source = sources.VideoSource(video)  # checks the file; opened in the thread
+            self.source = sources.VideoSource(video, fps=video_fps)  # checks the file; opened in the thread
             self.label = Path(video).name
         else:
             self.source = sources.CameraSource(sources.parse_camera(camera or "0"))

@@ -22,11 +22,17 @@ class FACEMAP_OT_live(bpy.types.Operator):
     bl_label = "Live"
     bl_options = {"REGISTER"}
 
-    source: StringProperty(name="Source", description="camera, video or livelink (default: the panel's)")
-    camera: StringProperty(name="Camera", description="Camera index or URL (default: the panel's)")
-    video: StringProperty(name="Video", subtype="FILE_PATH", description="Video played as the camera (default: the panel's)")
-    model: StringProperty(name="Model", subtype="FILE_PATH", description="The person's model (default: the panel's)")
-    port: IntProperty(name="Port", default=0, min=0, max=65535, description="Live Link UDP port (0: the panel's)")
+    # a script's arguments (SKIP_SAVE: the panel's button never reuses them)
+    source: StringProperty(name="Source", description="camera, video or livelink (default: the panel's)",
+                           options={"SKIP_SAVE"})
+    camera: StringProperty(name="Camera", description="Camera index or URL (default: the panel's)",
+                           options={"SKIP_SAVE"})
+    video: StringProperty(name="Video", subtype="FILE_PATH", options={"SKIP_SAVE"},
+                          description="Video played as the camera (default: the panel's)")
+    model: StringProperty(name="Model", subtype="FILE_PATH", options={"SKIP_SAVE"},
+                          description="The person's model (default: the panel's)")
+    port: IntProperty(name="Port", default=0, min=0, max=65535, options={"SKIP_SAVE"},
+                      description="Live Link UDP port (0: the panel's)")
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:

@@ -246,8 +246,8 @@ def check_zip(zpath: Path) -> list[str]:
         else:
             errs += validate_manifest(tomllib.loads(z.read("blender_manifest.toml").decode()), f"{zpath.name}!manifest")
         for need in ["__init__.py", "bake.py", "headless.py", "takes.py", "scene.py", "render.py", "export.py",
-                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py", "live.py", "live_feed.py",
-                     "live_ops.py",
+                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py", "live.py",
+                     "live_driver.py", "live_feed.py", "live_ops.py",
                      *(f"_vendor/facemap_core/{n}.py" for n in VENDORED)]:
             if need not in names:
                 errs.append(f"{need} is missing from the zip")

@@ -163,7 +163,17 @@ def test_a_video_as_the_camera_drives_the_keys_through_the_table_and_the_object(
         assert got["smile"] == pytest.approx(weight(sample, "smile"), abs=1e-6)
     assert any(weight(sample, "smile") > 0.01 for sample, _, _ in seen[n + 1:])  # the smile moves
     assert head.data.shape_keys.animation_data is None and head.animation_data is None  # without keys
-    sess.stop()
+    assert live.session() is sess and not sess.ended
+    s.live_folder = str(tmp_path)
+    assert bpy.ops.facemap.live_record() == {"FINISHED"} and sess.recording == tmp_path / "live_001.csv"
+    while not sess.ended:  # the video ends while recording: Live stops, and the take is kept and baked
+        sess.tick()
+        time.sleep(0.003)
+    assert live.session() is None and s.status.startswith("Live stopped: video.mp4 ended. Recorded ")
+    assert (tmp_path / "live_001.csv").exists() and s.filepath == str(tmp_path / "live_001.csv")
+    act = head.data.shape_keys.animation_data.action
+    assert act.name == "FaceMap_live_001" and head.animation_data.action.name == "FaceMap_live_001_head"
+    assert bpy.ops.facemap.clear() == {"FINISHED"}  # what Clear puts back is the mesh before Live
     assert tuple(head.rotation_euler) == (0.0, 0.0, 0.0) and keys(head) == pytest.approx(before)
 
 
