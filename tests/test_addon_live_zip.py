@@ -89,8 +89,14 @@ packets = [bytes.fromhex(h) for h in json.loads(Path(sys.argv[5]).read_text())]
 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port for the receiver
     probe.bind(("127.0.0.1", 0))
     port = probe.getsockname()[1]
+s.live_source, s.capture_model = "camera", "person.npz"
+try:  # a camera needs OpenCV, which only the platform zips carry
+    res = {"camera": sorted(bpy.ops.facemap.live())}
+except RuntimeError as e:
+    res = {"camera": str(e)}
+res["camera_status"], res["mapped"] = s.status, len(s.mapping)
 s.live_source, s.live_port = "livelink", port
-res = {"start": sorted(bpy.ops.facemap.live()), "core": live.core("live.livelink").__name__}
+res.update(start=sorted(bpy.ops.facemap.live()), core=live.core("live.livelink").__name__)
 sess = live.session()
 describe = lambda x: {"subject": x[0].subject, "frame": x[0].frame}
 tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the phone: the app's packets over loopback
@@ -228,6 +234,9 @@ def test_live_link_packets_from_a_loopback_sender_drive_the_keys_and_record_the_
     out.mkdir()
     res = run_blender(LINK, [thin_zip, "arkit", 60, out, tmp_path / "packets.json"], tmp_path, blender_python)
 
+    assert "cannot track" in res["camera"] and "zip for your platform" in res["camera"]
+    assert res["camera_status"].startswith("Live failed:")
+    assert res["mapped"] == 0  # refused before anything changed
     assert res["start"] == ["FINISHED"] and res["core"].endswith("_vendor.facemap_core.live.livelink")
     (first,) = res["first"]
     want = {"jawOpen": 0.6, "eyeBlink_L": 0.25, "mouthSmile_R": 0.8, "browInnerUp": 0.0, "eyeBlink_R": 0.0}
