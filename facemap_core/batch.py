@@ -70,7 +70,8 @@ def _names(rows: list[dict[str, str]]) -> list[str]:
     """A unique name per row: the ``take`` column, else the video's stem (``<folder>_<stem>`` where stems repeat),
     then ``_2``, ``_3``.. by order."""
     stems = [Path(r["video"]).stem or f"row{i + 1}" for i, r in enumerate(rows)]
-    out, seen = [], {}
+    out: list[str] = []
+    seen: dict[str, int] = {}
     for r, stem in zip(rows, stems):
         name = r.get("take") or (f"{Path(r['video']).parent.name}_{stem}" if stems.count(stem) > 1
                                  and Path(r["video"]).parent.name else stem)
@@ -205,19 +206,18 @@ def _blender() -> ModuleType:
 
 def _fit(take: Take, work: Path, threads: int | None) -> tuple[int, int]:
     """``facemap fit``'s tracking and writer: ``work/trajectories.csv``; returns (frames, lost)."""
-    from .fit.threads import set_threads
+    from .fit.threads import limited_threads
     from .fit.track import TrackWriter
     from .fit.tracking import fit_video
     from .io.video import VideoReader
     from .model.storage import load_model
 
-    if threads is not None:
-        set_threads(threads)
     model = load_model(take.model)
     reader = VideoReader(take.video)
     writer = TrackWriter.for_model(work / "trajectories.csv", model, reader.size)
     try:
-        track = fit_video(model, reader, keep=False, sink=writer, progress=False, threads=threads)
+        with limited_threads(threads):
+            track = fit_video(model, reader, keep=False, sink=writer, progress=False, threads=threads)
     except BaseException:
         writer.abort()
         raise
@@ -253,7 +253,7 @@ def run_take(take: Take, outdir: str, options: BatchOptions = BatchOptions(), th
         frames, lost = _fit(take, work, threads)
         row.update(frames=frames, lost=lost)
         keys, files = _bake(take, work, options)
-        info = {"take": asdict(take), "frames": frames, "lost": lost, "keys": keys,
+        info: dict[str, Any] = {"take": asdict(take), "frames": frames, "lost": lost, "keys": keys,
                 "files": ["trajectories.csv", *files], "seconds": round(time.perf_counter() - t0, 3)}
         (work / f".{MARKER}.tmp").write_text(json.dumps(info, indent=1) + "\n")
         os.replace(work / f".{MARKER}.tmp", work / MARKER)

@@ -1,4 +1,4 @@
-"""Real footage (issue 5's must-show checks), on ``../shared/data`` (skipped where it is absent).
+"""What FaceMap must do on real footage, on ``../shared/data`` (skipped where it is absent).
 
 * Semi-automatic annotation: from 5 keyframes of ``person_c_take1.mp4`` given
   their reference landmarks, the propagated landmarks of the whole clip have a
@@ -18,23 +18,21 @@ Run with ``-s`` to see the measured numbers.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PERSON_C_HALF, frames_from
 
 from facemap_core.annotate.annotation import annotate_video
 from facemap_core.annotate.labelling import propose_labels
 from facemap_core.annotate.measures import geometric_measures
 from facemap_core.annotate.propagate import KEYFRAME, LOST
 from facemap_core.annotate.review import landmark_error
-from facemap_core.fit.calibrate import build_tracked_model
 from facemap_core.fit.tracking import fit_video
-from facemap_core.io.labels import read_labels, write_labels
+from facemap_core.io.labels import read_labels
 from facemap_core.io.landmark_formats import read_landmarks, write_landmarks
 from facemap_core.io.landmark_set import LandmarkSet
-from facemap_core.io.video import VideoReader
 from facemap_core.model.build import load_training_data
 from facemap_core.model.schemes import load_scheme
 
@@ -104,27 +102,21 @@ def test_review_ranks_the_worst_frames_first(annotation, reference: LandmarkSet)
 # ------------------------------------------------------------------------------------------ real actions
 
 
-def _frames_from(video: Path, start: int) -> Iterator[np.ndarray]:
-    reader = VideoReader(video)
-    for i, frame in enumerate(reader):
-        if i >= start:
-            yield frame
-    reader.close()
-
-
 @pytest.fixture(scope="module")
-def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """Model from the first half (labels proposed from its landmarks), fitted to the second half."""
-    d = tmp_path_factory.mktemp("real_actions")
+def other_take(reference: LandmarkSet, person_c_model: dict, person_c_second_half: tuple) -> dict:
+    """Model from the first half (labels proposed from its landmarks), fitted to the second half.
+
+    The labels, the model and its track are conftest's (``person_c_model``: ``facemap label`` and ``facemap
+    build --every 2`` on the first half, the model ``build_tracked_model`` gives from the proposals).
+    """
     half = reference.n_frames // 2
+    assert half == PERSON_C_HALF
     first = LandmarkSet(reference.frames[:half], reference.points[:half])
-    write_landmarks(d / "first_half.csv", first)
     proposal = propose_labels(first.points, "ibug68")
-    write_labels(d / "labels.json", {k: [(int(a), int(b)) for a, b in v] for k, v in proposal.labels.items()})
-    labels = read_labels(d / "labels.json")
-    data = load_training_data(VIDEO, d / "first_half.csv", "ibug68", every=2)
-    model = build_tracked_model(data, labels=labels)
-    track = fit_video(model, _frames_from(VIDEO, half), fps=25.0)
+    labels = read_labels(person_c_model["labels"])
+    assert labels == {a: [(int(s), int(e)) for s, e in v] for a, v in proposal.labels.items()}  # facemap label's
+    data = load_training_data(VIDEO, person_c_model["first_half"], "ibug68", every=2)
+    model, track = person_c_second_half
     measures = geometric_measures(reference.points, "ibug68", reference.points[proposal.neutral_frame])
     second = {k: v[half:] for k, v in measures.items()}
     # is each action present in the other take? (the same proposals, on its own landmarks)
@@ -134,19 +126,19 @@ def other_take(reference: LandmarkSet, tmp_path_factory: pytest.TempPathFactory)
 
 
 def test_the_action_model_loses_no_more_frames_than_a_standard_model_of_the_same_frames(other_take: dict):
-    """Head turns (issue 11): the action model tracks with its standard-model tracker, so it keeps every frame
+    """Head turns: the action model tracks with its standard-model tracker, so it keeps every frame
     a standard model of the same training frames keeps."""
     from facemap_core.model.build import build_model
 
     standard = build_model(other_take["data"], standard=True)
-    std_track = fit_video(standard, _frames_from(VIDEO, other_take["half"]), fps=25.0)
+    std_track = fit_video(standard, frames_from(VIDEO, other_take["half"]), fps=25.0)
     print(f"\n[actions] lost frames of the second half: action model {other_take['track'].n_lost}, standard model "
           f"{std_track.n_lost}, of {len(std_track)}")
     assert other_take["track"].n_lost <= std_track.n_lost
 
 
 def test_jaw_open_follows_the_inner_lip_gap(other_take: dict):
-    """Issue 12: the first half's talking is proposed as jaw_open, and its trajectory follows the gap."""
+    """The first half's talking is proposed as jaw_open, and its trajectory follows the gap."""
     assert other_take["labels"].get("jaw_open"), "the label proposals found no jaw_open in the first half"
     v = _trajectory(other_take, "jaw_open")
     r = _r(v, other_take["measures"]["inner_lip_gap"])
@@ -190,9 +182,9 @@ def test_smile_trajectory_follows_mouth_corner_spread(other_take: dict):
 
 
 def test_the_blinks_peak_at_the_second_halfs_blink_and_follow_the_eye_aspect_ratio(other_take: dict):
-    """Issue 12: the first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
+    """The first half's shut eyes (frames 97-115) give the model both blinks. Fitted to the second
     half, each blink trajectory peaks at his one blink there (frames 425-431, seen in the video), frame by
-    frame, and follows the eye aspect ratio at r >= 0.6 (the issue's bar; most of that ratio's variance is
+    frame, and follows the eye aspect ratio at r >= 0.6 (a loose bar, since most of that ratio's variance is
     not his blink but narrowings the fitted lids follow: ``model.lids``)."""
     from facemap_core.annotate.measures import eye_aspect_ratio
 

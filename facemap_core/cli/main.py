@@ -31,7 +31,7 @@ def _out_dir(path: str | Path) -> Path:
 def cmd_synth(args: argparse.Namespace) -> int:
     from ..synth import make_take, write_take
 
-    size = _parse_size(args.size)
+    size = common.parse_size(args.size, "size", "256x256", (64, 64))
     names = ["video.mp4", "landmarks.csv", "truth.csv"] + (["labels.json"] if args.take == "training" else [])
     names += ["keyframes.csv"] if args.keyframes is not None else []
     check_outputs(args.force, folders={args.output: names})
@@ -47,16 +47,6 @@ def cmd_synth(args: argparse.Namespace) -> int:
     for name, p in files.items():
         print(f"  {name:<10} {p}")
     return 0
-
-
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FaceMapError(f"size must look like 256x256, got {text!r}") from None
-    if w < 64 or h < 64:
-        raise FaceMapError(f"size {text} is too small (at least 64x64)")
-    return w, h
 
 
 # --- project -----------------------------------------------------------------
@@ -98,11 +88,12 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     model = load_model(args.model)
     check_model_has_actions(model, args.model)
+    assert model.actions is not None  # checked just above
     labels = read_labels(args.labels)
     given = read_trajectories(args.trajectories) if args.trajectories else None  # read before writing anything
     truth_file = read_trajectories(args.truth, require_all=True) if args.truth else None
     figures = ["modes_action_specific.png", "modes_standard.png"] if model.kind != "standard" else ["modes.png"]
-    check_outputs(args.force, folders={args.output: ["report.json", "orthogonality.png", "isolation.png",
+    check_outputs(args.force, folders={args.output: ["report.json", "index.html", "orthogonality.png", "isolation.png",
                                                      "trajectories.png", *figures]})
     out = _out_dir(args.output)
     frames, points = read_any_landmarks(args.landmarks)
@@ -153,6 +144,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     rp.plot_trajectories(values, times, out / "trajectories.png", truth, title, actions=names,
                          truth_actions=list(truth_file.actions) if truth_file is not None else None)
     rp.write_report_json(out / "report.json", result)
+    from ..evaluate.page import write_html_report
+    from ..evaluate.report_page import report_sections
+
+    page = write_html_report(out, report_sections(out, result, title), title=f"FaceMap report: {Path(args.model).name}")
     print(f"orthogonality (Eq. 2), mean off-diagonal: {result['mean_off_diagonal']:.3f} ({model.kind})"
           + (f", {result['mean_off_diagonal_standard']:.3f} (standard)" if other is not None else ""))
     if "correlations" in result:
@@ -160,7 +155,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         absent = [a for a, v in r.items() if not np.isfinite(v)]
         print("trajectory r vs truth: " + ", ".join(f"{a} {v:.2f}" for a, v in r.items() if np.isfinite(v))
               + (f"; not in the trajectories: {', '.join(absent)}" if absent else ""))
-    print(f"report written to {out}/ (report.json, orthogonality.png, isolation.png, modes*.png, trajectories.png)")
+    print(f"report written to {out}/: open {page} (report.json, orthogonality.png, isolation.png, modes*.png, "
+          "trajectories.png)")
     return 0
 
 
