@@ -1,13 +1,12 @@
 """Blink proposals: a blink is the lids' closing measured against the eye's open level, not the
 other actions' 0.04 floor, and the frown's squint is taken off only inside a proposed annoyed forehead
-(``proposals_extended.blink_thresholds``, ``blink_beyond_squint``); on generated landmarks and on the real
-clips' reference landmarks."""
+(``proposals_extended.blink_thresholds``, ``blink_beyond_squint``); on generated landmarks (the real clips'
+blinks, through their hand labels: tests/test_labelling_people.py)."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
-from conftest import SHARED_DATA, TEST_IDENTITY, frames_of, reference_points
+from conftest import TEST_IDENTITY, frames_of
 
 from facemap_core import synth
 from facemap_core.annotate.labelling import propose_labels
@@ -130,28 +129,3 @@ def test_the_other_eye_blinks_with_a_brief_blink_but_not_with_a_wink():
     left, right = frames_of(prop.labels["left_eye_blink"]), frames_of(prop.labels["right_eye_blink"])
     assert {41, 42, 43} <= left and {86, 87, 88} <= left and set(range(133, 145)) <= left, prop.labels
     assert {41, 42, 43} & right and right <= set(range(39, 46)), prop.labels["right_eye_blink"]
-
-
-needs_clips = pytest.mark.skipif(not all((SHARED_DATA / f"{c}.landmarks68.csv").exists()
-                                         for c in ("person_c_take1", "posed_man")),
-                                 reason=f"reference landmarks not present at {SHARED_DATA}")
-
-
-@pytest.mark.realdata
-@needs_clips
-def test_person_cs_shut_eyes_and_posed_mans_blink_are_proposed():
-    """Person C shuts both eyes at frames 97-115 of his first half (his reference lids close by only 0.048
-    and 0.034 inter-ocular distances) and lowers them at 56-61; in his second half his left lids close by
-    40 % at 426-429, and his right with them. posed_man blinks at 94-98 and 186-188; his open smile's squint
-    (113-155) is no blink. Nothing else in either is a blink."""
-    points = reference_points("person_c_take1")
-    first = propose_labels(points[:382], "ibug68").labels
-    second = propose_labels(points[382:], "ibug68").labels
-    man = propose_labels(reference_points("posed_man"), "ibug68").labels
-    for a in ("left_eye_blink", "right_eye_blink"):
-        got = frames_of(first[a])
-        assert set(range(99, 112)) <= got <= set(range(93, 118)) | set(range(54, 64)), (a, first[a])
-        assert {95, 96, 97, 187} <= frames_of(man[a]) <= set(range(92, 101)) | set(range(184, 191)), (a, man[a])
-    assert {426, 427, 428} <= {f + 382 for f in frames_of(second["left_eye_blink"])} <= set(range(424, 432))
-    # his right lids close with the left, by less than a blink needs alone: proposed with it
-    assert {427, 428} <= {f + 382 for f in frames_of(second["right_eye_blink"])} <= set(range(424, 432))

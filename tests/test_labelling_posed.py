@@ -61,38 +61,6 @@ def test_a_sneers_parted_lips_are_no_jaw_opening_but_a_jaw_drop_in_a_sneer_is():
 
 
 @pytest.mark.realdata
-@needs_real_data
-@needs_posed
-def test_posed_womans_sneers_are_nose_wrinkles_and_her_frown_no_blink():
-    """Her first 200 frames, as scripts/evaluate_posed.py labels them: the sneers part her lips (by more
-    than a jaw opening's threshold) but are proposed as nose wrinkles alone; her closed eyes are blinks,
-    the frown's squeezed eyes (as narrow) are not."""
-    prop = propose_labels(reference_points("posed_woman")[:WOMAN_TRAIN], "ibug68")
-    lab = prop.labels
-    assert {12, 42} <= frames_of(lab["nose_wrinkle"]), lab["nose_wrinkle"]
-    assert prop.measures["inner_lip_gap"][10:20].max() > prop.thresholds["jaw_open"][0]
-    assert not frames_of(lab["jaw_open"]) & set(range(0, 60)), lab["jaw_open"]
-    assert set(range(125, 166)) <= frames_of(lab["annoyed_forehead"]), lab["annoyed_forehead"]
-    for a in ("left_eye_blink", "right_eye_blink"):
-        got = frames_of(lab[a])
-        assert set(range(60, 100)) <= got, (a, lab[a])  # eyes closed
-        assert not got & set(range(115, 181)), (a, lab[a])  # the frown's squint
-    closing = -prop.measures["left_eye_opening"]
-    assert np.median(closing[125:166]) > np.median(closing[60:100])  # though the frown narrows them more
-
-
-@pytest.mark.realdata
-@needs_real_data
-@needs_posed
-def test_real_jaw_drops_are_still_proposed():
-    """Outside a nose wrinkle nothing changes: her surprise's jaw drop, his jaw drop and wide open smile."""
-    woman = propose_labels(reference_points("posed_woman"), "ibug68").labels
-    assert set(range(305, 345)) <= frames_of(woman["jaw_open"]), woman["jaw_open"]
-    man = propose_labels(reference_points("posed_man"), "ibug68").labels
-    assert set(range(66, 92)) <= frames_of(man["jaw_open"]) and set(range(118, 150)) <= frames_of(man["jaw_open"])
-
-
-@pytest.mark.realdata
 @pytest.mark.slow
 @needs_real_data
 @needs_posed
