@@ -18,10 +18,12 @@ Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.jso
 Tracks are cached in --workdir per clip, method, training labels, frames and facemap_core's source.
 docs/notes/people.md says what each figure means.
 
-With --lopo, only the label proposals: each candidate of the rules' thresholds (``people_rules.GRID``) is scored
-per person against the hand labels, and each person's figure is that of the thresholds chosen on the other five
-(leave-one-person-out), beside the start's and the defaults'; the scores are cached in --workdir
-(docs/notes/annotation.md, "Choosing the rules across people").
+With --lopo, the label proposals chosen across people: each candidate of the rules' thresholds
+(``people_rules.GRID``) is scored per person against the hand labels, and each person's figure is that of the
+thresholds chosen on the other five (leave-one-person-out), beside the start's and the defaults'; then (unless
+--no-fit) each held-out person's model, built from its training part's proposals with those thresholds, and on its
+test part the right action rising most over each posed segment. The scores are cached in --workdir
+(docs/notes/people.md, "Choosing the rules across people").
 """
 
 from __future__ import annotations
@@ -281,6 +283,51 @@ def summary(results: dict, methods: list[str]) -> None:
                   f"{fmt(mod['r'].get('surprised_forehead', float('nan'))):>6}  {xt}")
 
 
+def lopo_models(res: dict, names: list[str], work: Path, max_train: int, code: str) -> dict:
+    """Per held-out person: the model of its training part built from the proposals with the thresholds chosen
+    on the other people (``people_lopo.run_lopo``'s ``res``), tracked over the clip, and on its test part each
+    posed segment's rises (does the right action rise most); then one table of every person's figures."""
+    from dataclasses import replace
+
+    from people_rules import START
+
+    out = {}
+    print("\nmodels of each held-out person's training part, from the proposals with the thresholds chosen on the "
+          "other people; on the test part: lost frames, r, then each test segment's rises")
+    for name in names:
+        clip = load_clip(name)
+        frames, points = read_any_landmarks(DATA / f"{name}.landmarks68.csv")
+        labels = proposed_labels(points, 0, clip.train_end, replace(START, **res[name]["chosen"]))
+        print(f"== {name}: training labels {short(labels)}", flush=True)
+        if not any(v for a, v in labels.items() if a != "neutral"):
+            out[name] = {"error": "no action labelled in the training part"}
+            continue
+        tr = model_track(clip, "proposed", labels, frames, points, max(1, math.ceil(clip.train_end / max_train)),
+                         work, code)
+        scope = np.arange(len(points)) >= clip.train_end
+        out[name] = print_model(clip, "held out", tr, geometry(points, clip), scope)
+    print("\nleave-one-person-out, per held-out person: the proposals' score against the hand labels (start's -> "
+          "held out), hand segments found over the clip, and with the held-out model on the test part: the right "
+          "action rising most over each posed segment, the smallest margin, smile and brow r")
+    print(f"  {'person':<19} {'score':>13} {'segments':>8} {'right action':>12} {'min margin':>10} {'smile r':>7} "
+          f"{'brow r':>6}")
+    for name in names:
+        r, mod = res[name], out[name]
+        found = f"{r['found']}/{r['segments']}"
+        if "error" in mod:
+            print(f"  {name:<19} {r['start']:.3f} -> {r['held_out']:.3f} {found:>8} {mod['error']}")
+            continue
+        scored = [x for x in mod["rises"] if x["result"] in ("yes", "NO")]
+        absent = sum(x["result"] == "not in model" for x in mod["rises"])
+        right = f"{sum(x['result'] == 'yes' for x in scored)}/{len(scored)}" + (f" +{absent}" if absent else "")
+        margin = min((x["margin"] for x in scored), default=float("nan"))
+        print(f"  {name:<19} {r['start']:.3f} -> {r['held_out']:.3f} {found:>8} {right:>12} {fmt(margin, '+.2f'):>10} "
+              f"{fmt(mod['r'].get('smile', float('nan'))):>7} {fmt(mod['r'].get('surprised_forehead', float('nan'))):>6}")
+    print("  (right action: segments where an expected action rose most / scored; +N: segments whose actions the "
+          "model lacks)")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--clips", default=",".join(CLIPS), help="comma-separated clip stems (default: all six)")
@@ -294,7 +341,7 @@ def main() -> int:
     ap.add_argument("--no-fit", action="store_true", help="labels and their agreement only (no models)")
     ap.add_argument("--show-labels", action="store_true", help="print each method's label ranges")
     ap.add_argument("--lopo", action="store_true", help="choose the proposals' thresholds leaving one person out "
-                    "at a time, and print each held-out person's figures (no models)")
+                    "at a time, and print each held-out person's figures (with --no-fit, no models)")
     args = ap.parse_args()
     clips, methods = args.clips.split(","), args.methods.split(",")
     for c in clips:
@@ -309,7 +356,12 @@ def main() -> int:
     if args.lopo:
         from people_lopo import run_lopo
 
-        return run_lopo(clips, Path(args.workdir), args.json)
+        res = run_lopo(clips, Path(args.workdir))
+        if not args.no_fit:
+            res["_models"] = lopo_models(res, clips, Path(args.workdir), args.max_train_frames, source_hash())
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=1, default=float))
+        return 0
     code = source_hash()
     print("scripts/evaluate_people.py " + " ".join(sys.argv[1:]) + f"   (facemap_core {code})")
     results = {c: evaluate(c, methods, Path(args.workdir), args.max_train_frames, args.crosstalk == "all",

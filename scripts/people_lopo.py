@@ -1,6 +1,6 @@
 """``scripts/evaluate_people.py --lopo``: the label proposals' thresholds chosen leaving one person out at a time
 (``people_rules.lopo``), and each held-out person's figures with them: the person's score, and recall / precision
-per action against the hand labels (docs/notes/annotation.md, "Choosing the rules across people").
+per action against the hand labels (docs/notes/people.md, "Choosing the rules across people").
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def _actions(ag: dict) -> str:
     return ", ".join(cells)
 
 
-def run_lopo(names: list[str], work: Path, json_path: str | None) -> int:
+def run_lopo(names: list[str], work: Path) -> dict:
     t0 = time.perf_counter()
     people = load_people(names)
     scores = Scores(people, work, source_digest())
@@ -58,11 +58,11 @@ def run_lopo(names: list[str], work: Path, json_path: str | None) -> int:
         for label, t in (("start", START), ("held out", held)):
             ag = agreement(proposed_labels(p.points, 0, len(p.points), t, p.neutral), p.clip)
             found = sum(s["found"] for s in ag["segments"])
+            if label == "held out":
+                res[n].update(found=found, segments=len(ag["segments"]))
             print(f"  {n if label == 'start' else '':<20} {label:<8} segments {found}/{len(ag['segments'])}: "
                   f"{_actions(ag)}")
-    if json_path:
-        Path(json_path).write_text(json.dumps(res, indent=1, default=float))
-    return 0
+    return res
 
 
 __all__ = ["run_lopo"]

@@ -1,9 +1,17 @@
 """Generated iBUG-68 faces for the labelling tests: a neutral face in face units, takes with actions' points moved
-in their frames under head motion and landmark jitter, and range helpers."""
+in their frames under head motion and landmark jitter, range helpers, and their video and ``facemap label``'s
+parser for the command's tests."""
 
 from __future__ import annotations
 
+import argparse
+from pathlib import Path
+
+import cv2
 import numpy as np
+
+from facemap_core.cli import landmarks as cli_landmarks
+from facemap_core.io.video import VideoWriter
 
 IOD_UNITS = 1.14  # inter-ocular distance (36 to 45) of base_face, in its own units
 UP = np.array([0.0, -1.0])  # face "up" in base_face's units (image y grows downwards)
@@ -85,3 +93,21 @@ def moved(pts: np.ndarray, frames: slice, idx: tuple[int, ...], up: float, acros
 BROWS = tuple(range(17, 27))
 
 
+def write_video(path: Path, pts: np.ndarray, size: tuple[int, int] = (400, 300)) -> None:
+    """A video of ``pts`` drawn as a face-coloured hull with dots (for ``facemap label``'s contact sheets)."""
+    with VideoWriter(path, 25, size) as w:
+        for p in pts:
+            img = np.full((size[1], size[0], 3), 90, np.uint8)
+            if np.isfinite(p).all():
+                cv2.fillConvexPoly(img, cv2.convexHull(p.astype(np.int32)), (150, 170, 200))
+                for x, y in p:
+                    cv2.circle(img, (int(x), int(y)), 2, (40, 40, 40), -1)
+            w.write(img)
+
+
+def label_parser() -> argparse.ArgumentParser:
+    """``facemap``'s parser with the landmark and label commands."""
+    ap = argparse.ArgumentParser(prog="facemap")
+    sub = ap.add_subparsers(dest="command", required=True)
+    cli_landmarks.register(sub)
+    return ap

@@ -3,7 +3,6 @@ errors, ``facemap label`` (the real clips, through their hand labels: tests/test
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -11,7 +10,19 @@ import cv2
 import numpy as np
 import pytest
 from conftest import frames_of
-from label_faces import BROWS, EVENTS, IOD_UNITS, N_FRAMES, UP, base_face, moved, overlaps, synthetic_take
+from label_faces import (
+    BROWS,
+    EVENTS,
+    IOD_UNITS,
+    N_FRAMES,
+    UP,
+    base_face,
+    label_parser,
+    moved,
+    overlaps,
+    synthetic_take,
+    write_video,
+)
 
 from facemap_core.actions import ACTIONS
 from facemap_core.annotate import rules
@@ -31,7 +42,6 @@ from facemap_core.annotate.measures import (
     similarity_align,
 )
 from facemap_core.annotate.sheets import contact_sheet_png, write_contact_sheets
-from facemap_core.cli import landmarks as cli_landmarks
 from facemap_core.errors import FaceMapError
 from facemap_core.io.labels import read_labels, validate_labels, write_labels
 from facemap_core.io.landmark_formats import write_landmarks
@@ -164,23 +174,10 @@ def test_pick_neutral_frame_skips_missing_frames() -> None:
 # ------------------------------------------------------------------------------------------- video, sheets, CLI
 
 
-def _write_video(path: Path, pts: np.ndarray, size: tuple[int, int] = (400, 300)) -> None:
-    from facemap_core.io.video import VideoWriter
-
-    with VideoWriter(path, 25, size) as w:
-        for p in pts:
-            img = np.full((size[1], size[0], 3), 90, np.uint8)
-            if np.isfinite(p).all():
-                cv2.fillConvexPoly(img, cv2.convexHull(p.astype(np.int32)), (150, 170, 200))
-                for x, y in p:
-                    cv2.circle(img, (int(x), int(y)), 2, (40, 40, 40), -1)
-            w.write(img)
-
-
 def test_contact_sheet_png(tmp_path: Path) -> None:
     pts = synthetic_take(n_frames=40, events=[("smile", 10, 30, EVENTS[3][3])])
     video = tmp_path / "take.mp4"
-    _write_video(video, pts)
+    write_video(video, pts)
     out = contact_sheet_png(video, pts, [(10, 30)], tmp_path / "smile.png", action="smile", neutral_frame=0)
     img = cv2.imread(str(out))
     assert img is not None and img.shape[0] > 150 and img.shape[1] >= 6 * 200
@@ -193,21 +190,14 @@ def test_contact_sheet_png(tmp_path: Path) -> None:
         contact_sheet_png(video, pts, [], tmp_path / "none.png")
 
 
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="facemap")
-    sub = ap.add_subparsers(dest="command", required=True)
-    cli_landmarks.register(sub)
-    return ap
-
-
 def test_cli_label_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pts = synthetic_take(n_frames=120, events=EVENTS[:2])
     pts[75:78] = np.nan  # frames without a face
     video = tmp_path / "take.mp4"
-    _write_video(video, pts)
+    write_video(video, pts)
     lm = tmp_path / "take.json"
     write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "labels.json"),
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "labels.json"),
                                  "--sheets", str(tmp_path / "sheets"), "--measures", str(tmp_path / "m.csv")])
     assert args.func(args) == 0
     labels = read_labels(tmp_path / "labels.json")
@@ -221,11 +211,11 @@ def test_cli_label_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     out = capsys.readouterr().out
     assert "left_brow_raise" in out and "3 frame(s) have no landmarks" in out
     # an explicit neutral frame
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l2.json"),
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l2.json"),
                                  "--neutral", "100"])
     assert args.func(args) == 0
     assert json.loads((tmp_path / "l2.json").read_text())["neutral_frame"] == 100
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l3.json"),
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l3.json"),
                                  "--neutral", "76"])
     with pytest.raises(FaceMapError, match="--neutral 76: that frame has no landmarks"):
         args.func(args)
@@ -234,12 +224,12 @@ def test_cli_label_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 def test_cli_label_user_errors(tmp_path: Path) -> None:
     pts = synthetic_take(n_frames=40, events=[])
     video = tmp_path / "take.mp4"
-    _write_video(video, pts)
+    write_video(video, pts)
     bad = pts.copy()
     bad[12, 30] = (1000.0, 20.0)
     lm = tmp_path / "bad.csv"
     write_landmarks(lm, LandmarkSet(np.arange(40), bad))
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "o.json")])
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "o.json")])
     with pytest.raises(FaceMapError, match=r"bad\.csv:14: landmarks outside the image in frame 12"):
         args.func(args)
     write_landmarks(lm, LandmarkSet(np.arange(40), pts))
@@ -432,11 +422,11 @@ def test_cli_label_several_clips(tmp_path: Path, capsys: pytest.CaptureFixture[s
     files = []
     for k, part in enumerate((pts[:n], pts[n:])):
         video, lm = tmp_path / f"clip{k}.mp4", tmp_path / f"clip{k}.json"
-        _write_video(video, part)
+        write_video(video, part)
         write_landmarks(lm, LandmarkSet(np.arange(len(part)), part))
         files.append((video, lm))
     out = tmp_path / "labels.json"
-    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+    args = label_parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
                                  str(files[1][1]), "-o", str(out), "--sheets", str(tmp_path / "sheets")])
     assert args.func(args) == 0
     d = json.loads(out.read_text())
@@ -449,11 +439,11 @@ def test_cli_label_several_clips(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert any(x.startswith("clip2_surprised_forehead_") for x in names)
     assert "neutral frames" in capsys.readouterr().out
     # --neutral takes one frame per clip, in the clip's own numbering
-    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+    args = label_parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
                                  str(files[1][1]), "-o", str(tmp_path / "l2.json"), "--neutral", "3", "7"])
     assert args.func(args) == 0
     assert [c["neutral_frame"] for c in json.loads((tmp_path / "l2.json").read_text())["clips"]] == [3, n + 7]
-    args = _parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
+    args = label_parser().parse_args(["label", str(files[0][0]), str(files[1][0]), "--landmarks", str(files[0][1]),
                                  "-o", str(tmp_path / "l3.json")])
     with pytest.raises(FaceMapError, match="2 video\\(s\\) but 1 landmarks file"):
         args.func(args)
@@ -466,9 +456,9 @@ def test_cli_label_flags_and_warnings(tmp_path: Path, capsys: pytest.CaptureFixt
     pts = moved(pts, slice(40, 71), (22, 23), 0.0, -0.07)
     pts = moved(pts, slice(100, 131), (57, 58, 59, 65, 66, 67), -0.15)  # the jaw dropped
     video, lm = tmp_path / "take.mp4", tmp_path / "take.json"
-    _write_video(video, pts)
+    write_video(video, pts)
     write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l.json")])
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l.json")])
     assert args.func(args) == 0
     d = json.loads((tmp_path / "l.json").read_text())
     (flag,) = d["flags"]
@@ -477,7 +467,7 @@ def test_cli_label_flags_and_warnings(tmp_path: Path, capsys: pytest.CaptureFixt
     assert f"frames {a}-{b} were proposed for both surprised_forehead and annoyed_forehead" in out
     assert "warnings" not in d and "does not look neutral" not in out
     read_labels(tmp_path / "l.json")  # the extra keys keep it a valid labels file
-    args = _parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l2.json"),
+    args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(tmp_path / "l2.json"),
                                  "--neutral", "115"])
     assert args.func(args) == 0
     d = json.loads((tmp_path / "l2.json").read_text())

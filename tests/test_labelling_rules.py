@@ -8,11 +8,12 @@ from __future__ import annotations
 import copy
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import frames_of
-from label_faces import BROWS, EVENTS, IOD_UNITS, UP, base_face, synthetic_take
+from label_faces import BROWS, EVENTS, IOD_UNITS, UP, base_face, label_parser, synthetic_take, write_video
 
 from facemap_core.annotate import rules
 from facemap_core.annotate.face_roles import face_roles
@@ -21,6 +22,8 @@ from facemap_core.annotate.measures import geometric_measures
 from facemap_core.annotate.neutral import KNIT_BROW_DISTANCE, knit_brows
 from facemap_core.annotate.proposals_extended import blink_beyond_squint, companion_blinks, jaw_beyond_wrinkle
 from facemap_core.errors import FaceMapError
+from facemap_core.io.landmark_formats import write_landmarks
+from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.model.schemes import load_scheme, scheme_from_json
 
 SMILE = EVENTS[3][3]
@@ -223,3 +226,24 @@ def test_a_take_with_no_neutral_face_is_said_to_have_none() -> None:
                                                                                   face_roles("ibug68"))
     assert "brows never relax" in propose_labels(knit).no_neutral
     assert propose_labels(synthetic_take(3)).no_neutral == ""
+
+
+def test_facemap_label_says_the_take_has_no_neutral_face(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``facemap label`` on the restless face prints the line, naming the recording protocol, and writes it in the
+    labels file; a shorter restless take with nothing to propose says it in its error; on a take with rests it
+    says nothing of the kind."""
+    def label(name: str, pts: np.ndarray) -> tuple[str, str]:
+        video, lm, out = tmp_path / f"{name}.mp4", tmp_path / f"{name}.json", tmp_path / f"{name}.labels.json"
+        write_video(video, pts)
+        write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
+        args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(out)])
+        assert args.func(args) == 0
+        return capsys.readouterr().out, json.loads(out.read_text()).get("no_neutral", "")
+
+    printed, written = label("restless", _restless(300, 1))
+    assert "warning: no frame of this take is neutral" in printed and "facemap protocol" in printed
+    assert "facemap protocol" in written
+    with pytest.raises(FaceMapError, match=r"no action segments found .*no frame of this take is neutral.*protocol"):
+        label("short", _restless(120, 1))
+    printed, written = label("rests", synthetic_take(3, EVENTS[:4], 130))
+    assert "is neutral" not in printed and written == ""

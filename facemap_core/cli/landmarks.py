@@ -182,8 +182,9 @@ def cmd_label(args: argparse.Namespace) -> int:
                                          local=args.local_rest, cuts=not args.single_neutral)
     n_segments = sum(len(v) for k, v in prop.labels.items() if k != "neutral")
     if n_segments == 0:
+        why = f"; {prop.no_neutral}" if prop.no_neutral else ""
         raise FaceMapError(f"no action segments found (scores never reach --high {args.high} inter-ocular "
-                           f"distances for {args.min_length} frames); try a lower --high or another --neutral",
+                           f"distances for {args.min_length} frames); try a lower --high or another --neutral{why}",
                            args.landmarks[0])
     clip_meta = None
     if several:
