@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -247,3 +248,16 @@ def test_facemap_label_says_the_take_has_no_neutral_face(tmp_path: Path, capsys:
         label("short", _restless(120, 1))
     printed, written = label("rests", synthetic_take(3, EVENTS[:4], 130))
     assert "is neutral" not in printed and written == ""
+
+
+def test_the_notes_table_of_the_rules_is_the_codes() -> None:
+    """docs/notes/annotation.md holds ``scripts/rules_table.py``'s tables: each rule's docstring and each threshold
+    with its default, as the code has them."""
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "scripts"))
+    try:
+        from rules_table import tables
+    finally:
+        sys.path.remove(str(root / "scripts"))
+    assert tables() in (root / "docs" / "notes" / "annotation.md").read_text(encoding="utf-8"), \
+        "run scripts/rules_table.py and put its tables in docs/notes/annotation.md"

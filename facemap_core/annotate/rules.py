@@ -2,8 +2,8 @@
 geometric measures (``measures.geometric_measures``, inter-ocular distances from the rest), positive where the
 action shows; and the named thresholds the proposals cut them with (``Thresholds``).
 
-docs/notes/annotation.md has the table of the rules (``scripts/rules_table.py`` writes it from these docstrings)
-and how the thresholds were chosen.
+docs/notes/annotation.md has the table of the rules (``scripts/rules_table.py`` writes it from these docstrings and
+the thresholds' comments); docs/notes/people.md says how the thresholds were chosen across people.
 """
 
 from __future__ import annotations
@@ -23,16 +23,20 @@ class Thresholds:
     """The proposals' thresholds. IOD: the neutral frame's inter-ocular distance; noise: the score's
     frame-to-frame noise over the take (``baseline.jitter``); open level: the eye's opening at rest."""
 
-    #: IOD: a segment's score reaches ``high`` and stays above ``low`` (Table 1's actions and the jaw).
+    #: IOD: a segment's score reaches this (Table 1's actions and the jaw).
     high: float = 0.04
+    #: IOD: ... and stays above this over the whole segment.
     low: float = 0.02
-    #: multiples of the score's noise that ``high`` and ``low`` are raised to on a noisy take (``low``'s may
-    #: pass ``high``'s: a segment then spans where the score stays clear of the take's noise).
+    #: multiples of the score's frame-to-frame noise that ``high`` is raised to on a noisy take.
     noise_high: float = 3.0
+    #: multiples of the noise that ``low`` is raised to (it may pass ``high``'s: a segment then spans where the
+    #: score stays clear of the take's noise).
     noise_low: float = 4.0
-    #: frames: the shortest segment, the longest gap joined, the median filter's width.
+    #: frames: the shortest segment.
     min_length: int = 4
+    #: frames: the longest gap joined within a segment.
     max_gap: int = 2
+    #: frames: the width of the median filter the scores are smoothed with.
     smooth: int = 5
     #: IOD: how far the mouth corners' heights may differ before a smile counts as lopsided.
     asymmetry_slack: float = 0.02
@@ -40,15 +44,19 @@ class Thresholds:
     jaw_drop: float = 0.75
     #: IOD: a neutral frame's mouth may be open this far (speech), not more.
     speech_open: float = 0.1
-    #: shares of the eye's open level: a blink closes the lids this far (``high``, ``low``), however long.
+    #: share of the eye's open level: a blink closes the lids this far (its ``high``), however long.
     blink_closed: float = 0.45
+    #: share of the open level: ... and stays closed this far (its ``low``).
     blink_closed_low: float = 0.3
-    #: shares of the open level: a shallower closing that is a blink where it is brief.
+    #: share of the open level: a shallower closing that is a blink where it is brief (its ``high``).
     blink_brief: float = 0.36
+    #: share of the open level: the brief blink's ``low``.
     blink_brief_low: float = 0.25
-    #: frames: the longest brief blink; a blink's smoothing width and shortest segment.
+    #: frames: the longest brief blink.
     blink_brief_frames: int = 8
+    #: frames: a blink's smoothing width.
     blink_smooth: int = 3
+    #: frames: a blink's shortest segment.
     blink_min_length: int = 2
     #: share of the blinking eye's closing that the other eye's must reach to blink with it.
     companion_share: float = 0.6
@@ -112,8 +120,8 @@ def sad_forehead(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 def frown(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
     """The mouth corners down: below the lips' middle, or with the whole mouth below the nose beyond what the
-    jaw's opening lowers them (``jaw_drop``); less half the corners' spread, and less how far the upper lip
-    rose (a sneer shortens the mouth's height from above, no frown)."""
+    jaw's opening lowers them (``jaw_drop``); less ``frown_spread`` of the corners' spread, and less how far the
+    upper lip rose (a sneer shortens the mouth's height from above, no frown)."""
     with np.errstate(invalid="ignore"):
         down = np.maximum(-m["mouth_corner_height"],
                           -m["mouth_corner_lift"] - t.jaw_drop * np.maximum(m["mouth_open"], 0.0))
@@ -135,7 +143,8 @@ def nose_wrinkle(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 
 def left_brow_raise(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
-    """The left brow raised more than the right: its height less the right's rise."""
+    """The left brow raised more than the right: its height less the right's rise, less ``brow_blink`` of the left
+    eye's closing."""
     return m["left_brow_height"] - np.maximum(m["right_brow_height"], 0.0) - t.brow_blink * closing(m, "left")
 
 
@@ -145,7 +154,8 @@ def left_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 
 def right_brow_raise(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
-    """The right brow raised more than the left: its height less the left's rise."""
+    """The right brow raised more than the left: its height less the left's rise, less ``brow_blink`` of the right
+    eye's closing."""
     return m["right_brow_height"] - np.maximum(m["left_brow_height"], 0.0) - t.brow_blink * closing(m, "right")
 
 
@@ -155,8 +165,9 @@ def right_brow_lower(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
 
 
 def jaw_open(m: Measures, t: Thresholds = DEFAULT) -> np.ndarray:
-    """The inner lips apart (a jaw drop, and speech); inside a nose wrinkle the proposals take off the upper
-    lip's raise (``proposals_extended.jaw_beyond_wrinkle``)."""
+    """The inner lips apart (a jaw drop, and speech), less ``jaw_sneer`` of how far their parting exceeds the
+    lower lip's drop below the nose (a sneer or a lip pull parts them from above, the jaw shut); inside a nose
+    wrinkle the proposals also take off the upper lip's raise (``proposals_extended.jaw_beyond_wrinkle``)."""
     gap = m["inner_lip_gap"]
     with np.errstate(invalid="ignore"):
         return gap - t.jaw_sneer * np.maximum(gap - m["lower_lip_drop"], 0.0)
