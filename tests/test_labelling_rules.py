@@ -23,6 +23,7 @@ from facemap_core.annotate.measures import geometric_measures
 from facemap_core.annotate.neutral import KNIT_BROW_DISTANCE, knit_brows
 from facemap_core.annotate.proposals_extended import blink_beyond_squint, companion_blinks, jaw_beyond_wrinkle
 from facemap_core.errors import FaceMapError
+from facemap_core.io.labels import read_labels
 from facemap_core.io.landmark_formats import write_landmarks
 from facemap_core.io.landmark_set import LandmarkSet
 from facemap_core.model.schemes import load_scheme, scheme_from_json
@@ -231,13 +232,13 @@ def test_a_take_with_no_neutral_face_is_said_to_have_none() -> None:
 
 def test_facemap_label_says_the_take_has_no_neutral_face(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``facemap label`` on the restless face prints the line, naming the recording protocol, and writes it in the
-    labels file; a shorter restless take with nothing to propose says it in its error; on a take with rests it
-    says nothing of the kind."""
-    def label(name: str, pts: np.ndarray) -> tuple[str, str]:
+    labels file; where nothing reaches ``--high`` it says it in its error; on a take with rests it
+    says nothing of the kind, and proposes what ``propose_labels`` does with ``rules.DEFAULT``."""
+    def label(name: str, pts: np.ndarray, *more: str) -> tuple[str, str]:
         video, lm, out = tmp_path / f"{name}.mp4", tmp_path / f"{name}.json", tmp_path / f"{name}.labels.json"
         write_video(video, pts)
         write_landmarks(lm, LandmarkSet(np.arange(len(pts)), pts))
-        args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(out)])
+        args = label_parser().parse_args(["label", str(video), "--landmarks", str(lm), "-o", str(out), *more])
         assert args.func(args) == 0
         return capsys.readouterr().out, json.loads(out.read_text()).get("no_neutral", "")
 
@@ -245,9 +246,14 @@ def test_facemap_label_says_the_take_has_no_neutral_face(tmp_path: Path, capsys:
     assert "warning: no frame of this take is neutral" in printed and "facemap protocol" in printed
     assert "facemap protocol" in written
     with pytest.raises(FaceMapError, match=r"no action segments found .*no frame of this take is neutral.*protocol"):
-        label("short", _restless(120, 1))
-    printed, written = label("rests", synthetic_take(3, EVENTS[:4], 130))
+        label("unreached", _restless(120, 1), "--high", "0.5", "--low", "0.3")
+    rests = synthetic_take(3, EVENTS[:4], 130)
+    printed, written = label("rests", rests)
     assert "is neutral" not in printed and written == ""
+    got = read_labels(tmp_path / "rests.labels.json")  # the command's defaults are the rules' thresholds
+    args = label_parser().parse_args(["label", "v.mp4", "--landmarks", "l.json", "-o", "o.json"])
+    assert (args.high, args.low, args.min_length) == (rules.DEFAULT.high, rules.DEFAULT.low, rules.DEFAULT.min_length)
+    assert {a: v for a, v in got.items() if v} == {a: v for a, v in propose_labels(rests).labels.items() if v}
 
 
 def test_the_notes_table_of_the_rules_is_the_codes() -> None:

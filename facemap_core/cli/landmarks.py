@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..annotate.clip import clip_landmarks, write_proposal
+from ..annotate.rules import DEFAULT as LABELS  # the proposals' thresholds, chosen across people
 from ..errors import FaceMapError
 from ..io.files import check_writable
 from ..io.landmark_formats import write_landmarks
@@ -82,10 +83,11 @@ def register(subparsers: Any) -> None:
                    help="also write the per-frame geometric measures and action scores as CSV")
     q.add_argument("--scheme", default=None, help="landmark scheme, checked against the point count as in "
                                                   "facemap build (default: ibug68 for 68 points, facemap77 for 77)")
-    q.add_argument("--high", type=float, default=0.04, help="score a segment must reach, in inter-ocular "
-                                                            "distances (default 0.04)")
-    q.add_argument("--low", type=float, default=0.02, help="score a segment stays above (default 0.02)")
-    q.add_argument("--min-length", type=int, default=6, metavar="FRAMES", help="shortest segment (default 6)")
+    q.add_argument("--high", type=float, default=LABELS.high, help="score a segment must reach, in inter-ocular "
+                                                                   f"distances (default {LABELS.high})")
+    q.add_argument("--low", type=float, default=LABELS.low, help=f"score a segment stays above (default {LABELS.low})")
+    q.add_argument("--min-length", type=int, default=LABELS.min_length, metavar="FRAMES",
+                   help=f"shortest segment (default {LABELS.min_length})")
     common.add_force(q)
     q.set_defaults(func=cmd_label)
 
