@@ -8,11 +8,13 @@ another prompt's window not counting; r averaged over the channels), for every r
 whole-frame offset at once (FFTs). From the best few, the rests are re-estimated from the frames each calls
 neutral, the search repeated near its rate and refined to a fraction of a frame; the best wins, and the best
 alignment elsewhere gives the margin. A reaction lag is part of the offset: the windows found are the
-performed ones. docs/recording.md says why.
+performed ones. A protocol recorded with its prompts (``Protocol.recording``) is where it says, with no
+search. docs/recording.md says why.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -57,10 +59,16 @@ class AlignmentQuality:
     regions: dict[str, float] = field(default_factory=dict)  # r per channel
     prompts_inside: int = 0  # prompt windows (not neutral) at least partly in the recording
     prompts: int = 0  # prompt windows in the protocol
+    recorded: bool = False  # the protocol's own recorded place (no search: no margin)
 
     @property
     def verdict(self) -> str:
-        """``good``, ``weak`` (a fit, but a poor one) or ``ambiguous`` (another offset fits nearly as well)."""
+        """``good``, ``weak`` (a fit, but a poor one) or ``ambiguous`` (another offset fits nearly as well).
+
+        A recorded alignment is exact; it is ``weak`` when the face hardly follows its windows (r below 0.3).
+        """
+        if self.recorded:
+            return "good" if self.r >= WEAK_R else "weak"
         if self.r >= GOOD_R and self.margin >= GOOD_MARGIN:
             return "good"
         if self.r >= WEAK_R and self.margin >= WEAK_MARGIN:
@@ -123,6 +131,9 @@ class Alignment:
         nxt = f" over the next-best offset ({q.next_offset_s:+.2f} s)" if np.isfinite(q.next_offset_s) else ""
         out = "" if q.prompts_inside == q.prompts else \
             f"; {q.prompts - q.prompts_inside} of {q.prompts} prompt windows outside the recording"
+        if q.recorded:
+            return f"recorded with its prompts (offset {self.offset_s:+.2f} s, rate {self.rate:.4f}): r {q.r:.2f}, " \
+                   f"{q.verdict}{out}"
         return (f"offset {self.offset_s:+.2f} s, rate {self.rate:.4f}: r {q.r:.2f}, margin {q.margin:.2f}{nxt}, "
                 f"{q.verdict}{out}")
 
@@ -321,12 +332,14 @@ def neutral_frames(protocol: Protocol, n_frames: int, fps: float, offset: float,
 def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Protocol, *,
                     action_set: ActionSet | None = None, rate_range: tuple[float, float] = RATE_RANGE,
                     offset_range: tuple[float, float] | None = None,
-                    min_overlap: float = MIN_OVERLAP) -> Alignment:
+                    min_overlap: float = MIN_OVERLAP, recorded: bool = True) -> Alignment:
     """Find ``offset_s`` and ``rate`` such that recording time = offset_s + rate * prompt time.
 
     ``points``: the recording's landmarks (F, n, 2) in ``scheme`` (NaN rows: no face), at ``fps``.
     ``action_set``: every action the protocol names (default: FaceMap's and the protocol's user actions).
     ``rate_range``: (lo, hi); equal values fix the rate. ``offset_range``: allowed offsets (seconds).
+    ``recorded``: a protocol that knows its place in the recording (``protocol.recording``) is put there,
+    frame for frame (its times are its video's, frame k at k / its fps), and only r is measured; False searches.
     """
     if not fps > 0:
         raise FaceMapError(f"the recording's frame rate must be positive, got {fps}")
@@ -354,6 +367,30 @@ def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Pr
         rest = None if at is None else {ch.name: at for ch in channels}
         return _saturate(channel_signals(shapes, valid, channels, fps, at_rest=rest), valid, active)
 
+    known = protocol.recording if recorded else None
+    if known is not None:  # frame k of the recording is at k / known.fps in the protocol's times
+        scale = (known.fps or fps) / fps
+        offset, rate = known.offset_s * scale, known.rate * scale
+        sig = signals(neutral_frames(protocol, n, fps, offset, rate))
+        rival = (np.nan, np.nan, np.nan)
+    else:
+        offset, rate, sig, rival = _searched(search, signals, protocol, min_overlap, n, fps)
+    r, rc = _direct(sig, valid, fps, fine_t, fine, weight, offset, rate)
+    t0, t1 = max(0.0, -offset / rate), min(duration, ((n - 1) / fps - offset) / rate)
+    margin = np.nan if known is not None else float(r - rival[0]) if np.isfinite(rival[0]) else float(r)
+    quality = AlignmentQuality(r=float(r), margin=margin, next_offset_s=float(rival[1]), separation_s=search.separation_s,
+                               overlap_s=float(max(0.0, t1 - t0)),
+                               regions={ch.name: float(v) for ch, v in zip(channels, rc)}, recorded=known is not None)
+    al = Alignment(float(offset), float(rate), quality, protocol, float(fps), n)
+    prompts = [w for w in al.windows() if not w.segment.is_neutral]
+    return replace(al, quality=replace(quality, prompts=len(prompts),
+                                       prompts_inside=sum(not w.outside for w in prompts)))
+
+
+def _searched(search: _Search, signals: Callable[[np.ndarray | None], np.ndarray], protocol: Protocol,
+              min_overlap: float, n: int, fps: float) -> tuple[float, float, np.ndarray, tuple[float, float, float]]:
+    """(offset, rate, the signals at the winner's rests, the rival peak): the search of the module docstring."""
+    valid, fine_t, fine, weight, duration = search.mask, search.fine_t, search.fine, search.weight, search.duration
     first = search.peaks(signals(None))
     if not first:
         raise FaceMapError(f"the recording ({n / fps:.1f} s) and the protocol ({duration:.1f} s) cannot overlap "
@@ -373,14 +410,4 @@ def align_recording(points: np.ndarray, fps: float, scheme: Scheme, protocol: Pr
         if r_new > _direct(sig, valid, fps, fine_t, fine, weight, offset, rate)[0]:
             offset, rate = o_new, q_new
     rivals = [p for p in final if abs(search.centre(p[1], p[2]) - search.centre(offset, rate)) >= search.separation_s]
-    rival = rivals[0] if rivals else (np.nan, np.nan, np.nan)
-    r, rc = _direct(sig, valid, fps, fine_t, fine, weight, offset, rate)
-    t0, t1 = max(0.0, -offset / rate), min(duration, ((n - 1) / fps - offset) / rate)
-    quality = AlignmentQuality(r=float(r), margin=float(r - rival[0]) if np.isfinite(rival[0]) else float(r),
-                               next_offset_s=float(rival[1]), separation_s=search.separation_s,
-                               overlap_s=float(max(0.0, t1 - t0)),
-                               regions={ch.name: float(v) for ch, v in zip(channels, rc)})
-    al = Alignment(float(offset), float(rate), quality, protocol, float(fps), n)
-    prompts = [w for w in al.windows() if not w.segment.is_neutral]
-    return replace(al, quality=replace(quality, prompts=len(prompts),
-                                       prompts_inside=sum(not w.outside for w in prompts)))
+    return offset, rate, sig, (rivals[0] if rivals else (np.nan, np.nan, np.nan))

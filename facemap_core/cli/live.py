@@ -40,6 +40,14 @@ Outputs, any together:
                         packets (UDP, default 127.0.0.1:11111): Unreal's Live
                         Link and any receiver of the iPhone app take them
 
+With --protocol P.json --save-video V.mp4 (no model) it records a new person's
+training video: the protocol's prompts (`facemap protocol`) run from the first
+frame, shown beside the camera's view (or on the status line), every frame
+goes to V until the protocol ends, and V.protocol.json beside it is the
+protocol as it ran, its windows in V's frames (facemap build needs no
+alignment search for it). Dropped frames are counted; Escape, q or Ctrl-C
+cut it short and keep what was recorded.
+
 With --livelink-in [HOST:]PORT (no model) it receives Live Link Face packets
 instead (e.g. from the iPhone app), and --record writes them as a Live Link
 Face CSV (what the app exports; keyframe and export read it).
@@ -56,10 +64,12 @@ def _check_args(args: argparse.Namespace) -> None:
                            ("--frames", args.frames, None), ("--hold", args.hold, 0.0), ("--ease", args.ease, 0.0)):
         if v is not None and not (v >= least if least is not None else v > 0):
             raise FaceMapError(f"{flag} must be {'positive' if least is None else 'at least 0'}, not {v:g}")
+    proto_out = None
     if args.protocol:
-        raise FaceMapError("--protocol needs the recording protocol (`facemap protocol`), which this version of "
-                           "FaceMap does not have yet", args.protocol)
-    if args.livelink_in is not None:
+        from .live_protocol import check_protocol_args
+
+        proto_out = check_protocol_args(args)
+    elif args.livelink_in is not None:
         if args.model:
             raise FaceMapError("--livelink-in receives Live Link Face packets and needs no model (leave MODEL out)")
         for flag, given in (("--save-video", args.save_video), ("--livelink-out", args.livelink_out),
@@ -67,7 +77,8 @@ def _check_args(args: argparse.Namespace) -> None:
             if given:
                 raise FaceMapError(f"{flag} needs a camera or a video (--camera, --video), not --livelink-in")
     elif not args.model:
-        raise FaceMapError("a model is needed to track (facemap live MODEL.npz --camera 0)")
+        raise FaceMapError("a model is needed to track (facemap live MODEL.npz --camera 0); to record a new "
+                           "person's training video with the prompts, give --protocol P.json --save-video V.mp4")
     if args.landmarks_out and not args.record:
         raise FaceMapError("--landmarks-out goes with --record")
     if args.loop and not args.video:
@@ -79,8 +90,8 @@ def _check_args(args: argparse.Namespace) -> None:
     rec = common.check_suffix(args.record, (".csv",), "--record") if args.record else None
     lm = common.check_suffix(args.landmarks_out, (".csv",), "--landmarks-out") if args.landmarks_out else None
     vid = common.check_suffix(args.save_video, (".mp4", ".webm", ".avi"), "--save-video") if args.save_video else None
-    common.check_distinct(rec, lm, vid)
-    common.check_outputs(args.force, rec, lm, vid)
+    common.check_distinct(rec, lm, vid, proto_out)
+    common.check_outputs(args.force, rec, lm, vid, proto_out)
 
 
 class _Status:
@@ -105,6 +116,10 @@ def cmd_live(args: argparse.Namespace) -> int:
     _check_args(args)
     if args.livelink_in is not None:
         return _livelink_in(args)
+    if args.protocol:
+        from .live_protocol import record_prompted
+
+        return record_prompted(args, _source(args), _Status(args.quiet))
     return _track(args)
 
 
@@ -252,7 +267,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("live", help="track a camera live: preview, record, Live Link out (and in)",
                               description=LIVE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("model", metavar="MODEL.npz", nargs="?", default=None,
-                   help="the person's model (facemap build); not with --livelink-in")
+                   help="the person's model (facemap build); not with --livelink-in or --protocol")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--camera", metavar="N|URL", help="an OpenCV camera index (0 is the first) or a stream URL")
     src.add_argument("--video", metavar="FILE", help="a video played in real time as a stand-in camera")
@@ -282,8 +297,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--frames", type=int, default=None,
                    help="stop after this many tracked frames (with --livelink-in: packets)")
     p.add_argument("--protocol", metavar="P.json", default=None,
-                   help="show a recording protocol's prompts while --save-video records a training video "
-                        "(needs `facemap protocol`, not in this version yet)")
+                   help="record a training video (--save-video, no model) with this protocol's prompts "
+                        "(`facemap protocol`); its protocol as it ran goes beside it")
     common.add_force(p)
     p.set_defaults(func=cmd_live)
 

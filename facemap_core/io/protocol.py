@@ -4,7 +4,9 @@ JSON, ``{"format": "facemap-protocol", "version": 1, "name", "lead_in_s", "segme
 has ``start_s``, ``end_s`` (seconds of the prompt timeline, contiguous from 0), ``prompt`` (``neutral``, an
 action or an expression), ``kind``, ``actions`` (what the window labels), ``text`` and ``take``. A protocol
 that prompts a user's own actions carries their definitions (``user_actions``, as in an actions file), so the
-file alone says which face region each window moves. docs/formats.md describes the format.
+file alone says which face region each window moves. A protocol recorded with its prompts (``facemap live
+--protocol``) carries where it lies in that recording (``recording``: ``offset_s``, ``rate`` and the video's
+``fps``), so its windows are known without an alignment search. docs/formats.md describes the format.
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ KINDS = ("neutral", "action", "expression")
 #: Consecutive segments may leave a gap or overlap of this much (seconds) from rounding; more is an error.
 TIME_TOLERANCE = 1e-6
 
-_TOP_KEYS = {"format", "version", "name", "lead_in_s", "segments", "user_actions", "description", "comment"}
+_TOP_KEYS = {"format", "version", "name", "lead_in_s", "segments", "user_actions", "recording", "description",
+             "comment"}
 _SEGMENT_KEYS = {"start_s", "end_s", "prompt", "kind", "actions", "text", "take", "comment"}
+_RECORDING_KEYS = {"offset_s", "rate", "fps", "frames", "video", "dropped", "complete", "comment"}
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,36 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class Recorded:
+    """Where a protocol lies in the one recording made with it: recording time = ``offset_s + rate * t_prompt``.
+
+    Times are the video's own (frame k at k / ``fps``): ``facemap live --protocol`` writes the windows in the
+    recording's frames, offset 0 and rate 1. ``frames``: the recording's length; ``dropped``: frames the camera
+    missed (gaps in its timing); ``complete``: False when the recording stopped before the protocol's end.
+    """
+
+    offset_s: float = 0.0
+    rate: float = 1.0
+    fps: float | None = None
+    frames: int | None = None
+    video: str | None = None
+    dropped: int = 0
+    complete: bool = True
+
+    def to_json(self) -> dict:
+        d: dict = {"offset_s": _round(self.offset_s), "rate": _round(self.rate)}
+        if self.fps is not None:
+            d["fps"] = _round(self.fps)
+        if self.frames is not None:
+            d["frames"] = int(self.frames)
+        if self.video is not None:
+            d["video"] = self.video
+        d["dropped"] = int(self.dropped)
+        d["complete"] = bool(self.complete)
+        return d
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A named prompt timeline; ``user_actions`` defines the user actions its prompts name (an actions file's)."""
 
@@ -78,6 +112,7 @@ class Protocol:
     name: str = "default"
     lead_in_s: float = 0.0
     user_actions: ActionSet = field(default_factory=lambda: ActionSet(()))
+    recording: Recorded | None = None  # the recording made with it, where known (no alignment search)
 
     @property
     def duration_s(self) -> float:
@@ -104,6 +139,8 @@ class Protocol:
         d: dict = {"format": FORMAT, "version": VERSION, "name": self.name, "lead_in_s": _round(self.lead_in_s)}
         if len(self.user_actions):
             d["user_actions"] = [a.to_json() for a in self.user_actions.actions]
+        if self.recording is not None:
+            d["recording"] = self.recording.to_json()
         d["segments"] = [s.to_json() for s in self.segments]
         return d
 
@@ -167,9 +204,36 @@ def parse_protocol(d: object, source: str | Path = "<protocol>") -> Protocol:
         raise fail(f'"lead_in_s" {lead_in:g} is longer than the protocol ({segments[-1].end_s:g} s)')
     if not any(not s.is_neutral for s in segments):
         raise fail("no segment prompts an action or an expression")
+    recording = _parse_recording(d["recording"], fail) if d.get("recording") is not None else None
     if len(user):
         register_user_actions(user.names)
-    return Protocol(tuple(segments), name.strip(), float(lead_in), ActionSet(user.actions))
+    return Protocol(tuple(segments), name.strip(), float(lead_in), ActionSet(user.actions), recording)
+
+
+def _parse_recording(e: object, fail: Callable[[str], FaceMapError]) -> Recorded:
+    if not isinstance(e, dict):
+        raise fail('"recording" must be an object with offset_s and rate')
+    unknown = sorted(set(e) - _RECORDING_KEYS)
+    if unknown:
+        raise fail(f"recording: unknown key(s) {unknown}")
+    offset, rate, fps = e.get("offset_s", 0.0), e.get("rate", 1.0), e.get("fps")
+    if not _number(offset):
+        raise fail(f"recording: offset_s must be a number of seconds, got {offset!r}")
+    if not (_number(rate) and rate > 0):
+        raise fail(f"recording: rate must be a positive number, got {rate!r}")
+    if fps is not None and not (_number(fps) and fps > 0):
+        raise fail(f"recording: fps must be a positive number, got {fps!r}")
+    frames, dropped = e.get("frames"), e.get("dropped", 0)
+    for key, v, least in (("frames", frames, 1), ("dropped", dropped, 0)):
+        if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
+            raise fail(f"recording: {key} must be a whole number, at least {least}, got {v!r}")
+    video, complete = e.get("video"), e.get("complete", True)
+    if video is not None and not (isinstance(video, str) and video):
+        raise fail(f"recording: video must be a file name, got {video!r}")
+    if not isinstance(complete, bool):
+        raise fail(f"recording: complete must be true or false, got {complete!r}")
+    return Recorded(float(offset), float(rate), None if fps is None else float(fps), frames, video, int(dropped),
+                    complete)
 
 
 def _parse_segment(e: object, k: int, known: ActionSet, exprs: dict[str, tuple[str, ...]],

@@ -1,4 +1,5 @@
-"""Live tracking (§3.2 on a camera): sources, the live pipeline and filter, Live Link Face packets.
+"""Live tracking (§3.2 on a camera): sources, the live pipeline and filter, Live Link Face packets, and a
+training video recorded with its protocol's prompts.
 
 ``from facemap_core.live import LivePipeline, VideoSource, CameraSource``; docs/live.md ("Scripting the
 live pipeline"). Nothing here imports bpy. The names load their module on first use, so that
@@ -18,6 +19,8 @@ _WHERE = {
     "LiveLinkPacket": "livelink", "LiveLinkReceiver": "livelink", "LiveLinkSender": "livelink",
     "LiveLinkOut": "livelink", "LiveLinkTake": "livelink", "decode_packet": "livelink",
     "encode_packet": "livelink", "wire_values": "livelink",
+    "PromptedRecording": "prompting", "PromptState": "prompting", "prompt_state": "prompting",
+    "recorded_protocol": "prompting",
 }
 
 __all__ = sorted(_WHERE)
