@@ -230,7 +230,7 @@ def test_facemap_live_records_and_saves_the_video_and_refuses_to_overwrite(actio
     assert not list(tmp_path.glob(".*"))  # no temporary files left
     again = run_cli(*args)
     assert again.returncode == 2 and again.stderr.strip().count("\n") == 0 and "exists; pass --force" in again.stderr
-    for bad, needle in ((["--protocol", "p.json"], "recording protocol"), (["--frames", "0"], "--frames must be")):
+    for bad, needle in ((["--protocol", "p.json"], "needs no model"), (["--frames", "0"], "--frames must be")):
         proc = run_cli("live", action_model_path, "--video", video, *bad, "--no-preview")
         assert proc.returncode == 2 and proc.stderr.startswith("facemap: error:") and needle in proc.stderr
     proc = run_cli("live", "--video", video)

@@ -78,9 +78,12 @@ def record_prompted(args: argparse.Namespace, source: FrameSource, status: _Stat
             if not (rec.done or source.ended):
                 stopped = "the window was closed"
         else:
+            last: int | None = -1
             while not (rec.done or source.ended):
                 source.get(timeout=0.05)
-                status.show(f"{state_text(rec.state(time.perf_counter()))}  [{rec.n} frames]")
+                st = rec.state(time.perf_counter())
+                status.show(f"{state_text(st)}  [{rec.n} frames]", force=st.index != last)  # a new prompt at once
+                last = st.index
     except KeyboardInterrupt:
         stopped = "Ctrl-C"
     except Exception as e:  # the camera failed: keep what was recorded, then say why

@@ -105,23 +105,24 @@ def recorded_protocol(protocol: Protocol, times: np.ndarray | list[float], fps: 
                       dropped: int = 0, complete: bool = True) -> Protocol | None:
     """The protocol as it ran in a recording whose frame k was captured at prompt time ``times[k]``
     (increasing), written at ``fps``: each segment [start, end) becomes the frames captured in it, in the
-    video's time (frame k at k / fps), the segments no frame fell in left out; offset 0, rate 1. None if no
-    frame fell in a prompt window (a protocol needs one)."""
+    video's time (frame k at k / fps), the segments no frame fell in left out; offset 0, rate 1. A boundary
+    lies halfway between a window's last frame and the next one's first, so that the frames it gives do not
+    hang on how a reader rounds (nor on the file's 6 decimals). None if no frame fell in a prompt window (a
+    protocol needs one)."""
     t = np.round(np.asarray(times, dtype=np.float64), TIME_DECIMALS)
     n = len(t)
 
-    def frames_before(x: float) -> int:
-        return int(np.searchsorted(t, x, side="left"))
+    def boundary(x: float) -> float:  # in the video's time, before the first frame captured at or after x
+        return round(max(int(np.searchsorted(t, x, side="left")) - 0.5, 0.0) / fps, TIME_DECIMALS)
 
     segments = []
     for s in protocol.segments:
-        a, b = frames_before(s.start_s), frames_before(s.end_s)
+        a, b = boundary(s.start_s), boundary(s.end_s)
         if b > a:
-            segments.append(replace(s, start_s=a / fps, end_s=b / fps))
+            segments.append(replace(s, start_s=a, end_s=b))
     if not any(not s.is_neutral for s in segments):
         return None
-    segments[0] = replace(segments[0], start_s=0.0)
-    lead_in = min(frames_before(protocol.lead_in_s), n) / fps if protocol.lead_in_s > 0 else 0.0
+    lead_in = boundary(protocol.lead_in_s) if protocol.lead_in_s > 0 else 0.0
     rec = Recorded(0.0, 1.0, float(fps), n, video, int(dropped), bool(complete))
     return Protocol(tuple(segments), protocol.name, lead_in, protocol.user_actions, rec)
 
