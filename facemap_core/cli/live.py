@@ -44,8 +44,8 @@ With --protocol P.json --save-video V.mp4 (no model) it records a new person's
 training video: the protocol's prompts (`facemap protocol`) run from the first
 frame, shown beside the camera's view (or on the status line), every frame
 goes to V until the protocol ends, and V.protocol.json beside it is the
-protocol as it ran, its windows in V's frames (facemap build needs no
-alignment search for it). Dropped frames are counted; Escape, q or Ctrl-C
+protocol as it ran, its windows in V's frames (aligning the take to it
+needs no search). Dropped frames are counted; Escape, q or Ctrl-C
 cut it short and keep what was recorded.
 
 With --livelink-in [HOST:]PORT (no model) it receives Live Link Face packets

@@ -76,7 +76,7 @@ def record_prompted(args: argparse.Namespace, source: FrameSource, status: _Stat
 
             window.loop(poll)
             if not (rec.done or source.ended):
-                stopped = "the window was closed"
+                stopped = "Escape or the window closed"
         else:
             last: int | None = -1
             while not (rec.done or source.ended):
@@ -112,8 +112,8 @@ def _summary(args: argparse.Namespace, take: RecordedTake, name: str, duration: 
           f"{name!r}{cut}: {take.prompts_recorded} of {take.prompts} prompt windows, {take.dropped} frames dropped")
     print(f"  video     {take.video}")
     if take.protocol_path is not None:
-        print(f"  protocol  {take.protocol_path} (its windows in the video's frames: facemap build --protocol "
-              "takes it as it is, with no alignment search)")
+        print(f"  protocol  {take.protocol_path} (its windows in the video's frames, offset 0: "
+              "aligning the take to it needs no search)")
     else:
         print("  no prompt window was reached: no protocol written")
     if take.dropped:
