@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from ..live.sources import Frame, FrameSource
     from .live import _Status
 
+#: Seconds between redraws of the preview (about 15 a second: enough for a countdown).
+REDRAW_S = 0.066
+
 
 def check_protocol_args(args: argparse.Namespace) -> Path:
     """The one-line errors of a prompted recording's arguments; returns where its protocol will be written."""
@@ -64,15 +67,19 @@ def record_prompted(args: argparse.Namespace, source: FrameSource, status: _Stat
         source.start()
         if not args.no_preview and display_available():
             shown: list[Frame | None] = [None]
+            drawn = [0.0]  # when the preview was last drawn
             window = PreviewWindow(f"FaceMap: recording with protocol {protocol.name!r}")
 
-            def poll() -> np.ndarray | bool:
+            def poll() -> np.ndarray | None | bool:
                 if rec.done or source.ended:
                     return False
                 shown[0] = source.get(timeout=0) or shown[0]
-                frame = shown[0]
-                return draw_prompted_preview(None if frame is None else frame.image, rec.state(time.perf_counter()),
-                                             rec.n, missed_frames(rec.times))
+                now = time.perf_counter()
+                if now - drawn[0] < REDRAW_S:  # the capture thread's writing comes first
+                    return None
+                drawn[0], frame = now, shown[0]
+                return draw_prompted_preview(None if frame is None else frame.image, rec.state(now), rec.n,
+                                             missed_frames(rec.times))
 
             window.loop(poll)
             if not (rec.done or source.ended):
