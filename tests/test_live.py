@@ -92,7 +92,8 @@ def test_a_camera_source_reads_a_stream_as_fast_as_it_comes(video: Path):
     source = CameraSource(str(video)).start()  # a file given as a stream URL: no camera needed
     got = list(source.frames())
     assert source.ended and source.grabbed == VideoReader(video).frame_count
-    assert len(got) + source.dropped == source.grabbed and got[0].time_s == 0.0
+    assert len(got) + source.dropped == source.grabbed
+    assert (got[0].time_s == 0.0) == (got[0].index == 0)  # seconds since the first grab (which may be dropped)
     assert all(b.index > a.index and b.time_s >= a.time_s for a, b in zip(got, got[1:]))
 
 
