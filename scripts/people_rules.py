@@ -1,6 +1,6 @@
 """The proposals' rules and thresholds chosen across people: each candidate ``Thresholds`` is scored per person
 against the hand labels (``people_labels.agreement``), and each person's figure is that of the thresholds chosen
-on the other five (leave-one-person-out). Used by ``scripts/evaluate_people.py --lopo``; docs/notes/annotation.md
+on the other five (leave-one-person-out). Used by ``scripts/evaluate_people.py --lopo``; docs/notes/people.md
 says what is searched and why.
 """
 
@@ -36,7 +36,7 @@ START = Thresholds(high=0.04, low=0.02, noise_high=3.0, noise_low=1.5, min_lengt
 #: ``low``: searched too, the five people without posed_woman chose a ``high`` of 0.05, over her surprise's
 #: brow raise (0.044), and the held-out mean fell; nor ``noise_high``: chosen at 6 on the labels' figure, it
 #: cut person_c_take1's faint smiles (unsure in the hand labels, so not scored) and its model had no smile
-#: (docs/notes/annotation.md).
+#: (docs/notes/people.md).
 GRID: dict[str, tuple] = {
     "noise_low": (1.0, 1.5, 2.0, 3.0, 4.0),
     "min_length": (4, 6, 8),
@@ -186,5 +186,5 @@ def source_digest() -> str:
     return h.hexdigest()[:10]
 
 
-__all__ = ["FALSE_ACTION_FRAMES", "GRID", "MAX_LOSS", "MIN_GAIN", "START", "Person", "Scores", "load_people", "lopo", "person_score", "propose_labels",
-           "search", "source_digest"]
+__all__ = ["FALSE_ACTION_FRAMES", "GRID", "MAX_LOSS", "MIN_GAIN", "START", "Person", "Scores", "load_people", "lopo",
+           "person_score", "search", "source_digest"]
