@@ -3,8 +3,10 @@
 ``BuildPlan`` resolves and checks, before any work, what a build reads and writes; ``BuildJob`` runs the
 command line's steps through the core (no mathematics here; it never touches ``bpy``, so it may run in
 a background thread): landmarks (given, from keyframes as ``facemap build --keyframes``, or by the ``[landmarks]`` extra),
-labels (given, the user's ``labels.json``, or proposed as ``facemap label`` proposes them), the label sheets
-(``facemap label --sheets``) and the model (``facemap build``'s defaults, saved atomically) (§2, §3.1).
+labels (given, the user's ``labels.json``, proposed as ``facemap label`` proposes them, or found from a recording
+protocol or a whole-clip name as ``facemap build --protocol`` / ``--labels NAME`` finds them, written as
+``<model>.labels.json``), the label sheets (``facemap label --sheets``) and the model (``facemap build``'s
+defaults, saved atomically) (§2, §3.1).
 Progress comes from the core's progress bars, through which a cancel also stops the build.
 """
 
@@ -31,12 +33,20 @@ class BuildPlan:
     """What one build reads and writes, checked before any work (in Blender's main thread)."""
 
     def __init__(self, video: Path, output: Path, landmarks: Path | None = None, keyframes: Path | None = None,
-                 labels: Path | None = None, every: int = 1, overwrite: bool = False):
+                 labels: Path | None = None, every: int = 1, overwrite: bool = False, protocol: Path | None = None,
+                 label_name: str = ""):
         self.video, self.output, self.every, self.overwrite = video, output, every, overwrite
         self.landmarks, self.keyframes, self.labels = landmarks, keyframes, labels
+        self.protocol, self.label_name = protocol, label_name
         self.made_landmarks = output.with_name(f"{output.stem}.take1.landmarks.csv")
         self.labels_json = output.with_name(LABELS_NAME)
+        self.found_labels = output.with_name(f"{output.stem}.labels.json")  # as facemap build names them
         self.sheets = output.with_name(f"{output.stem}_sheets")
+
+    @property
+    def derives(self) -> bool:
+        """The labels are found from a protocol or a whole-clip name, as ``facemap build`` finds them."""
+        return self.protocol is not None or bool(self.label_name)
 
     def old_sheets(self) -> list[Path]:
         """Sheets already in the sheets folder, by the names ``facemap label --sheets`` writes."""
@@ -52,10 +62,17 @@ class BuildPlan:
             raise FaceMapError("no such video file", self.video)
         if self.landmarks is not None and self.keyframes is not None:
             raise FaceMapError("choose Landmarks or Keyframes for the clip, not both", self.video)
+        if self.protocol is not None and (self.labels is not None or self.label_name):
+            raise FaceMapError("choose Labels or a Protocol for the clip, not both", self.video)
         for p, what in ((self.landmarks, "landmarks file"), (self.keyframes, "keyframes file"),
-                        (self.labels, "labels file")):
+                        (self.labels, "labels file"), (self.protocol, "protocol file")):
             if p is not None and not p.exists():
                 raise FaceMapError(f"no such {what}", p)
+        if self.protocol is not None:
+            core("io.protocol").read_protocol(self.protocol)
+        if self.label_name and core("annotate.training_labels").named_actions(
+                self.label_name, core("actions").DEFAULT_SET) is None:
+            raise FaceMapError("not a labels file, an action, an expression or 'neutral'", self.label_name)
         if self.every < 1:
             raise FaceMapError(f"Every must be at least 1, got {self.every}")
         if self.output.suffix.lower() != ".npz":
@@ -64,15 +81,16 @@ class BuildPlan:
                 and not core("annotate.autolandmarks").extra_available():
             raise FaceMapError(NO_LANDMARKS, self.video)
         check_writable = core("io.files").check_writable
-        outs = [self.output, *([self.made_landmarks] if self.landmarks is None else [])]
-        for p in outs + ([self.labels_json] if self.labels is None else []):
+        outs = [self.output, *([self.made_landmarks] if self.landmarks is None else []),
+                *([self.found_labels] if self.derives else [])]
+        for p in outs + ([self.labels_json] if self.labels is None and not self.derives else []):
             check_writable(p)
         if self.sheets.exists() and not self.sheets.is_dir():
             raise FaceMapError("the label sheets' folder is a file", self.sheets)
         existing = [p for p in outs if p.exists()] + self.old_sheets()
         if existing and not self.overwrite:
             raise FaceMapError("exists; tick Overwrite or choose another output", existing[0])
-        if self.labels is None and self.labels_json.exists():
+        if self.labels is None and not self.derives and self.labels_json.exists():
             self._check_reused_labels()
 
     def _check_reused_labels(self) -> None:
@@ -117,7 +135,9 @@ class BuildJob(Job):
         super().__init__()
         self.plan = plan
         made = plan.landmarks is None
-        self.stages = (["landmarks"] if made else []) + ["labels", "label sheets", "training frames", "model"]
+        steps = ["training frames", "labels", "label sheets"] if plan.derives else \
+            ["labels", "label sheets", "training frames"]
+        self.stages = (["landmarks"] if made else []) + steps + ["model"]
         self.stage, self.bar = "", ("", 0, None)
         self.fraction = 0.0
         self.labels_note = ""
@@ -196,7 +216,7 @@ class BuildJob(Job):
                                 "proposed again).")
         else:
             return self._propose(ls, landmarks)
-        labels = io_labels.read_labels(p.labels or p.labels_json)
+        labels = io_labels.read_labels(p.labels or p.labels_json, require_action=False)
         return labels, [(a + b) // 2 for a, b in labels.get("neutral", [])] or None
 
     def _propose(self, ls: object, landmarks: Path) -> tuple[dict, list[int]]:
@@ -213,22 +233,55 @@ class BuildJob(Job):
                             "(it is reused, never replaced).")
         return io_labels.read_labels(p.labels_json), prop.rest_frames  # read back, as facemap build reads it
 
+    def _found(self, data: object, ls: object) -> tuple[dict, list[int]]:
+        """The labels ``facemap build --protocol P`` or ``--labels NAME`` finds, written beside the model."""
+        p = self.plan
+        tl = core("annotate.training_labels")
+        self._enter("labels")
+        action_set = core("actions").DEFAULT_SET
+        if p.protocol is not None:
+            reader = core("io.video").VideoReader(p.video)
+            fps = reader.fps
+            reader.close()
+            src = tl.LabelSource("protocol", protocol=core("io.protocol").read_protocol(p.protocol), points=ls.points,
+                                 fps=fps)
+        else:
+            src = tl.LabelSource("name", name=p.label_name, actions=tl.named_actions(p.label_name, action_set),
+                                 points=ls.points)
+        found = tl.build_labels(data, [src], action_set)
+        clip = found.clips[0]
+        self.notes += clip.warnings
+        self.labels_note = " ".join(line.strip() + "." for line in clip.notes[:2]) + \
+            f" Labels written to {p.found_labels.name}."
+        core("io.labels").write_labels(p.found_labels, found.labels, made_by="facemap build (Blender)",
+                                       video=str(p.video), source=p.protocol.name if p.protocol else p.label_name)
+        labels = found.labels
+        return labels, [(a + b) // 2 for a, b in labels.get("neutral", [])]
+
     def _work(self, progress: Callable[[float], None] | None) -> None:
         """The build's steps; ``progress`` (set by ``run``) is reached through the core's progress bars."""
         p = self.plan
         landmarks, gaps = self._landmarks()
         ls, _ = core("annotate.clip").clip_landmarks(landmarks, p.video)
-        labels, rest = self._labels(ls, landmarks)
+
+        def training_frames() -> object:
+            self._enter("training frames")
+            return core("model.build").load_training_takes([(str(p.video), str(landmarks))], None, every=p.every,
+                                                           skip_missing=gaps)
+
+        data = training_frames() if p.derives else None
+        labels, rest = self._found(data, ls) if p.derives else self._labels(ls, landmarks)
         self._enter("label sheets")
         old = p.old_sheets()
         self.sheets = core("annotate.sheets").write_contact_sheets(p.video, ls.points, labels, p.sheets, rest)
         for q in set(old) - set(self.sheets):  # Overwrite: no sheet of an earlier build's segments is left
             q.unlink(missing_ok=True)
-        self._enter("training frames")
-        data = core("model.build").load_training_takes([(str(p.video), str(landmarks))], None, every=p.every,
-                                                       skip_missing=gaps)
+        if data is None:
+            data = training_frames()
         actions = core("actions")
         core("model.regions").resolve_action_regions(actions.DEFAULT_SET, data.scheme)
+        if not any(rs for a, rs in labels.items() if a != "neutral"):
+            raise FaceMapError("the labels are neutral only: label an action to build an action model")
         self._enter("model")
         model = core("fit.calibrate").build_tracked_model(data, labels=labels, note=self.notes.append,
                                                           actions=actions.DEFAULT_SET)

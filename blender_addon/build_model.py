@@ -5,9 +5,11 @@ The steps are the command line's, run by ``build_job.BuildJob`` through the core
 1. landmarks: the Landmarks file; else the Keyframes propagated through the clip (``facemap build
    --keyframes``); else the optional ``[landmarks]`` extra's detector, if Blender's Python can import it.
    Made landmarks are written beside the model as ``<model>.take1.landmarks.csv``, as the CLI names them.
-2. labels: the Labels file; else ``labels.json`` beside the model: reused if it exists (it may hold the
-   user's edits, so it is never replaced), otherwise proposed from the landmarks' geometry as ``facemap
-   label`` proposes them and written there.
+2. labels: the Labels file; or, with a Protocol or a name as Labels (an action, an expression, neutral), found
+   as ``facemap build --protocol`` / ``--labels NAME`` finds them (from the appearance of the actions' regions)
+   and written as ``<model>.labels.json``; else ``labels.json`` beside the model: reused if it exists (it may
+   hold the user's edits, so it is never replaced), otherwise proposed from the landmarks' geometry as
+   ``facemap label`` proposes them and written there.
 3. label sheets, as ``facemap label --sheets`` draws them, into ``<model>_sheets/``, loaded as images
    (``FaceMap <sheet>.png``) for review in the Image Editor.
 4. the model, as ``facemap build`` builds it (``load_training_takes``, ``build_tracked_model`` with the
@@ -71,7 +73,10 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
     keyframes: StringProperty(name="Keyframes", subtype="FILE_PATH",
                               description="Instead of landmarks: a few annotated frames (default: the panel's)")
     labels: StringProperty(name="Labels", subtype="FILE_PATH",
-                           description="Labels JSON (default: the panel's; none: labels.json beside the model)")
+                           description="Labels JSON, or what the whole clip shows (an action, an expression or "
+                                       "neutral) (default: the panel's; none: labels.json beside the model)")
+    protocol: StringProperty(name="Protocol", subtype="FILE_PATH",
+                             description="The recording protocol the clip followed (default: the panel's)")
     output: StringProperty(name="Output", subtype="FILE_PATH", description="Model file, .npz (default: the panel's)")
     every: IntProperty(name="Every", default=0, min=0, description="Use every Nth frame (0: the panel's)")
     overwrite: BoolProperty(name="Overwrite", default=False,
@@ -90,10 +95,14 @@ class FACEMAP_OT_build_model(JobOperator, bpy.types.Operator):
             video = path(self.video, s.build_video)
             if video is None:
                 raise FaceMapError("choose the person's training video first")
+            raw = (self.labels or s.build_labels).strip()
+            labels = path(self.labels, s.build_labels)
+            name = raw if raw and labels is not None and not labels.exists() and "/" not in raw \
+                and "\\" not in raw and not raw.endswith(".json") else ""
             plan = BuildPlan(video, path(self.output, s.build_output) or default_output(video),
                              path(self.landmarks, s.build_landmarks), path(self.keyframes, s.build_keyframes),
-                             path(self.labels, s.build_labels), self.every or s.build_every,
-                             self.overwrite or s.build_overwrite)
+                             None if name else labels, self.every or s.build_every,
+                             self.overwrite or s.build_overwrite, path(self.protocol, s.build_protocol), name)
             plan.check()
         except FaceMapError as e:
             return self._fail(s, str(e))

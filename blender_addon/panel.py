@@ -86,6 +86,7 @@ class VIEW3D_PT_facemap(bpy.types.Panel):
         sub.prop(s, "build_landmarks")
         sub.prop(s, "build_keyframes")
         sub.prop(s, "build_labels")
+        sub.prop(s, "build_protocol")
         row = sub.row(align=True)
         row.prop(s, "build_output")
         row.prop(s, "build_overwrite", text="", icon="FILE_REFRESH")

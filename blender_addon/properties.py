@@ -113,8 +113,12 @@ class FaceMapSettings(bpy.types.PropertyGroup):
                                     description="Instead of Landmarks: a few annotated frames, propagated through "
                                                 "the clip (as facemap build --keyframes)")
     build_labels: StringProperty(name="Labels", subtype="FILE_PATH",
-                                 description="Labels JSON; empty: labels.json beside the model, proposed as facemap "
+                                 description="Labels JSON, or what the whole clip shows (an action, an expression or "
+                                             "neutral); empty: labels.json beside the model, proposed as facemap "
                                              "label proposes them (an existing one is reused, never replaced)")
+    build_protocol: StringProperty(name="Protocol", subtype="FILE_PATH",
+                                   description="The recording protocol the clip followed (facemap protocol): each "
+                                               "prompt's window labels its actions, as facemap build --protocol")
     build_output: StringProperty(name="Model File", subtype="FILE_PATH",
                                  description="Model to write (.npz; default: <video>_model.npz beside the .blend, or "
                                              "beside the video)")

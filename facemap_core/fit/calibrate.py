@@ -6,7 +6,7 @@ metric for tracked takes (``model.action_modes.tracked_readout``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -21,16 +21,23 @@ from .tracking import fit_video
 
 
 def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict,
-                        note: Callable[[str], None] | None = None) -> bool:
+                        note: Callable[[str], None] | None = None, sessions: Sequence[np.ndarray] = ()) -> bool:
     """Track the training video with ``model``; give it an action table with the tracker's errors.
 
     The blinks' open and closed lids are measured on the tracked landmarks too, so that the lids'
-    read-out shares the tracker's own bias (``model.lids``).
+    read-out shares the tracker's own bias (``model.lids``). The videos of clips without labels
+    (``sessions``: masks over the training frames) are not tracked: their frames read no action.
     """
     true_c = model.params_from_sample(data.shapes, data.textures)
     params: dict[int, np.ndarray] = {}
     points: dict[int, np.ndarray] = {}
-    for video, offset in data.takes or [(data.video, 0)]:
+    clips = data.takes or [(data.video, 0)]
+    ends = [o for _, o in clips[1:]] + [np.inf]
+    in_session = np.any([*sessions, np.zeros(len(data.frames), bool)], axis=0)
+    for (video, offset), end in zip(clips, ends, strict=True):
+        rows = (data.frames >= offset) & (data.frames < end)
+        if rows.any() and in_session[rows].all():
+            continue
         try:
             track = fit_video(model, video, require_face=False, progress=True)
         except FaceMapError as e:  # the metric for tracked takes then stays the neutral one
@@ -45,7 +52,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
         if int(f) in params:
             fitted[j] = params[int(f)]
             fitted_points[j] = points[int(f)]
-    neutral = neutral_frames(labels, data.frames)
+    neutral = neutral_frames(labels, data.frames) & ~in_session
     table = model.actions
     lids = table.lids
     if lids:
@@ -67,15 +74,16 @@ def build_tracked_model(data: TrainingData, labels: dict | None = None, *, track
     shape modes, so that it can follow every shape the action model reads. The tracked read-out is measured along the same path.
     """
     model = build_model(data, labels=labels, **kwargs)  # type: ignore[arg-type]
+    sessions: Sequence[np.ndarray] = kwargs.get("sessions", ())  # type: ignore[assignment]
     if tracker and model.kind != "standard":
-        opts = {k: v for k, v in kwargs.items() if k in ("variance", "max_texture_modes")}
+        opts = {k: v for k, v in kwargs.items() if k in ("variance", "max_texture_modes", "sessions")}
         # as many shape modes as the action model: at the same share of the variance a standard model
         # keeps fewer (its expressions move together), and a shape it cannot take (a nose wrinkle without
         # the annoyed forehead it was trained with) it cannot track
         model.tracker = build_model(data, standard=True, min_shape_modes=model.shape_pca.n_modes,
                                     **opts)  # type: ignore[arg-type]
     if labels and tracking_noise and model.actions is not None:
-        add_tracked_readout(model, data, labels, note)
+        add_tracked_readout(model, data, labels, note, sessions)
     return model
 
 

@@ -58,12 +58,14 @@ def _range_line(text: str | None, name: str, r: object) -> int | None:
 
 
 def validate_labels(d: object, source: str | Path = "<labels>", text: str | None = None,
-                    known: tuple[str, ...] | list[str] = ()) -> dict[str, list[tuple[int, int]]]:
+                    known: tuple[str, ...] | list[str] = (), require_action: bool = True
+                    ) -> dict[str, list[tuple[int, int]]]:
     """Check a parsed labels document; return ``{name: [(start, end), ...]}`` (neutral included).
 
     ``text``: the JSON text ``d`` was parsed from; when given, errors name the line
     (of the unknown action's key, or of the offending range). ``known``: actions beyond the
-    built-in ones that are accepted (a user's actions file, a model's actions).
+    built-in ones that are accepted (a user's actions file, a model's actions). ``require_action``:
+    labels with neutral frames alone are an error (a build accepts them: a neutral clip).
     """
     names = known_actions(tuple(known))
     if not isinstance(d, dict) or d.get("format") != FORMAT:
@@ -98,20 +100,65 @@ def validate_labels(d: object, source: str | Path = "<labels>", text: str | None
                 raise FaceMapError(f"{name}: ranges {list(a)} and {list(b)} overlap", source,
                                    _range_line(text, name, list(b)))
         out[name] = clean
-    if not any(v for a, v in out.items() if a != "neutral"):
+    if require_action and not any(v for a, v in out.items() if a != "neutral"):
         raise FaceMapError("labels are empty: no action has any frames", source, _key_line(text, "actions"))
+    if not any(out.values()):
+        raise FaceMapError("labels are empty: no frame is labelled", source, _key_line(text, "actions"))
     return out
 
 
-def read_labels(path: str | Path, known: tuple[str, ...] | list[str] = ()) -> dict[str, list[tuple[int, int]]]:
-    """A labels JSON file, validated (``known``: actions beyond the built-in ones to accept)."""
+def read_labels(path: str | Path, known: tuple[str, ...] | list[str] = (), require_action: bool = True
+                ) -> dict[str, list[tuple[int, int]]]:
+    """A labels JSON file, validated (``known``: actions beyond the built-in ones to accept; ``require_action``:
+    as ``validate_labels``)."""
+    return read_labels_document(path, known, require_action)[0]
+
+
+def read_labels_document(path: str | Path, known: tuple[str, ...] | list[str] = (), require_action: bool = True
+                         ) -> tuple[dict[str, list[tuple[int, int]]], list[dict] | None]:
+    """A labels JSON file, validated, and its ``clips`` block (None if it has none): for labels of several clips
+    numbered one after another, each clip's ``first_frame`` and ``frames`` (``facemap label`` writes it)."""
     p = Path(path)
     text = read_text(p, "labels", allow_empty=True)
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
         raise FaceMapError(f"invalid JSON: {e.msg}", p, e.lineno) from None
-    return validate_labels(d, p, text, known)
+    labels = validate_labels(d, p, text, known, require_action)
+    clips = d.get("clips")
+    if clips is None:
+        return labels, None
+    line = _key_line(text, "clips")
+    if not isinstance(clips, list) or not clips:
+        raise FaceMapError('"clips" must be a list of {"first_frame", "frames"} objects, one per clip', p, line)
+    start = 0
+    for k, c in enumerate(clips, start=1):
+        ok = isinstance(c, dict) and all(isinstance(c.get(key), int) and not isinstance(c.get(key), bool)
+                                         for key in ("first_frame", "frames"))
+        if not ok or c["frames"] < 1:
+            raise FaceMapError(f'clip {k} of "clips" needs whole numbers "first_frame" and "frames" (at least 1)',
+                               p, line)
+        if c["first_frame"] != start:
+            raise FaceMapError(f'clip {k} of "clips" starts at frame {c["first_frame"]}, not {start} (the clips are '
+                               "numbered one after another)", p, line)
+        start += c["frames"]
+    return labels, clips
+
+
+def split_labels(labels: dict[str, list[tuple[int, int]]], clips: list[dict]
+                 ) -> list[dict[str, list[tuple[int, int]]]]:
+    """Labels of several clips numbered one after another (``clips``: each one's ``first_frame`` and ``frames``)
+    as each clip's labels in its own frame numbers; a clip with no labelled frame gets ``{}``."""
+    out = []
+    for c in clips:
+        a0, n = int(c["first_frame"]), int(c["frames"])
+        part: dict[str, list[tuple[int, int]]] = {}
+        for name, rs in labels.items():
+            kept = [(max(s, a0) - a0, min(e, a0 + n - 1) - a0) for s, e in rs if s < a0 + n and e >= a0]
+            if kept:
+                part[name] = kept
+        out.append(part)
+    return out
 
 
 def write_labels(path: str | Path, labels: dict[str, list[tuple[int, int]]], **meta: object) -> None:
@@ -126,6 +173,17 @@ def frames_mask(labels: dict[str, list[tuple[int, int]]], name: str, frames: np.
     for a, b in labels.get(name, []):
         m |= (frames >= a) & (frames <= b)
     return m
+
+
+def mask_ranges(mask: np.ndarray, frames: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive frame ranges of the runs of ``mask`` over ``frames`` (sorted frame numbers; a run spans only
+    consecutive entries, so frames left out of ``frames`` between two of its entries do not break it)."""
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return []
+    edges = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(int(frames[a]), int(frames[b])) for a, b in zip(starts, ends, strict=True)]
 
 
 def shift_labels(labels: dict[str, list[tuple[int, int]]], offset: int) -> dict[str, list[tuple[int, int]]]:

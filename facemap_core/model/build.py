@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from ..actions import DEFAULT_SET, PAPER_ACTIONS, REGIONS, ActionSet
 from ..errors import FaceMapError
-from ..io.labels import frames_mask
+from ..io.labels import frames_mask, mask_ranges
 from ..io.video import VideoReader, iter_selected
 from ..progress import Progress, note
 from .action_modes import (
@@ -216,7 +217,8 @@ def model_actions_for(action_set: ActionSet, scheme: Scheme, labels: dict | None
 
 def build_model(data: TrainingData, labels: dict | None = None, standard: bool = False,
                 variance: float | None = None, max_texture_modes: int | None = None,
-                signed: bool = False, actions: ActionSet | None = None, min_shape_modes: int = 0) -> AppearanceModel:
+                signed: bool = False, actions: ActionSet | None = None, min_shape_modes: int = 0,
+                sessions: Sequence[np.ndarray] = ()) -> AppearanceModel:
     """The standard model (§2) or the action-specific model (§3.1), with its action table (§3.2).
 
     ``variance``: the share of variance kept (default ``DEFAULT_VARIANCE``; ``EXTENDED_VARIANCE`` for an
@@ -226,14 +228,18 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
     (default ``actions.DEFAULT_SET``; a user's file adds to it: ``DEFAULT_SET.plus(read_actions_file(f))``);
     each labelled action beyond R1-R4's gets its region's samples, as §3.1 builds R1-R4's. The tracked
     read-out (a tracking pass over the training video) is added by ``fit.calibrate.build_tracked_model``.
+    ``sessions``: masks over the frames of clips without labels (a later session's few annotated frames): a
+    standard model (the tracker) is built from them too, an action-specific model is not, and they are neither
+    neutral (the read-out's origin and scatter) nor in any action's direction or training limit.
     """
     action_set = actions or DEFAULT_SET
+    in_session = np.any([*sessions, np.zeros(len(data.frames), bool)], axis=0)
+    if labels and in_session.any() and "neutral" not in labels:  # the neutral frames without the sessions'
+        labels = {**labels, "neutral": mask_ranges(neutral_frames(labels, data.frames) & ~in_session, data.frames)}
     columns, regions, left_out = model_actions_for(action_set, data.scheme, labels, data.frames)
     beyond = any(k not in REGIONS for k in regions)
     if variance is None:
         variance = EXTENDED_VARIANCE if beyond and not standard else DEFAULT_VARIANCE
-    mean_aligned = data.shapes.mean(axis=0)
-    mean_tex = data.textures.mean(axis=0)
     t_masks = texture_masks(data.frame, data.scheme, regions=regions)
     if standard:
         model = build_appearance_model("standard", data.scheme, data.frame, data.channels, data.mean_shape,
@@ -242,8 +248,13 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
         train_c = model.params_from_sample(data.shapes, data.textures)
     else:
         p_masks = point_masks(data.scheme, regions)
-        art_s, art_t, _ = artificial_training_set(data.shapes, data.textures, mean_aligned, mean_tex, p_masks,
+        # a clip without labels shapes the tracker's modes, not these: its look (glasses) would join the
+        # modes of the actions its few frames show (docs/formats.md, "Several clips")
+        keep = ~in_session if in_session.any() else slice(None)
+        shp, tex = data.shapes[keep], data.textures[keep]
+        art_s, art_t, _ = artificial_training_set(shp, tex, shp.mean(axis=0), tex.mean(axis=0), p_masks,
                                                   t_masks, data.channels)
+        del shp, tex
         model = build_appearance_model("action_specific", data.scheme, data.frame, data.channels, data.mean_shape,
                                        art_s, art_t, variance, max_texture_modes=max_texture_modes,
                                        min_shape_modes=min_shape_modes)
@@ -264,7 +275,7 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
                                          action_region=action_region, regions=regions, realign=beyond)
         modes = identify_action_modes(dirs, train_c, opposite)
         full_c = train_c if standard else model.params_from_sample(data.shapes, data.textures)
-        neutral = neutral_frames(labels, data.frames)
+        neutral = neutral_frames(labels, data.frames) & ~in_session
         lids = lid_readout(model.scheme, data.image_points, neutral,
                            {a: frames_mask(labels, a, data.frames) for a in LID_ACTIONS}, modes)
         table = ActionTable(
@@ -275,7 +286,7 @@ def build_model(data: TrainingData, labels: dict | None = None, standard: bool =
             left_out=tuple(left_out), directions=dirs,
             metric=readout_metric(np.sqrt(model.combined_pca.variances), full_c[neutral]),
             signed=signed, readout="directions", lids=lids)
-        model.actions = with_training_limits(table, full_c)
+        model.actions = with_training_limits(table, full_c[~in_session])
     return model
 
 
