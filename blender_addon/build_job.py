@@ -16,6 +16,7 @@ import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import capture
 from ._core import FaceMapError
@@ -138,7 +139,8 @@ class BuildJob(Job):
         steps = ["training frames", "labels", "label sheets"] if plan.derives else \
             ["labels", "label sheets", "training frames"]
         self.stages = (["landmarks"] if made else []) + steps + ["model"]
-        self.stage, self.bar = "", ("", 0, None)
+        self.stage = ""
+        self.bar: tuple[str, int, int | None] = ("", 0, None)  # the core's bar: label, count, total
         self.fraction = 0.0
         self.labels_note = ""
         self.sheets: list[Path] = []
@@ -204,7 +206,7 @@ class BuildJob(Job):
             core("io.landmark_formats").write_landmarks(p.made_landmarks, ls)
         return p.made_landmarks, True
 
-    def _labels(self, ls: object, landmarks: Path) -> tuple[dict, list[int] | None]:
+    def _labels(self, ls: Any, landmarks: Path) -> tuple[dict, list[int] | None]:
         """The labels the model is built from, and the neutral frames the sheets show beside each segment."""
         p = self.plan
         io_labels = core("io.labels")
@@ -219,7 +221,7 @@ class BuildJob(Job):
         labels = io_labels.read_labels(p.labels or p.labels_json, require_action=False)
         return labels, [(a + b) // 2 for a, b in labels.get("neutral", [])] or None
 
-    def _propose(self, ls: object, landmarks: Path) -> tuple[dict, list[int]]:
+    def _propose(self, ls: Any, landmarks: Path) -> tuple[dict, list[int]]:
         """``facemap label VIDEO --landmarks L -o labels.json`` for one clip, with its defaults."""
         p = self.plan
         io_labels = core("io.labels")
@@ -233,7 +235,7 @@ class BuildJob(Job):
                             "(it is reused, never replaced).")
         return io_labels.read_labels(p.labels_json), prop.rest_frames  # read back, as facemap build reads it
 
-    def _found(self, data: object, ls: object) -> tuple[dict, list[int]]:
+    def _found(self, data: Any, ls: Any) -> tuple[dict, list[int]]:
         """The labels ``facemap build --protocol P`` or ``--labels NAME`` finds, written beside the model."""
         p = self.plan
         tl = core("annotate.training_labels")
@@ -264,7 +266,7 @@ class BuildJob(Job):
         landmarks, gaps = self._landmarks()
         ls, _ = core("annotate.clip").clip_landmarks(landmarks, p.video)
 
-        def training_frames() -> object:
+        def training_frames() -> Any:
             self._enter("training frames")
             return core("model.build").load_training_takes([(str(p.video), str(landmarks))], None, every=p.every,
                                                            skip_missing=gaps)
@@ -293,7 +295,7 @@ class BuildJob(Job):
 running_build = BuildJob.running  # the build in progress (a script or another thread may ``cancel()`` it), or None
 
 
-def _summary(model: object, n_frames: int) -> str:
+def _summary(model: Any, n_frames: int) -> str:
     """The model's actions and, as facemap build warns, those left out or that will read poorly."""
     cli_build = core("cli.build")
     table = model.actions

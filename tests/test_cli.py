@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -38,12 +39,10 @@ def test_help_for_every_command():
         assert proc.returncode == 0 and "usage: facemap" in proc.stdout
 
 
-def test_build_project_report(tmp_path: Path, synth_training: Path, synth_performance: Path):
-    model = tmp_path / "m.npz"
-    proc = run("build", "--video", synth_training / "video.mp4", "--landmarks", synth_training / "landmarks.csv",
-               "--labels", synth_training / "labels.json", "-o", model)
-    assert proc.returncode == 0, proc.stderr
-    assert "action-specific model" in proc.stdout and model.exists()
+def test_build_project_report(tmp_path: Path, synth_training: Path, synth_performance: Path,
+                              action_model_build: dict):
+    model = action_model_build["model"]  # conftest's: facemap build of synth_training with its labels
+    assert "action-specific model" in action_model_build["stdout"] and model.exists()
     traj = tmp_path / "t.csv"
     proc = run("project", model, "--video", synth_performance / "video.mp4", "--landmarks",
                synth_performance / "landmarks.csv", "-o", traj)
@@ -64,6 +63,12 @@ def test_build_project_report(tmp_path: Path, synth_training: Path, synth_perfor
                 "trajectories.png"):
         img = cv2.imread(str(out / png))
         assert img is not None and img.shape[0] > 200 and img.std() > 5, png
+    page = (out / "index.html").read_text()  # the same figures and numbers as a page
+    srcs = re.findall(r'<img src="([^"]+)"', page)
+    assert sorted(srcs) == sorted(["orthogonality.png", "isolation.png", "modes_standard.png",
+                                   "modes_action_specific.png", "trajectories.png"])
+    assert f"{rep['mean_off_diagonal']:.3f}" in page and "Table 2" in page and "Fig. 10" in page
+    assert f"{rep['correlations']['smile']:.3f}" in page
 
 
 def _truncate_video(src: Path, dst: Path, n: int) -> None:

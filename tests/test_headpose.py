@@ -3,13 +3,12 @@ against the synthetic actor's true roll, real footage against landmark proxies, 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, needs_real_data
+from conftest import PERSON_C_HALF, PERSON_C_REFERENCE, needs_real_data
 
 from facemap_core.actions import ACTIONS
 from facemap_core.cli.main import main as cli_main
@@ -124,6 +123,39 @@ def test_track_writer_writes_head_columns_nan_on_lost_frames(tmp_path: Path) -> 
     assert np.isnan(t.extra["head_yaw"][1]) and t.extra["head_yaw"][2] == pytest.approx(10.0, abs=0.6)
 
 
+def test_track_writer_keeps_the_trajectories_it_wrote(tmp_path: Path) -> None:
+    """``keep=True``: after close, ``trajectories()`` is the file as ``read_trajectories`` reads it, number for
+    number (the rounding of every column, the head pose of every batch, NaN on lost frames, the frame rate)."""
+    from facemap_core.fit.track import HEAD_BATCH
+
+    rng = np.random.default_rng(3)
+    hp = HeadPose(projected(), (36, 45), SIZE)
+    actions = ("jaw_open", "smile", "left_eye_blink")
+    w = TrackWriter(tmp_path / "t.csv", 68, 3, head=hp, actions=actions, keep=True)
+    n = HEAD_BATCH + 11
+    for i in range(n):
+        lost = i % 40 == 7
+        pts = np.full((68, 2), np.nan) if lost else projected(yaw=rng.uniform(-15, 15), pitch=rng.uniform(-8, 8))
+        values = np.full(3, np.nan) if lost else rng.uniform(-1, 1, 3)
+        w(FrameFit(i + 4, (i + 4) / 30, pts, np.zeros(3), values, rng.uniform(), 0.1, lost, False, 1))
+    with pytest.raises(RuntimeError):
+        w.trajectories()  # not before the file is complete
+    w.close()
+    kept, read = w.trajectories(), read_trajectories(tmp_path / "t.csv")
+    assert kept.actions == read.actions == actions and kept.fps == read.fps == pytest.approx(30.0)
+    np.testing.assert_array_equal(kept.frames, read.frames)
+    np.testing.assert_array_equal(kept.time_s, read.time_s)
+    np.testing.assert_array_equal(kept.values, read.values)  # NaN where lost, equal elsewhere
+    assert list(kept.extra) == list(read.extra) == ["quality", "lost", *HEAD_COLUMNS]
+    for k in read.extra:
+        np.testing.assert_array_equal(kept.extra[k], read.extra[k], err_msg=k)
+    assert np.isnan(kept.values[7]).all() and np.isnan(kept.extra["head_yaw"][7]) and kept.extra["lost"][7] == 1
+    plain = TrackWriter(tmp_path / "u.csv", 68, 3, head=hp)
+    plain.close()
+    with pytest.raises(RuntimeError):
+        plain.trajectories()  # only a writer made with keep=True keeps its rows
+
+
 def test_track_writer_batches_head_pose_over_many_frames(tmp_path: Path) -> None:
     """Rows wait for their batch of head poses (``HEAD_BATCH``), and are written in order with each frame's own
     pose, the same as one frame at a time; an aborted writer leaves no file."""
@@ -190,43 +222,20 @@ def test_live_link_face_export_then_import_reproduces_the_head(tmp_path: Path) -
 
 # --------------------------------------------------------------------------------------------- real footage
 
-VIDEO = SHARED_DATA / "person_c_take1.mp4"
-REFERENCE = SHARED_DATA / "person_c_take1.landmarks68.csv"
-
-
-def _second_half(n: int) -> Iterator[np.ndarray]:
-    from facemap_core.io.video import VideoReader
-
-    reader = VideoReader(VIDEO)
-    for i, frame in enumerate(reader):
-        if i >= n:
-            yield frame
-    reader.close()
-
-
 @pytest.mark.realdata
 @pytest.mark.slow
 @needs_real_data
-def test_real_yaw_and_roll_against_the_reference_landmarks(tmp_path: Path) -> None:
+def test_real_yaw_and_roll_against_the_reference_landmarks(person_c_second_half: tuple) -> None:
     """A first-half model of person_c_take1 tracks the second half from detection alone; its head_yaw
     follows the nose tip's offset from the face's centre line (jaw points 0-16) in the reference
-    landmarks, over the face's width, and its head_roll their eye line's angle."""
-    from facemap_core.annotate.labelling import propose_labels
-    from facemap_core.fit.calibrate import build_tracked_model
-    from facemap_core.fit.tracking import fit_video
-    from facemap_core.io.labels import read_labels, write_labels
-    from facemap_core.io.landmark_formats import write_landmarks
-    from facemap_core.io.landmark_set import LandmarkSet
-    from facemap_core.model.build import load_training_data, read_any_landmarks
+    landmarks, over the face's width, and its head_roll their eye line's angle. The model (proposed labels,
+    every 2nd frame) and its track are conftest's ``person_c_second_half``."""
+    from facemap_core.model.build import read_any_landmarks
 
-    frames, points = read_any_landmarks(REFERENCE)
+    frames, points = read_any_landmarks(PERSON_C_REFERENCE)
     cut = len(frames) // 2
-    write_landmarks(tmp_path / "train.csv", LandmarkSet(frames[:cut], points[:cut]))
-    labels = propose_labels(points[:cut], "ibug68").labels
-    write_labels(tmp_path / "labels.json", {a: [(int(s), int(e)) for s, e in v] for a, v in labels.items()})
-    model = build_tracked_model(load_training_data(VIDEO, tmp_path / "train.csv", "ibug68", every=2),
-                                labels=read_labels(tmp_path / "labels.json"))
-    track = fit_video(model, _second_half(cut), fps=25.0)
+    assert cut == PERSON_C_HALF
+    model, track = person_c_second_half
     pose = track.to_trajectories(head=HeadPose.from_model(model, (400, 300))).extra
     ref = points[cut:cut + len(track)]
     jaw = ref[:, 16] - ref[:, 0]

@@ -3,7 +3,7 @@
 A *training* take follows §2: the three expressions of Table 1 (each a forehead
 action with a lower-face action), then the four eyebrow actions one at a time,
 each ramping up, holding and ramping down between neutral frames; then, where
-``make_take(extended=True)``, the jaw dropping and the eyes closing (issue 12). A
+``make_take(extended=True)``, the jaw dropping and the eyes closing (actions beyond Table 1). A
 *performance* take has smooth, random, overlapping trajectories of all 10
 actions, and, extended, talking (the jaw) and blinks of a few frames; its truth has
 ``TRUTH_ACTIONS`` columns. A take of a later ``session`` (2: glasses, another light and
@@ -14,9 +14,9 @@ has the actor follow a timed prompt list. ``files.write_take`` writes a take out
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,7 +33,7 @@ __all__ = ["EXTENDED_TRAINING_FRAMES", "LABEL_THRESHOLD", "PERFORMANCE_FRAMES", 
            "TRUTH_ACTIONS", "SynthTake", "make_take"]
 
 #: The truth's columns (and the labels' actions) of an extended take (``make_take(extended=True)``):
-#: Table 1's ten, then the jaw and the blinks (issue 12). A default take has Table 1's ten alone.
+#: Table 1's ten, then the jaw and the blinks. A default take has Table 1's ten alone.
 TRUTH_ACTIONS: tuple[str, ...] = DEFAULT_ACTIONS
 
 
@@ -46,7 +46,7 @@ def _segments(actions: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
         ("left_brow_lower",),
         ("right_brow_raise",),
         ("right_brow_lower",),
-        # beyond Table 1 (issue 12), where ``actions`` names them: the jaw alone, then both eyes closed
+        # beyond Table 1, where ``actions`` names them: the jaw alone, then both eyes closed
         *(seg for seg in (tuple(a for a in extra if a in actions)
                           for extra in (("jaw_open",), ("left_eye_blink", "right_eye_blink"))) if seg),
     )
@@ -159,7 +159,8 @@ def _labels_from_truth(truth: np.ndarray, actions: tuple[str, ...]) -> dict[str,
     return labels
 
 
-def _order_without_repeats(items: list, rng: np.random.Generator, key=lambda x: x) -> list:
+def _order_without_repeats(items: list, rng: np.random.Generator,
+                           key: Callable[[Any], object] = lambda x: x) -> list:
     best, best_rep = items, len(items) + 1
     for _ in range(40):
         perm = [items[i] for i in rng.permutation(len(items))]
