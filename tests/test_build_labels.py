@@ -234,3 +234,36 @@ def test_one_labels_file_for_several_clips(named_clips, tmp_path: Path) -> None:
             "--video", b / "video.mp4", "--landmarks", b / "landmarks.csv", "--labels", labels,
             "-o", tmp_path / "x.npz", ok=False)
     assert "give it once for all of them" in p.stderr and not (tmp_path / "x.npz").exists()
+
+
+def advised(message: str, **values: object) -> list[str]:
+    """The command lines quoted in an error message (its `...` parts), placeholders filled from ``values``."""
+    parts = message.split("`")[1::2]
+    return [" ".join(str(values.get(w, w)) for w in part.split()) for part in parts]
+
+
+def test_the_commands_error_messages_advise_work(action_model_build: dict, synth_training: Path,
+                                                 tmp_path: Path) -> None:
+    """A later session (glasses, another light and room) that the model cannot fit: ``facemap fit`` advises a
+    few annotated frames of it as one more clip; that build, run as the message says, then tracks it."""
+    s2 = tmp_path / "session2"
+    run("synth", "--identity", TEST_IDENTITY, "--take", "performance", "--session", 2, "--keyframes", 5,
+        "--frames", 40, "-o", s2)
+    p = run("fit", action_model_build["model"], s2 / "video.mp4", "-o", tmp_path / "before.csv", ok=False)
+    message = p.stderr.strip().splitlines()[-1]
+    assert "Add a few annotated frames of this recording to the model" in message, p.stderr
+    build, clip = advised(message, VIDEO=s2 / "video.mp4", **{"FRAMES.csv": s2 / "keyframes.csv"})
+    assert build == "facemap build" and clip.startswith("--video ")
+    first = ["--video", synth_training / "video.mp4", "--landmarks", synth_training / "landmarks.csv",
+             "--labels", synth_training / "labels.json"]  # the model's own build (conftest's action_model)
+    model = tmp_path / "with_session2.npz"
+    p = run(*build.split()[1:], *first, *clip.split(), "-o", model)
+    assert "clip(s) without labels (video.mp4)" in p.stdout
+    p = run("fit", model, s2 / "video.mp4", "-o", tmp_path / "after.csv")
+    tracked = int(p.stdout.split("tracked ")[1].split()[0])
+    assert tracked >= 30, p.stdout  # of its 40 frames
+    # the build's own advice: labels that are neutral only are refused, and `--standard` builds
+    kf = ["--video", s2 / "video.mp4", "--landmarks", s2 / "keyframes.csv"]
+    p = run("build", *kf, "--labels", "neutral", "-o", tmp_path / "m.npz", ok=False)
+    assert "pass --standard for a tracking model" in p.stderr
+    run("build", *kf, "--labels", "neutral", "--standard", "-o", tmp_path / "m.npz")

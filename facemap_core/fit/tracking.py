@@ -349,8 +349,9 @@ def _no_face_message(n: int, stats: dict) -> str:
     return (f"the detector found a face in {boxes} of the {n} frames, but the model could not fit it (best "
             f"residual {stats.get('best_residual', math.nan):.2f}, the limit is {stats.get('lost_threshold', math.nan):.2f}): "
             "the recording looks unlike the model's training frames (glasses, other light, another person?). "
-            "Add a few annotated frames of this recording to the model: `facemap build` with this video as a "
-            "second --video/--landmarks group")
+            "Add a few annotated frames of this recording to the model: `facemap build` again, with this video "
+            "as one more clip, `--video VIDEO --landmarks FRAMES.csv` (the landmarks of a few of its frames, no "
+            "--labels)")
 
 
 def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterable[np.ndarray], *,
