@@ -20,6 +20,7 @@ from facemap_core.actions import DEFAULT_SET, EXPRESSIONS
 from facemap_core.annotate.alignment import align_recording
 from facemap_core.annotate.named_labels import named_labels, rest_side
 from facemap_core.annotate.protocol import default_protocol
+from facemap_core.annotate.training_labels import named_actions
 from facemap_core.annotate.window_labels import protocol_labels
 from facemap_core.errors import FaceMapError
 from facemap_core.io.labels import frames_mask, read_labels, read_labels_document, split_labels
@@ -156,6 +157,20 @@ def test_the_rest_end_is_where_the_clip_starts_else_ends_else_the_landmarks_say(
     assert rest_side(mid_start, None) == (True, "where the clip ends")
     both_mid = np.r_[np.full(10, 0.5), np.zeros(40), np.ones(40), np.full(10, 0.5)]
     assert rest_side(both_mid, 60) == (False, "at the landmarks' rest frame")
+
+
+def test_whole_clip_names_are_actions_expressions_and_your_own_expressions(tmp_path: Path) -> None:
+    from facemap_core.actions import read_actions_file
+
+    f = tmp_path / "mine.json"
+    f.write_text(json.dumps({"format": "facemap-actions", "version": 1, "actions": [
+        {"name": "left_corner_pull", "region": [52, 53, 54, 55, 56, 63, 64, 65], "expression": "smirk"}]}))
+    full = DEFAULT_SET.plus(read_actions_file(f))
+    assert named_actions("jaw_open", DEFAULT_SET) == ("jaw_open",)
+    assert named_actions("disgust", DEFAULT_SET) == EXPRESSIONS["disgust"]
+    assert named_actions("eyes_closed", DEFAULT_SET) == ("left_eye_blink", "right_eye_blink")
+    assert named_actions("neutral", DEFAULT_SET) == ()
+    assert named_actions("smirk", DEFAULT_SET) is None and named_actions("smirk", full) == ("left_corner_pull",)
 
 
 def test_build_trusts_whole_clip_names(named_clips, tmp_path: Path) -> None:

@@ -69,9 +69,9 @@ def test_build_cli_takes_groups_and_reports_bad_groups(tmp_path: Path, synth_tra
             "--video", tmp_path / "missing.mp4", "--landmarks", b, "--labels", d / "labels.json", "-o", bad,
             ok=False)
     assert "missing.mp4" in p.stderr and len(p.stderr.strip().splitlines()) == 1 and not bad.exists()
-    p = run("build", "--video", d / "video.mp4", "--landmarks", a, "--labels", d / "labels.json",
-            "--video", d / "video.mp4", "--landmarks", b, "-o", bad, ok=False)
-    assert "--labels for every clip" in p.stderr and not bad.exists()
+    p = run("build", "--video", d / "video.mp4", "--landmarks", a, "--video", d / "video.mp4", "--landmarks", b,
+            "-o", bad, ok=False)  # a clip without labels is appearance variation, but some clip needs labels
+    assert "give --labels or --protocol for at least one clip" in p.stderr and not bad.exists()
     p = run("build", "--landmarks", a, "--video", d / "video.mp4", "-o", bad, ok=False)
     assert "must follow the --video" in p.stderr
 

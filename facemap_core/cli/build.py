@@ -178,8 +178,7 @@ def _sources(takes: list[dict], pairs: list[tuple[str, str]], action_set: Action
             i = others[0]
             raise FaceMapError(f"it labels {len(clips)} clips (its clips block), so give it once for all of them; "
                                f"clip {i + 1} ({Path(pairs[i][0]).name}) has its own --labels or --protocol", lab)
-        lengths = [_clip_length(lm, args.skip_missing or takes[i].get("landmarks") is None)
-                   for i, (_, lm) in enumerate(pairs)]
+        lengths = [_clip_length(lm) for _, lm in pairs]
         check_clips_block(clips, lengths, lab, [lm for _, lm in pairs])
         for i, (part, c) in enumerate(zip(split_labels(labels, clips), clips, strict=True)):
             named = c.get("video")
@@ -191,7 +190,7 @@ def _sources(takes: list[dict], pairs: list[tuple[str, str]], action_set: Action
     return sources
 
 
-def _clip_length(landmarks: str, skip_missing: bool) -> int:
+def _clip_length(landmarks: str) -> int:
     """A clip's frames in the joined numbering: up to its last frame with landmarks, + 1."""
     from ..model.build import read_any_landmarks
 
