@@ -282,3 +282,20 @@ def test_the_commands_error_messages_advise_work(action_model_build: dict, synth
     p = run("build", *kf, "--labels", "neutral", "-o", tmp_path / "m.npz", ok=False)
     assert "pass --standard for a tracking model" in p.stderr
     run("build", *kf, "--labels", "neutral", "--standard", "-o", tmp_path / "m.npz")
+
+
+def test_retargeting_onto_a_model_without_labels_advises_a_build_that_works(synth_training: Path,
+                                                                            tmp_path: Path) -> None:
+    traj = tmp_path / "traj.csv"
+    run("synth", "--identity", TEST_IDENTITY, "--take", "performance", "--frames", 12, "-o", tmp_path / "perf")
+    traj.write_text((tmp_path / "perf" / "truth.csv").read_text())
+    take = ["--video", synth_training / "video.mp4", "--landmarks", synth_training / "landmarks.csv"]
+    run("build", *take, "--standard", "--every", 4, "-o", tmp_path / "standard.npz")
+    p = run("retarget", traj, "--model", tmp_path / "standard.npz", "-o", tmp_path / "a.mp4", ok=False)
+    (command,) = advised(p.stderr.strip().splitlines()[-1])
+    assert command == "facemap build --labels", p.stderr
+    build, option = command.rsplit(" ", 1)  # the same build, with the take's labels
+    run(*build.split()[1:], *take, option, synth_training / "labels.json", "--every", 4, "--no-tracker",
+        "-o", tmp_path / "action.npz")
+    run("retarget", traj, "--model", tmp_path / "action.npz", "-o", tmp_path / "b.mp4")
+    assert (tmp_path / "b.mp4").exists()
