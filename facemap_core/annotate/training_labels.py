@@ -135,9 +135,10 @@ def build_labels(data: TrainingData, sources: list[LabelSource], action_set: Act
             got = protocol_labels(data, rows, offset, al, action_set, name=src.where)
             got.notes.insert(0, f"{src.where}protocol {al.protocol.name!r}: {al.summary()}")
             if al.quality.verdict != "good":
-                got.warnings.append(f"{src.where}the recording fits its protocol only {al.quality.verdict}ly "
-                                    f"(r {al.quality.r:.2f}, margin {al.quality.margin:.2f}): check the windows' "
-                                    "frames below")
+                q = al.quality
+                margin = f", margin {q.margin:.2f}" if np.isfinite(q.margin) else ""
+                got.warnings.append(f"{src.where}the recording fits its protocol only {q.verdict}ly (r {q.r:.2f}"
+                                    f"{margin}): check the windows' frames below")
         elif src.kind != "none":
             raise ValueError(f"unknown label source {src.kind!r}")
         parts.append(None if src.kind == "none" else got.labels)
