@@ -115,6 +115,22 @@ def test_build_with_a_protocol_says_what_it_found_and_writes_the_labels(protocol
     assert "exists; pass --force" in p.stderr
 
 
+def test_build_with_a_protocol_recorded_with_its_prompts_needs_no_search(protocol_take, tmp_path: Path) -> None:
+    """``facemap live --protocol`` writes where the prompts lie in its recording: the build puts them there."""
+    d, truth = protocol_take
+    doc = json.loads((d / "protocol.json").read_text())
+    doc["recording"] = {"offset_s": 1.7 + 0.45, "rate": 1.02}  # where the actor performed them
+    (tmp_path / "take.protocol.json").write_text(json.dumps(doc))
+    out = tmp_path / "person.npz"
+    p = run("build", "--video", d / "video.mp4", "--landmarks", d / "landmarks.csv", "--protocol",
+            tmp_path / "take.protocol.json", "--every", 2, "--no-tracker", "-o", out)
+    first = p.stdout.splitlines()[0]
+    assert "recorded with its prompts (offset +2.15 s, rate 1.0200)" in first and first.endswith("good"), first
+    labels = read_labels(out.with_name("person.labels.json"))
+    j = TRUTH_ACTIONS.index("jaw_open")
+    assert truth[frames_mask(labels, "jaw_open", np.arange(len(truth))), j].min() >= 0.4
+
+
 @pytest.fixture(scope="module")
 def named_clips(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, np.ndarray]]:
     """Clips of one expression or action each, as a user records them: rest, the face twice, rest; one mostly
