@@ -4,7 +4,7 @@ first part fitted to the rest (§2, §3.2).
 
 Usage: .venv/bin/python scripts/evaluate_people.py [--clips posed_man,person_c_take1] [--methods hand,proposed,named]
                                                    [--workdir DIR] [--json FILE] [--max-train-frames 600]
-                                                   [--crosstalk test|all] [--no-fit] [--show-labels]
+                                                   [--crosstalk test|all] [--no-fit] [--show-labels] [--lopo]
 
 Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.json):
   1. labels three ways over the whole clip: by hand; ``facemap label``'s proposals (``propose_labels``); and
@@ -17,6 +17,13 @@ Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.jso
      r of smile, brows and jaw against the reference landmarks' geometry, and the cross-talk between regions.
 Tracks are cached in --workdir per clip, method, training labels, frames and facemap_core's source.
 docs/notes/people.md says what each figure means.
+
+With --lopo, the label proposals chosen across people: each candidate of the rules' thresholds
+(``people_rules.GRID``) is scored per person against the hand labels, and each person's figure is that of the
+thresholds chosen on the other five (leave-one-person-out), beside the start's and the defaults'; then (unless
+--no-fit) each held-out person's model, built from its training part's proposals with those thresholds, and on its
+test part the right action rising most over each posed segment. The scores are cached in --workdir
+(docs/notes/people.md, "Choosing the rules across people").
 """
 
 from __future__ import annotations
@@ -61,10 +68,14 @@ METHODS = ("hand", "proposed", "named")
 
 
 def source_hash() -> str:
-    """A digest of facemap_core's sources: a cached track is reused only on the code that made it."""
+    """A digest of the sources a model is built and tracked with (facemap_core but its label proposals and
+    command line, which nothing in the build or the fit imports: the labels are in each track's key), so a
+    cached track is reused only on the code that made it."""
     h = hashlib.sha1()
-    for p in sorted((REPO / "facemap_core").rglob("*.py")):
-        h.update(p.read_bytes())
+    for p in sorted((REPO / "facemap_core").rglob("*")):
+        rel = p.relative_to(REPO / "facemap_core").parts
+        if p.suffix in (".py", ".json") and rel[0] not in ("annotate", "cli"):
+            h.update(p.read_bytes())
     return h.hexdigest()[:10]
 
 
@@ -272,6 +283,51 @@ def summary(results: dict, methods: list[str]) -> None:
                   f"{fmt(mod['r'].get('surprised_forehead', float('nan'))):>6}  {xt}")
 
 
+def lopo_models(res: dict, names: list[str], work: Path, max_train: int, code: str) -> dict:
+    """Per held-out person: the model of its training part built from the proposals with the thresholds chosen
+    on the other people (``people_lopo.run_lopo``'s ``res``), tracked over the clip, and on its test part each
+    posed segment's rises (does the right action rise most); then one table of every person's figures."""
+    from dataclasses import replace
+
+    from people_rules import START
+
+    out = {}
+    print("\nmodels of each held-out person's training part, from the proposals with the thresholds chosen on the "
+          "other people; on the test part: lost frames, r, then each test segment's rises")
+    for name in names:
+        clip = load_clip(name)
+        frames, points = read_any_landmarks(DATA / f"{name}.landmarks68.csv")
+        labels = proposed_labels(points, 0, clip.train_end, replace(START, **res[name]["chosen"]))
+        print(f"== {name}: training labels {short(labels)}", flush=True)
+        if not any(v for a, v in labels.items() if a != "neutral"):
+            out[name] = {"error": "no action labelled in the training part"}
+            continue
+        tr = model_track(clip, "proposed", labels, frames, points, max(1, math.ceil(clip.train_end / max_train)),
+                         work, code)
+        scope = np.arange(len(points)) >= clip.train_end
+        out[name] = print_model(clip, "held out", tr, geometry(points, clip), scope)
+    print("\nleave-one-person-out, per held-out person: the proposals' score against the hand labels (start's -> "
+          "held out), hand segments found over the clip, and with the held-out model on the test part: the right "
+          "action rising most over each posed segment, the smallest margin, smile and brow r")
+    print(f"  {'person':<19} {'score':>13} {'segments':>8} {'right action':>12} {'min margin':>10} {'smile r':>7} "
+          f"{'brow r':>6}")
+    for name in names:
+        r, mod = res[name], out[name]
+        found = f"{r['found']}/{r['segments']}"
+        if "error" in mod:
+            print(f"  {name:<19} {r['start']:.3f} -> {r['held_out']:.3f} {found:>8} {mod['error']}")
+            continue
+        scored = [x for x in mod["rises"] if x["result"] in ("yes", "NO")]
+        absent = sum(x["result"] == "not in model" for x in mod["rises"])
+        right = f"{sum(x['result'] == 'yes' for x in scored)}/{len(scored)}" + (f" +{absent}" if absent else "")
+        margin = min((x["margin"] for x in scored), default=float("nan"))
+        print(f"  {name:<19} {r['start']:.3f} -> {r['held_out']:.3f} {found:>8} {right:>12} {fmt(margin, '+.2f'):>10} "
+              f"{fmt(mod['r'].get('smile', float('nan'))):>7} {fmt(mod['r'].get('surprised_forehead', float('nan'))):>6}")
+    print("  (right action: segments where an expected action rose most / scored; +N: segments whose actions the "
+          "model lacks)")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--clips", default=",".join(CLIPS), help="comma-separated clip stems (default: all six)")
@@ -284,6 +340,8 @@ def main() -> int:
                     "measured on: the test part (held out) or every tracked frame")
     ap.add_argument("--no-fit", action="store_true", help="labels and their agreement only (no models)")
     ap.add_argument("--show-labels", action="store_true", help="print each method's label ranges")
+    ap.add_argument("--lopo", action="store_true", help="choose the proposals' thresholds leaving one person out "
+                    "at a time, and print each held-out person's figures (with --no-fit, no models)")
     args = ap.parse_args()
     clips, methods = args.clips.split(","), args.methods.split(",")
     for c in clips:
@@ -295,6 +353,15 @@ def main() -> int:
             print(f"evaluate_people.py: error: unknown method {m!r} (one of {', '.join(METHODS)})", file=sys.stderr)
             return 2
     warnings.filterwarnings("ignore", "Mean of empty slice")
+    if args.lopo:
+        from people_lopo import run_lopo
+
+        res = run_lopo(clips, Path(args.workdir))
+        if not args.no_fit:
+            res["_models"] = lopo_models(res, clips, Path(args.workdir), args.max_train_frames, source_hash())
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=1, default=float))
+        return 0
     code = source_hash()
     print("scripts/evaluate_people.py " + " ".join(sys.argv[1:]) + f"   (facemap_core {code})")
     results = {c: evaluate(c, methods, Path(args.workdir), args.max_train_frames, args.crosstalk == "all",

@@ -13,10 +13,12 @@ from typing import Any
 import numpy as np
 
 from ..annotate.clip import clip_landmarks, write_proposal
+from ..annotate.rules import DEFAULT as LABELS  # the proposals' thresholds, chosen across people
 from ..errors import FaceMapError
 from ..io.files import check_writable
 from ..io.landmark_formats import write_landmarks
 from ..io.landmark_set import LandmarkSet
+from ..model.schemes import Scheme
 from . import common
 
 LANDMARKS_HELP = """\
@@ -43,7 +45,9 @@ facemap build numbers several clips. A take is also split where the face
 jumps (clips joined into one video). Frames proposed for two opposing actions
 (a brow raised and lowered, smile and frown) go to one of them and are listed
 as flags in the labels file; a neutral frame that does not look neutral
-(mouth open, brows away from the take's rest) is warned about.
+(mouth open, brows away from the take's rest) is warned about, and so is a
+take with no neutral face at all (the face never rests, or the brows never
+relax), with what to record instead.
 With --sheets DIR, writes a contact sheet PNG for each proposed segment, each
 beside its nearest neutral frame.
 """
@@ -79,10 +83,11 @@ def register(subparsers: Any) -> None:
                    help="also write the per-frame geometric measures and action scores as CSV")
     q.add_argument("--scheme", default=None, help="landmark scheme, checked against the point count as in "
                                                   "facemap build (default: ibug68 for 68 points, facemap77 for 77)")
-    q.add_argument("--high", type=float, default=0.04, help="score a segment must reach, in inter-ocular "
-                                                            "distances (default 0.04)")
-    q.add_argument("--low", type=float, default=0.02, help="score a segment stays above (default 0.02)")
-    q.add_argument("--min-length", type=int, default=6, metavar="FRAMES", help="shortest segment (default 6)")
+    q.add_argument("--high", type=float, default=LABELS.high, help="score a segment must reach, in inter-ocular "
+                                                                   f"distances (default {LABELS.high})")
+    q.add_argument("--low", type=float, default=LABELS.low, help=f"score a segment stays above (default {LABELS.low})")
+    q.add_argument("--min-length", type=int, default=LABELS.min_length, metavar="FRAMES",
+                   help=f"shortest segment (default {LABELS.min_length})")
     common.add_force(q)
     q.set_defaults(func=cmd_label)
 
@@ -113,7 +118,7 @@ def cmd_landmarks(args: argparse.Namespace) -> int:
 SHEET_FILES = ["*_??????-??????.png", "neutral.png", "clip*_neutral.png"]
 
 
-def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
+def _clips(args: argparse.Namespace, scheme: Scheme | None) -> list[tuple[str, str, LandmarkSet]]:
     """(video, landmarks, landmarks reindexed to the video's frames) per clip, checked."""
     videos, marks = list(args.video), list(args.landmarks)
     if len(videos) != len(marks):
@@ -123,7 +128,7 @@ def _clips(args: argparse.Namespace) -> list[tuple[str, str, LandmarkSet]]:
         raise FaceMapError(f"--neutral: give one frame per VIDEO ({len(videos)}), got {len(args.neutral)}")
     out = []
     for k, (v, lm) in enumerate(zip(videos, marks)):
-        ls, _ = clip_landmarks(lm, v)
+        ls, _ = clip_landmarks(lm, v, scheme)
         if args.neutral is not None:
             f = args.neutral[k]
             where = f" (clip {k + 1}, {Path(v).name})" if len(videos) > 1 else ""
@@ -145,10 +150,19 @@ def _clip_length(ls: LandmarkSet, several: bool) -> int:
     return int(has[-1]) + 1 if len(has) else ls.n_frames
 
 
+def _scheme(args: argparse.Namespace) -> Scheme | None:
+    """The --scheme, checked against the first clip's point count as facemap build checks it; None without."""
+    from ..io.landmark_formats import read_landmarks
+    from ..model.build import resolve_scheme
+
+    if not args.scheme:
+        return None
+    return resolve_scheme(args.scheme, read_landmarks(args.landmarks[0]).n_points, args.landmarks[0])
+
+
 def cmd_label(args: argparse.Namespace) -> int:
     from ..annotate.labelling import LabelProposal, propose_labels, write_measures_csv
     from ..annotate.sheets import write_contact_sheets
-    from ..model.build import resolve_scheme
 
     force = getattr(args, "force", False)
     common.check_distinct(args.output, args.measures)
@@ -156,11 +170,11 @@ def cmd_label(args: argparse.Namespace) -> int:
                          folders={args.sheets: SHEET_FILES} if args.sheets else None)
     if not args.low < args.high:
         raise FaceMapError(f"--low ({args.low}) must be below --high ({args.high})")
-    clips = _clips(args)
+    scheme = _scheme(args)
+    clips = _clips(args, scheme)
     several = len(clips) > 1
     if len({ls.n_points for *_, ls in clips}) > 1:
         raise FaceMapError("every clip's landmarks need the same number of points", args.landmarks[-1])
-    scheme = resolve_scheme(args.scheme, clips[0][2].n_points, args.landmarks[0]) if args.scheme else None
     lengths = [_clip_length(ls, several) for *_, ls in clips]
     offsets = [int(x) for x in np.cumsum([0] + lengths[:-1])]
     points = np.concatenate([ls.points[:n] for (*_, ls), n in zip(clips, lengths)])
@@ -170,8 +184,9 @@ def cmd_label(args: argparse.Namespace) -> int:
                                          local=args.local_rest, cuts=not args.single_neutral)
     n_segments = sum(len(v) for k, v in prop.labels.items() if k != "neutral")
     if n_segments == 0:
+        why = f"; {prop.no_neutral}" if prop.no_neutral else ""
         raise FaceMapError(f"no action segments found (scores never reach --high {args.high} inter-ocular "
-                           f"distances for {args.min_length} frames); try a lower --high or another --neutral",
+                           f"distances for {args.min_length} frames); try a lower --high or another --neutral{why}",
                            args.landmarks[0])
     clip_meta = None
     if several:
@@ -183,6 +198,8 @@ def cmd_label(args: argparse.Namespace) -> int:
         write_measures_csv(args.measures, prop)
     print(prop.summary())
     print(f"-> {args.output}")
+    if prop.no_neutral:
+        print(f"warning: {prop.no_neutral}")
     for w in prop.warnings:
         print(f"warning: {w}; pass --neutral FRAME to choose one")
     for f in prop.flags:
@@ -194,7 +211,8 @@ def cmd_label(args: argparse.Namespace) -> int:
         n_sheets = 0
         for k, ((v, _, ls), o) in enumerate(zip(clips, offsets)):
             n_sheets += len(write_contact_sheets(v, ls.points, prop.labels, args.sheets, prop.rest_frames,
-                                                 frame_offset=o, prefix=f"clip{k + 1}_" if several else ""))
+                                                 frame_offset=o, prefix=f"clip{k + 1}_" if several else "",
+                                                 scheme=scheme))
         print(f"{n_sheets} contact sheet(s) -> {args.sheets}")
     missing = int(np.sum(~np.isfinite(points).all(axis=(1, 2))))
     if missing:
