@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from typing import Any
 
@@ -73,11 +74,22 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for p, what in ((lm, "landmarks"), (pc, "parameters")):
         if p is not None:
             print(f"  {what:<10} {p}")
+    span = _outside_span(model, track)
+    if span is not None:
+        print(f"warning: {args.video}: {span}", file=sys.stderr)
     if track.truncated:
         expected = f" of the {reader.frame_count} the file declares" if reader.frame_count else ""
         raise FaceMapError(f"the video is corrupt or truncated: decoding stopped after {n} frames{expected}; "
                            f"those {n} frames were fitted and written", args.video)
     return 0
+
+
+def _outside_span(model: Any, track: Any) -> str | None:
+    """The warning's text where the take lies outside what the model spans (``model.fit_quality``), else None."""
+    from ..model.fit_quality import outside_span
+
+    found = None if track.fit_quality is None else outside_span(model, track.fit_quality)
+    return None if found is None else found.message()
 
 
 def register(subparsers: Any) -> None:

@@ -17,6 +17,7 @@ from ..model.action_modes import neutral_frames, tracked_readout
 from ..model.appearance import AppearanceModel
 from ..model.build import TrainingData, build_model
 from ..model.lids import LID_ACTIONS, lid_readout
+from .quality import training_fit_quality
 from .tracking import fit_video
 
 
@@ -30,6 +31,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
     true_c = model.params_from_sample(data.shapes, data.textures)
     params: dict[int, np.ndarray] = {}
     points: dict[int, np.ndarray] = {}
+    tracks = []
     for video, offset in data.takes or [(data.video, 0)]:
         try:
             track = fit_video(model, video, require_face=False, progress=True)
@@ -37,6 +39,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
             if note:
                 note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
             return False
+        tracks.append((track, offset))
         params.update({offset + int(f): track.params[i] for i, f in enumerate(track.frames)})
         points.update({offset + int(f): track.landmarks[i] for i, f in enumerate(track.frames)})
     fitted = np.full_like(true_c, np.nan)
@@ -52,7 +55,8 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
         ok = np.isfinite(fitted_points).all(axis=(1, 2))
         lids = lid_readout(model.scheme, fitted_points, neutral & ok,
                            {a: frames_mask(labels, a, data.frames) & ok for a in LID_ACTIONS}, table.modes)
-    model.actions = replace(table, tracking=tracked_readout(table, fitted, true_c, neutral=neutral), lids=lids)
+    model.actions = replace(table, tracking=tracked_readout(table, fitted, true_c, neutral=neutral), lids=lids,
+                            fit_quality=training_fit_quality(model, tracks, data.frames, data.image_points))
     return True
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from ..model.appearance import AppearanceModel, normalise_texture
+from ..model.regions import expand_mask
 from ..model.shapes import Similarity, fit_similarity
 from .cache import ModelCache
 
@@ -106,6 +107,11 @@ class CombinedRefiner:
         self.tex_basis = (model.texture_pca.components @ model.q_texture).astype(np.float32)  # (D, k)
         self.shape_mean = model.shape_pca.mean.reshape(-1, 2)
         self.shape_basis = (model.shape_pca.components @ model.q_shape / model.shape_weight)  # (2n, k)
+        # per region, the residual's mean square inside its mask (the fit quality, ``model.fit_quality``)
+        self.region_names = tuple(model.region_masks)
+        masks = np.array([expand_mask(model.region_masks[r], ch) for r in self.region_names], dtype=np.float32)
+        self.region_weights = masks / np.maximum(masks.sum(axis=1, keepdims=True), 1e-9) if len(masks) else \
+            np.zeros((0, n_px), dtype=np.float32)
 
     def _sample(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
         mx, my = self.frame.sample_coordinates(points)
@@ -125,6 +131,12 @@ class CombinedRefiner:
 
         Returns (c, the model's landmarks for c in the image, the final mean squared residual).
         """
+        c, pts, err, _ = self.refine_regions(image, image_points, c0, iterations)
+        return c, pts, err
+
+    def refine_regions(self, image: np.ndarray, image_points: np.ndarray, c0: np.ndarray,
+                       iterations: int = DEFAULT_ITERATIONS) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """``refine``, and the final residual's mean square inside each region's mask (``region_names``' order)."""
         base_pose = fit_similarity(self.mean_shape, image_points)  # model frame -> image
         p = np.concatenate([np.zeros(4), np.asarray(c0, dtype=np.float64)])
 
@@ -156,7 +168,7 @@ class CombinedRefiner:
                     break
             if not accepted:
                 break
-        return p[4:], pts, err
+        return p[4:], pts, err, self.region_weights @ (r * r)
 
 
 def _pose_delta(q: np.ndarray) -> Similarity:

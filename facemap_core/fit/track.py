@@ -16,6 +16,7 @@ import numpy as np
 from ..actions import ACTIONS
 from ..io.files import check_writable
 from ..io.trajectories import HEAD_COLUMNS, Trajectories
+from ..model.fit_quality import FitQuality
 
 
 @dataclass
@@ -32,6 +33,7 @@ class FrameFit:
     lost: bool
     detected: bool  # a detection (re)started the fit on this frame
     iterations: int
+    regions: np.ndarray | None = None  # the refined fit's residual per region of the model (``fit.refine``)
 
 
 @dataclass
@@ -54,6 +56,11 @@ class Track:
     #: ``track_frames``' counters: frames, tracked, lost, detections, boxes (detections that found a face),
     #: best_residual (a detection's best fit) and lost_threshold (the last one)
     stats: dict[str, float] = field(default_factory=dict)
+    #: the take's fit quality (``model.fit_quality``: the tracker's and each region's residual), over every frame
+    #: fitted, kept or not; per tracked frame (kept), the region residuals in ``region_names``' order (NaN: lost)
+    fit_quality: FitQuality | None = None
+    region_residuals: np.ndarray | None = None
+    region_names: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.frames)

@@ -19,7 +19,9 @@ from ..errors import FaceMapError
 from ..io.video import VideoReader
 from ..model.action_modes import action_values
 from ..model.appearance import AppearanceModel
+from ..model.fit_quality import FitQuality
 from .detect import BoxCalibration, FaceDetector, model_calibration
+from .quality import region_residual_rows
 from .search import FitResult, Fitter, get_fitter, pose_from_params, pose_params
 from .threads import blas_threads, prefetch
 from .track import FrameFit, Track
@@ -308,14 +310,15 @@ def track_frames(model: AppearanceModel, frames: Iterable[np.ndarray], fps: floa
             c = reader.project(image, fit.points, fit if reader is fitter else None)
         else:
             c = nan_c.copy()
+        regions = None
         if refiner is not None:
-            c = refiner.refine(image, fit.points, c)[0]
+            c, _, _, regions = refiner.refine_regions(image, fit.points, c)
         if smooth:
             c = f_c(c, t)
             pts = f_pts(pts, t)
         v = action_values(model, c[None], tracked=True, points=pts[None])[0] if has_actions else nan_v.copy()
         held = (pts, c, v)
-        yield FrameFit(idx, t, pts.copy(), c, v, fit.quality, fit.residual, False, detected, fit.iterations)
+        yield FrameFit(idx, t, pts.copy(), c, v, fit.quality, fit.residual, False, detected, fit.iterations, regions)
 
 
 def _collect(fits: Iterable[FrameFit], rows: dict[str, list], sink: Callable[[FrameFit], None] | None, keep: bool,
@@ -323,6 +326,8 @@ def _collect(fits: Iterable[FrameFit], rows: dict[str, list], sink: Callable[[Fr
     for ff in fits:
         if sink is not None:
             sink(ff)
+        rows["residual"].append(ff.residual)  # the fit quality's, kept whether or not the arrays are
+        rows["regions"].append(ff.regions)
         if keep:
             rows["frames"].append(ff.index)
             rows["time_s"].append(ff.time_s)
@@ -373,7 +378,8 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
         check_frame_size(model, reader.width, reader.height, str(reader.path))
     timestamps = reader.timestamps if reader is not None else None
     stats: dict = {}
-    rows: dict[str, list] = {k: [] for k in ("frames", "time_s", "landmarks", "params", "values", "quality", "lost")}
+    rows: dict[str, list] = {k: [] for k in ("frames", "time_s", "landmarks", "params", "values", "quality", "lost",
+                                             "residual", "regions")}
     bar = Progress(reader.frame_count if reader is not None and reader.frame_count > 0 else None,
                    "tracking") if progress else None
     if threads is not None and threads >= 2:
@@ -391,6 +397,7 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
     if require_face and stats.get("tracked", 0) == 0:
         raise FaceMapError(_no_face_message(n, stats), name)
     n_pts, k = model.scheme.n_points, model.n_modes
+    names, regions = region_residual_rows(model, rows["regions"])
     track = Track(
         frames=np.asarray(rows["frames"], dtype=np.int64),
         time_s=np.asarray(rows["time_s"], dtype=np.float64),
@@ -401,7 +408,8 @@ def fit_video(model: AppearanceModel, frames: str | Path | VideoReader | Iterabl
         lost=np.asarray(rows["lost"], dtype=bool),
         fps=rate, frames_read=n, truncated=bool(reader.truncated) if reader is not None else False,
         detections=stats.get("detections", 0), lost_mode=lost, actions=model.action_names,
-        stats=stats)
+        stats=stats, fit_quality=FitQuality.measure(np.asarray(rows["residual"], dtype=np.float64), regions, names),
+        region_residuals=regions if keep else None, region_names=names)
     return track
 
 

@@ -9,102 +9,26 @@ matrix, which actions are two-sided) is derived once, here. The model file store
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..actions import DEFAULT_SET, PAPER_ACTIONS, REGIONS, is_well_formed
+from .fit_quality import FitQuality
+from .table_entries import (
+    LidReadout,
+    ModeEntry,
+    ModelAction,
+    checked_keys,
+    frozen,
+    read_only_array,
+    whitener_matrix,
+)
 
 if TYPE_CHECKING:
     from .schemes import Scheme
-
-
-def _array(x: object, ndim: int, what: str, n_modes: int | None = None) -> np.ndarray:
-    """A read-only float64 copy of ``x``, checked to have ``ndim`` dimensions of ``n_modes`` each (if given)."""
-    a = np.array(x, dtype=np.float64, order="C")  # C order: products match those of a file's arrays bit for bit
-    if a.ndim != ndim or (n_modes is not None and a.shape != (n_modes,) * ndim):
-        want = "x".join([str(n_modes if n_modes is not None else "k")] * ndim)
-        raise ValueError(f"{what} has shape {a.shape}, not {want}")
-    a.flags.writeable = False
-    return a
-
-
-def _frozen(d: Mapping | None = None) -> Mapping:
-    return MappingProxyType(dict(d or {}))
-
-
-def _keys(d: object, required: Iterable[str], optional: Iterable[str], what: str) -> dict:
-    """``d`` as a dict, checked to hold every required key and no key outside required and optional."""
-    if not isinstance(d, dict):
-        raise ValueError(f"{what} is not a JSON object")
-    required, optional = set(required), set(optional)
-    lacking, unknown = sorted(required - set(d)), sorted(set(d) - required - optional)
-    if lacking or unknown:
-        raise ValueError(f"{what}: " + "; ".join(([f"lacks {lacking}"] if lacking else [])
-                                                  + ([f"unknown key(s) {unknown}"] if unknown else [])))
-    return d
-
-
-def whitener_matrix(whitener: np.ndarray) -> np.ndarray:
-    """W (k, k); a (k,) vector is taken as the modes' sd, W = diag(1 / sd)."""
-    w_mat = np.asarray(whitener, dtype=np.float64)
-    return np.diag(1.0 / np.maximum(w_mat, 1e-12)) if w_mat.ndim == 1 else w_mat
-
-
-@dataclass(frozen=True)
-class ModelAction:
-    """One of a model's actions as built: its region (a key of ``model.region_masks``) and the region's model
-    points, and, from its actions file, its expression, opposite and number in Table 1."""
-
-    name: str
-    region: str
-    points: tuple[int, ...]
-    expression: str | None = None
-    opposite: str | None = None
-    table1: int | None = None
-
-    def to_json(self) -> dict:
-        d: dict[str, Any] = {"name": self.name, "region": self.region}
-        for k in ("expression", "opposite", "table1"):
-            if getattr(self, k) is not None:
-                d[k] = getattr(self, k)
-        d["points"] = list(self.points)
-        return d
-
-    @classmethod
-    def from_json(cls, d: object) -> ModelAction:
-        d = _keys(d, ("name", "region", "points"), ("expression", "opposite", "table1"), "an action definition")
-        return cls(str(d["name"]), str(d["region"]), tuple(int(k) for k in d["points"]), d.get("expression"),
-                   d.get("opposite"), None if d.get("table1") is None else int(d["table1"]))
-
-
-@dataclass(frozen=True)
-class ModeEntry:
-    """An action's mode of c (§3.2): the mode, the action's sign on it, and the training limits of
-    sign * c[mode]; ``share`` is the mode's share of the direction's energy, ``shared_with`` the opposite
-    action that shares the mode (a brow's raise and lowering), ``direction_norm`` |d_a|."""
-
-    mode: int
-    sign: float
-    max: float
-    min: float
-    share: float
-    shared_with: str | None
-    direction_norm: float
-
-    KEYS = ("mode", "sign", "max", "min", "share", "shared_with", "direction_norm")
-
-    def to_json(self) -> dict:
-        return {k: getattr(self, k) for k in self.KEYS}
-
-    @classmethod
-    def from_json(cls, d: object) -> ModeEntry:
-        d = _keys(d, cls.KEYS, (), "an action's mode entry")
-        return cls(int(d["mode"]), float(d["sign"]), float(d["max"]), float(d["min"]), float(d["share"]),
-                   d["shared_with"], float(d["direction_norm"]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,13 +50,13 @@ class ReadoutMetric:
         if self.whitener is None and self.mode_sd is None:
             raise ValueError("a read-out metric needs a whitener or the modes' sd")
         k = len(self.mode_sd) if self.mode_sd is not None else None
-        w = None if self.whitener is None else _array(self.whitener, 2, "the whitener", k)
+        w = None if self.whitener is None else read_only_array(self.whitener, 2, "the whitener", k)
         object.__setattr__(self, "whitener", w)
         if self.mode_sd is not None:
-            object.__setattr__(self, "mode_sd", _array(self.mode_sd, 1, "mode_sd"))
+            object.__setattr__(self, "mode_sd", read_only_array(self.mode_sd, 1, "mode_sd"))
         if self.neutral_c is not None:
-            object.__setattr__(self, "neutral_c", _array(self.neutral_c, 1, "neutral_c", k))
-        object.__setattr__(self, "direction_max", _frozen({a: float(v) for a, v in self.direction_max.items()}))
+            object.__setattr__(self, "neutral_c", read_only_array(self.neutral_c, 1, "neutral_c", k))
+        object.__setattr__(self, "direction_max", frozen({a: float(v) for a, v in self.direction_max.items()}))
         weights = np.array(whitener_matrix(w if w is not None else self.mode_sd))
         weights.flags.writeable = False
         object.__setattr__(self, "weights", weights)
@@ -150,34 +74,16 @@ class TrackedReadout:
     neutral_c: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "whitener", _array(self.whitener, 2, "whitener_tracking"))
-        object.__setattr__(self, "direction_max", _frozen({a: float(v) for a, v in self.direction_max.items()}))
+        object.__setattr__(self, "whitener", read_only_array(self.whitener, 2, "whitener_tracking"))
+        object.__setattr__(self, "direction_max", frozen({a: float(v) for a, v in self.direction_max.items()}))
         if self.neutral_c is not None:
-            object.__setattr__(self, "neutral_c", _array(self.neutral_c, 1, "neutral_c_tracking"))
-
-
-@dataclass(frozen=True)
-class LidReadout:
-    """A blink's read-out from the lids (``model.lids``): its eye's six points and the eye aspect ratio at
-    neutral (``open``) and at the labelled blink (``closed``)."""
-
-    points: tuple[int, ...]
-    open: float
-    closed: float
-
-    def to_json(self) -> dict:
-        return {"points": list(self.points), "open": self.open, "closed": self.closed}
-
-    @classmethod
-    def from_json(cls, d: object) -> LidReadout:
-        d = _keys(d, ("points", "open", "closed"), (), "a blink's lids")
-        return cls(tuple(int(k) for k in d["points"]), float(d["open"]), float(d["closed"]))
+            object.__setattr__(self, "neutral_c", read_only_array(self.neutral_c, 1, "neutral_c_tracking"))
 
 
 #: The table's JSON keys in the order ``to_json`` writes them (the order the build made them in).
 JSON_KEYS = ("actions", "missing", "frames", "separated", "columns", "definitions", "region_points", "left_out",
              "directions", "mode_sd", "whitener", "neutral_c", "signed", "direction_max", "readout", "lids",
-             "whitener_tracking", "direction_max_tracking", "tracking_frames", "neutral_c_tracking")
+             "whitener_tracking", "direction_max_tracking", "tracking_frames", "neutral_c_tracking", "fit_quality")
 _REQUIRED = ("actions", "missing", "columns", "definitions", "frames", "separated", "region_points", "left_out",
              "signed", "readout")
 _DIRECTIONS = ("directions", "mode_sd", "direction_max")
@@ -195,20 +101,22 @@ class ActionTable:
     ``directions``: each labelled action's d_a (k,); ``metric``: the read-out's metric on annotated
     frames (with the modes' sd), ``tracking`` on tracked ones (None: not measured);
     ``signed``: values go below 0 on an action's opposite side; ``readout``: "directions" or "mode";
-    ``lids``: the blinks read from the lids too.
+    ``lids``: the blinks read from the lids too; ``fit_quality``: the training take's own tracked fit
+    (``model.fit_quality``; None: not measured).
     """
 
     definitions: tuple[ModelAction, ...]
     modes: Mapping[str, ModeEntry]
-    labelled_frames: Mapping[str, int] = field(default_factory=_frozen)
-    separated: Mapping[str, Mapping[str, int]] = field(default_factory=_frozen)
+    labelled_frames: Mapping[str, int] = field(default_factory=frozen)
+    separated: Mapping[str, Mapping[str, int]] = field(default_factory=frozen)
     left_out: tuple[str, ...] = ()
-    directions: Mapping[str, np.ndarray] = field(default_factory=_frozen)
+    directions: Mapping[str, np.ndarray] = field(default_factory=frozen)
     metric: ReadoutMetric | None = None
     signed: bool = False
     readout: str = "directions"
-    lids: Mapping[str, LidReadout] = field(default_factory=_frozen)
+    lids: Mapping[str, LidReadout] = field(default_factory=frozen)
     tracking: TrackedReadout | None = None
+    fit_quality: FitQuality | None = None
     # derived once from the fields above
     columns: tuple[str, ...] = field(init=False)
     missing: tuple[str, ...] = field(init=False)
@@ -232,25 +140,25 @@ class ActionTable:
         if unknown:
             raise ValueError(f"mode entries of actions {unknown} that are not among the columns {list(columns)}")
         put(self, "columns", columns)
-        put(self, "modes", _frozen(self.modes))
+        put(self, "modes", frozen(self.modes))
         put(self, "missing", tuple(a for a in columns if a not in self.modes))
-        put(self, "labelled_frames", _frozen({a: int(n) for a, n in self.labelled_frames.items()}))
-        put(self, "separated", _frozen({a: _frozen({b: int(n) for b, n in m.items()})
+        put(self, "labelled_frames", frozen({a: int(n) for a, n in self.labelled_frames.items()}))
+        put(self, "separated", frozen({a: frozen({b: int(n) for b, n in m.items()})
                                         for a, m in self.separated.items()}))
         put(self, "left_out", tuple(self.left_out))
-        put(self, "lids", _frozen(self.lids))
-        put(self, "opposites", _frozen({d.name: d.opposite for d in self.definitions if d.opposite}))
-        put(self, "action_regions", _frozen({d.name: d.region for d in self.definitions}))
-        put(self, "region_points", _frozen({d.region: d.points for d in self.definitions if d.region not in REGIONS}))
+        put(self, "lids", frozen(self.lids))
+        put(self, "opposites", frozen({d.name: d.opposite for d in self.definitions if d.opposite}))
+        put(self, "action_regions", frozen({d.name: d.region for d in self.definitions}))
+        put(self, "region_points", frozen({d.region: d.points for d in self.definitions if d.region not in REGIONS}))
         k = None if self.metric is None or self.metric.mode_sd is None else len(self.metric.mode_sd)
-        dirs = {a: _array(d, 1, f"the direction of {a}", k) for a, d in self.directions.items()}
+        dirs = {a: read_only_array(d, 1, f"the direction of {a}", k) for a, d in self.directions.items()}
         if sorted(set(dirs) - set(columns)):
             raise ValueError(f"directions of actions {sorted(set(dirs) - set(columns))} that are not columns")
         if (dirs or self.tracking is not None) and self.metric is None:
             raise ValueError("directions or a tracked metric without a read-out metric")
         if self.readout not in ("directions", "mode"):
             raise ValueError(f"unknown read-out {self.readout!r}")
-        put(self, "directions", _frozen(dirs))
+        put(self, "directions", frozen(dirs))
         names = tuple(a for a in columns if a in dirs)
         put(self, "direction_names", names)
         cols = np.array([columns.index(a) for a in names], dtype=np.intp)
@@ -321,12 +229,14 @@ class ActionTable:
             d["tracking_frames"] = t.frames
             if t.neutral_c is not None:
                 d["neutral_c_tracking"] = t.neutral_c.tolist()
+        if self.fit_quality is not None:
+            d["fit_quality"] = self.fit_quality.to_json()
         return d
 
     @classmethod
     def from_json(cls, d: object, n_modes: int | None = None) -> ActionTable:
         """A table written by ``to_json`` (model files of version 2); ValueError if it is not one."""
-        d = _keys(d, _REQUIRED, set(JSON_KEYS) - set(_REQUIRED), "the action table")
+        d = checked_keys(d, _REQUIRED, set(JSON_KEYS) - set(_REQUIRED), "the action table")
         for group in (_DIRECTIONS, _TRACKING):
             if 0 < len(set(group) & set(d)) < len(group):
                 raise ValueError(f"the action table has only some of {list(group)}")
@@ -350,7 +260,7 @@ class ActionTable:
         """
         if d == {}:
             return None
-        d = _keys(d, ("actions",), set(JSON_KEYS) - {"actions"}, "the action table")
+        d = checked_keys(d, ("actions",), set(JSON_KEYS) - {"actions"}, "the action table")
         if d.get("definitions"):
             defs = tuple(ModelAction.from_json(x) for x in d["definitions"])
             if [a.name for a in defs] != list(d.get("columns") or PAPER_ACTIONS):
@@ -372,10 +282,10 @@ class ActionTable:
             raise ValueError("the action table has directions but no mode_sd")
         if "mode_sd" in d:
             metric = ReadoutMetric(d.get("whitener"), d.get("neutral_c"), d.get("direction_max", {}),
-                                   mode_sd=_array(d["mode_sd"], 1, "mode_sd", n_modes))
+                                   mode_sd=read_only_array(d["mode_sd"], 1, "mode_sd", n_modes))
         tracking = None
         if "whitener_tracking" in d:
-            tracking = TrackedReadout(_array(d["whitener_tracking"], 2, "whitener_tracking", n_modes),
+            tracking = TrackedReadout(read_only_array(d["whitener_tracking"], 2, "whitener_tracking", n_modes),
                                       d["direction_max_tracking"], int(d["tracking_frames"]),
                                       d.get("neutral_c_tracking"))
         return cls(
@@ -390,6 +300,7 @@ class ActionTable:
             readout=str(d.get("readout", "mode")),
             lids={a: LidReadout.from_json(e) for a, e in d.get("lids", {}).items()},
             tracking=tracking,
+            fit_quality=FitQuality.from_json(d["fit_quality"]) if "fit_quality" in d else None,
         )
 
 
