@@ -21,6 +21,8 @@ from facemap_core.model.storage import VERSION, load_model, save_model
 V1_KEYS = ("actions", "missing", "frames", "separated", "columns", "definitions", "region_points", "left_out",
            "directions", "mode_sd", "whitener", "neutral_c", "signed", "direction_max", "readout", "lids",
            "whitener_tracking", "direction_max_tracking", "tracking_frames", "neutral_c_tracking")
+#: Keys version 2 adds after version 1's (``model/fit_quality.py``: the training take's fit quality).
+V2_KEYS = ("fit_quality",)
 V1_MODE_KEYS = ["mode", "sign", "max", "min", "share", "shared_with", "direction_norm"]
 
 
@@ -46,10 +48,10 @@ def probe(extended_model_path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_version_2_writes_every_field_of_version_1_in_its_order(extended_model_path: Path) -> None:
-    """The table's JSON keeps version 1's keys, so readers of report.json's "action_modes" are unaffected."""
+    """The table's JSON keeps version 1's keys first, so readers of report.json's "action_modes" are unaffected."""
     meta = _meta(extended_model_path)
     assert meta["version"] == VERSION == 2
-    assert tuple(meta["actions"]) == V1_KEYS  # the extended model has lids and a tracked metric: every key
+    assert tuple(meta["actions"]) == V1_KEYS + V2_KEYS  # the extended model has lids and a tracked metric
     assert all(list(e) == V1_MODE_KEYS for e in meta["actions"]["actions"].values())
     assert meta["tracker"]["actions"] is None  # the tracker, a standard model, has no action table
 
@@ -141,9 +143,9 @@ def test_a_renamed_or_missing_key_is_an_error_naming_the_file(extended_model_pat
 def test_the_table_is_frozen(extended_model_path: Path) -> None:
     t = load_model(extended_model_path).actions
     with pytest.raises(FrozenInstanceError):
-        t.signed = True  # type: ignore[misc]
+        t.signed = True  # type: ignore[misc]  # the write a frozen table refuses
     with pytest.raises(TypeError):
-        t.modes["smile"] = t.modes["frown"]  # type: ignore[index]
+        t.modes["smile"] = t.modes["frown"]  # type: ignore[index]  # a read-only mapping, on purpose
     with pytest.raises(ValueError):
         t.directions["smile"][0] = 1.0
 

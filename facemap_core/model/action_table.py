@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class ReadoutMetric:
         if self.neutral_c is not None:
             object.__setattr__(self, "neutral_c", read_only_array(self.neutral_c, 1, "neutral_c", k))
         object.__setattr__(self, "direction_max", frozen({a: float(v) for a, v in self.direction_max.items()}))
-        weights = np.array(whitener_matrix(w if w is not None else self.mode_sd))
+        weights = np.array(whitener_matrix(w if w is not None else cast(np.ndarray, self.mode_sd)))  # one is set
         weights.flags.writeable = False
         object.__setattr__(self, "weights", weights)
 
