@@ -328,17 +328,24 @@ def nonnegative_weights(values: np.ndarray) -> np.ndarray:
 
 
 def action_values(model: AppearanceModel, c: np.ndarray, limits: str = "training", readout: str | None = None,
-                  tracked: bool = False, points: np.ndarray | None = None) -> np.ndarray:
+                  tracked: bool = False, points: np.ndarray | None = None, gate: float | None = None) -> np.ndarray:
     """The model's normalised action values for parameters c (F, k) -> (F, A), in its column order.
 
     ``tracked``: c comes from the tracker rather than from annotated landmarks; use the
     metric that also allows for the tracker's errors (``tracked_readout``), if the model has it.
     ``points`` (F, n, 2): the frames' landmarks; the blinks are then read from the lids too (``lids``).
+    ``gate``: the region gate (``region_gate``; default ``REGION_GATE``, 0 none): with ``points`` and the
+    directions' read-out, an action reads only as far as its own region's landmarks move.
     """
+    from .region_gate import REGION_GATE, gated
+
     table = model.actions
     assert table is not None  # a model with action modes
     metric = table.metric_for(tracked)
-    values = normalise_values(raw_action_values(c, table, readout, metric), table, limits, readout, metric)
+    raw = raw_action_values(c, table, readout, metric)
+    if points is not None and table.reads_directions(readout):
+        raw = gated(model, raw, points, REGION_GATE if gate is None else gate, tracked)
+    values = normalise_values(raw, table, limits, readout, metric)
     if points is None:
         return values
     return with_lids(values, points, table.lids, table.columns)
