@@ -29,22 +29,33 @@ REGION_GATE = 0.5
 GATE_SLACK = 0.05
 
 
-#: A direction takes part in a region's geometry where its shape change there is at least this share (in norm) of
-#: the largest direction's change there.
+#: Another direction takes part in an action's geometry where its shape change in the action's region is at least
+#: this share (in norm) of the action's own there (a jaw opening moves the smile's points).
 PART = 0.1
+#: ... unless the two changes there are near parallel (|cos| above this): then the landmarks cannot tell them apart
+#: (both brows raised and one brow raised, on that brow), and the mix of c decides between them, not the gate;
+PARALLEL = 0.5
+#: ... and only while the action stays apart from those taking part: the non-negative mix of their shape changes
+#: leaves at least this share of the action's own.
+APART = 0.5
 
 
 @dataclass(frozen=True)
 class GateShapes:
-    """The model's neutral shape (n, 2) and, per region of the directions: its points, the directions taking part
-    (indices into ``direction_names``) and their shape changes there (less each one's mean), (2 * points, parts)."""
+    """The model's neutral shape (n, 2) and, per direction (``direction_names``; None: no landmarks in its region):
+    the points it is measured over (its region's, and those of the directions taking part) and the shape changes
+    there (less each one's mean), (2 * points, 1 + parts), its own first."""
 
     neutral: np.ndarray
-    regions: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]  # and which parts are its own
-    region_of: tuple[str, ...]  # each direction's region
+    per_action: tuple[tuple[np.ndarray, np.ndarray] | None, ...]
 
 
 _cache: dict[int, tuple[object, object, GateShapes]] = {}
+
+
+def _centred(changes: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    ch = changes[:, idx]
+    return (ch - ch.mean(axis=1, keepdims=True)).reshape(len(changes), -1)
 
 
 def gate_shapes(model: AppearanceModel, table: ActionTable, metric: ReadoutMetric) -> GateShapes:
@@ -52,6 +63,8 @@ def gate_shapes(model: AppearanceModel, table: ActionTable, metric: ReadoutMetri
     hit = _cache.get(id(metric))
     if hit is not None and hit[0] is metric and hit[1] is model:
         return hit[2]
+    from scipy.optimize import nnls
+
     from .action_modes import model_regions
 
     n = model.scheme.n_points
@@ -60,20 +73,27 @@ def gate_shapes(model: AppearanceModel, table: ActionTable, metric: ReadoutMetri
     changes = np.stack([model.shape_from_params(c0 + table.directions[a])[:n] - neutral
                         for a in table.direction_names])  # (A, n, 2)
     points = model_regions(model)
-    region_of = tuple(table.action_regions[a] for a in table.direction_names)
-    regions = {}
-    for r in dict.fromkeys(region_of):
-        idx = np.array([i for i in points.get(r, []) if i < n], dtype=np.intp)
-        if len(idx) < 2:
+    region_idx = [np.array([i for i in points.get(table.action_regions[a], []) if i < n], dtype=np.intp)
+                  for a in table.direction_names]
+    per_action: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for j, idx in enumerate(region_idx):
+        own = _centred(changes, idx) if len(idx) >= 2 else None
+        norms = np.linalg.norm(own, axis=1) if own is not None else None
+        if own is None or norms is None or norms[j] <= 1e-10:
+            per_action.append(None)
             continue
-        ch = changes[:, idx] - changes[:, idx].mean(axis=1, keepdims=True)
-        norms = np.sqrt(np.sum(ch**2, axis=(1, 2)))
-        if norms.max() <= 1e-10:
-            continue
-        mine = np.array([q == r for q in region_of])
-        parts = np.flatnonzero((norms >= PART * norms.max()) | (mine & (norms > 1e-10)))
-        regions[r] = (idx, parts, ch[parts].reshape(len(parts), -1).T, mine[parts])
-    out = GateShapes(neutral, regions, region_of)
+        parts: list[int] = []
+        for b in np.argsort(-norms):
+            if b == j or norms[b] < PART * norms[j] or abs(own[b] @ own[j]) > PARALLEL * norms[b] * norms[j]:
+                continue
+            trial = [*parts, int(b)]
+            union = np.union1d(idx, np.concatenate([region_idx[k] for k in trial]))
+            ch = _centred(changes[[j, *trial]], union)
+            if nnls(ch[1:].T, ch[0])[1] >= APART * np.linalg.norm(ch[0]):
+                parts = trial
+        union = np.union1d(idx, np.concatenate([region_idx[k] for k in parts])) if parts else idx
+        per_action.append((union, _centred(changes[[j, *parts]], union).T))
+    out = GateShapes(neutral, tuple(per_action))
     _cache.clear()
     _cache[id(metric)] = (metric, model, out)
     return out
@@ -81,9 +101,9 @@ def gate_shapes(model: AppearanceModel, table: ActionTable, metric: ReadoutMetri
 
 def region_geometry(model: AppearanceModel, points: np.ndarray, tracked: bool = False) -> np.ndarray:
     """Each direction's geometry in the landmarks ``points`` (F, n or more, 2) -> (F, A), in the mix's units (d_a's
-    shape change is 1): the non-negative mix of the shape changes of the directions in its region that best
-    explains the region's motion from neutral (less its mean shift). NaN on frames without landmarks and for
-    directions whose region has no landmarks or no motion."""
+    shape change is 1): its coefficient in the non-negative mix of its own and the taking-part directions' shape
+    changes that best explains the landmarks' motion from neutral there (less its mean shift). NaN on frames
+    without landmarks and for directions whose region has no landmarks or no motion."""
     from scipy.optimize import nnls
 
     table = model.actions
@@ -94,14 +114,16 @@ def region_geometry(model: AppearanceModel, points: np.ndarray, tracked: bool = 
     n = len(gs.neutral)
     pts = np.asarray(points, dtype=np.float64)
     pts = (pts[None] if pts.ndim == 2 else pts)[:, :n]
-    out = np.full((len(pts), len(gs.region_of)), np.nan)
+    out = np.full((len(pts), len(gs.per_action)), np.nan)
     for f, p in enumerate(pts):
         if not np.isfinite(p).all():
             continue
         moved = fit_similarity(p, gs.neutral).apply(p) - gs.neutral
-        for idx, parts, mat, mine in gs.regions.values():
-            d = moved[idx] - moved[idx].mean(axis=0)
-            out[f, parts[mine]] = nnls(mat, d.reshape(-1))[0][mine]
+        for j, entry in enumerate(gs.per_action):
+            if entry is not None:
+                idx, mat = entry
+                d = moved[idx] - moved[idx].mean(axis=0)
+                out[f, j] = nnls(mat, d.reshape(-1))[0][0]
     return out
 
 
@@ -123,4 +145,4 @@ def gated(model: AppearanceModel, raw: np.ndarray, points: np.ndarray, gate: flo
     return out
 
 
-__all__ = ["GATE_SLACK", "REGION_GATE", "PART", "GateShapes", "gate_shapes", "gated", "region_geometry"]
+__all__ = ["GATE_SLACK", "REGION_GATE", "APART", "PARALLEL", "PART", "GateShapes", "gate_shapes", "gated", "region_geometry"]
