@@ -2,7 +2,7 @@
 """Accuracy on synthetic actors: orthogonality (Eq. 2), projection and tracking against the truth.
 
 Usage: .venv/bin/python scripts/evaluate_synthetic.py [--identities 21,22] [--seed-offset 0] [--workdir DIR]
-                                                     [--extended]
+                                                     [--extended] [--action-only]
 
 For each identity: the training take builds the action-specific and the
 standard model; the performance take is projected with its true landmarks
@@ -54,6 +54,7 @@ def main() -> None:
     ap.add_argument("--no-tracker", action="store_true",
                     help="action models without their standard-model tracker (as before it existed)")
     ap.add_argument("--extended", action="store_true", help="takes with jaw opening and blinks (the extended set)")
+    ap.add_argument("--action-only", action="store_true", help="no standard model (its projection) per identity")
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="facemap_eval_"))
     rows = []
@@ -66,7 +67,8 @@ def main() -> None:
         frames, pts = read_landmarks_csv(d / "perf" / "landmarks.csv")
         truth_take = read_trajectories(d / "perf" / "truth.csv")
         ten_labels = {k: v for k, v in labels.items() if k in ACTIONS or k == "neutral"}
-        variants = [(False, labels, ""), (True, labels, "")] + ([(False, ten_labels, "ten-only")] if args.extended else [])
+        variants = [(False, labels, "")] + ([] if args.action_only else [(True, labels, "")]) + (
+            [(False, ten_labels, "ten-only")] if args.extended else [])
         for standard, labs, tag in variants:
             model = build_tracked_model(data, labels=labs, standard=standard, tracker=not args.no_tracker)
             ortho = mean_off_diagonal(orthogonality_for(model, data.shapes, data.textures, data.frames, labs))
@@ -83,7 +85,9 @@ def main() -> None:
                            err=float(np.nanmedian(err)), lost=track.n_lost,
                            r_roll=_r(roll, truth_take.extra["head_roll"]))
             rows.append(row)
-            print(f"  identity {ident} {model.kind} done", file=sys.stderr)
+            fit = row.get("r_fit")
+            print(f"  identity {ident} {model.kind} done" + (f": lowest r (fit) of the ten "
+                  f"{min(fit[a] for a in ACTIONS if a in fit):.3f}" if fit else ""), file=sys.stderr, flush=True)
     print(f"\nsynthetic evaluation (performance seed = identity + {args.seed_offset}, 300 frames)")
     print(f"{'id':>3} {'model':<16} {'modes':>5} {'Eq.2 mean':>9} {'min r proj':>10} {'min r fit':>9} "
           f"{'med err IOD':>11} {'lost':>4}  weakest action (fit)")

@@ -78,10 +78,10 @@ def test_version_1_layouts_from_before_each_field(extended_model_path: Path, pro
         return load_model(write_v1_model(extended_model_path, tmp_path / f"{keys[0]}.npz",
                                          lambda t: {k: v for k, v in t.items() if k not in keys}))
 
-    # before the lids: the blinks are read from the model alone
+    # before the lids: the blinks are read from the model alone (the landmarks' region gate off)
     m = without("lids")
     assert not m.actions.lids
-    np.testing.assert_array_equal(action_values(m, c, points=points), action_values(new, c))
+    np.testing.assert_array_equal(action_values(m, c, points=points, gate=0.0), action_values(new, c))
     # before the tracked read-out: tracked frames are read in the neutral metric
     m = without("whitener_tracking", "direction_max_tracking", "tracking_frames", "neutral_c_tracking")
     assert m.actions.tracking is None

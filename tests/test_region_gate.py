@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from facemap_core.model.action_modes import action_values
-from facemap_core.model.region_gate import REGION_GATE, region_geometry
+from facemap_core.model.region_gate import GATE_SLACK, REGION_GATE, region_geometry
 from facemap_core.model.storage import load_model
 
 
@@ -61,7 +61,7 @@ def test_only_the_brows_move_and_the_smile_stays_near_0(model) -> None:
     brows = _c(model, surprised_forehead=1.0)
     face, points = _face(model, brows, _c(model, surprised_forehead=1.0, smile=1.0)), _points(model, brows)
     assert _smile(model, face, points, gate=0.0) > 0.2  # without the gate the smile's texture alone reads
-    assert _smile(model, face, points) < 0.1
+    assert _smile(model, face, points) <= GATE_SLACK + 0.02  # at most the slack: near 0
     assert _smile(model, brows, points) < 0.1
     surprised = action_values(model, face[None], points=points[None])[0, model.action_names.index("surprised_forehead")]
     assert surprised > 0.8

@@ -24,9 +24,9 @@ if TYPE_CHECKING:
 
 #: Share of an action's reading its region's landmarks must support (0: no gate). Chosen leave-one-person-out
 #: on the shared real clips (scripts/evaluate_crosstalk.py, docs/figures.md).
-REGION_GATE = 0.5
+REGION_GATE = 0.25
 #: What an action may read with its region at rest, as a share of its training maximum.
-GATE_SLACK = 0.05
+GATE_SLACK = 0.15
 
 
 #: Another direction takes part in an action's geometry where its shape change in the action's region is at least
