@@ -52,7 +52,7 @@ VENDORED = ("__init__", "actions", "errors", "progress", "io/__init__", "io/file
             "io/livelinkface", "targets/arkit", "targets/framing",
             "targets/__init__", "targets/mapping", "targets/table", "targets/weights", "targets/gaps",
             "targets/automap", "targets/presets", "targets/head", "targets/head_relief", "targets/head_targets",
-            "targets/head_rotation")
+            "targets/head_rotation", "live/__init__", "live/livelink", "live/weights")
 ADDON_THIRD_PARTY = {"bpy", "bpy_extras", "numpy", "mathutils", "facemap_core"}
 CORE_THIRD_PARTY = {"numpy"}
 _TIMESTAMP = (1980, 1, 1, 0, 0, 0)  # fixed: the zip is reproducible
@@ -152,10 +152,14 @@ def validate_manifest(data: dict, where: str = "blender_manifest.toml", root: Pa
 
 
 def imports_of(path: Path) -> list[tuple[str, int, int]]:
-    """(module, level, line) for every import in a file."""
+    """(module, level, line) for every import in a file that can run (not those under ``if TYPE_CHECKING:``)."""
     tree = ast.parse(path.read_text(), str(path))
+    checked_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and _type_checking(node)
+                    for s in node.body for n in ast.walk(s)}
     out = []
     for node in ast.walk(tree):
+        if id(node) in checked_only:
+            continue
         if isinstance(node, ast.Import):
             out += [(a.name, 0, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -246,7 +250,8 @@ def check_zip(zpath: Path) -> list[str]:
         else:
             errs += validate_manifest(tomllib.loads(z.read("blender_manifest.toml").decode()), f"{zpath.name}!manifest")
         for need in ["__init__.py", "bake.py", "headless.py", "takes.py", "scene.py", "render.py", "export.py",
-                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py",
+                     "commands.py", "operators.py", "panel.py", "properties.py", "_core.py", "live.py",
+                     "live_driver.py", "live_feed.py", "live_ops.py",
                      *(f"_vendor/facemap_core/{n}.py" for n in VENDORED)]:
             if need not in names:
                 errs.append(f"{need} is missing from the zip")
