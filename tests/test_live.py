@@ -92,7 +92,8 @@ def test_a_camera_source_reads_a_stream_as_fast_as_it_comes(video: Path):
     source = CameraSource(str(video)).start()  # a file given as a stream URL: no camera needed
     got = list(source.frames())
     assert source.ended and source.grabbed == VideoReader(video).frame_count
-    assert len(got) + source.dropped == source.grabbed and got[0].time_s == 0.0
+    assert len(got) + source.dropped == source.grabbed
+    assert (got[0].time_s == 0.0) == (got[0].index == 0)  # seconds since the first grab (which may be dropped)
     assert all(b.index > a.index and b.time_s >= a.time_s for a, b in zip(got, got[1:]))
 
 
@@ -230,7 +231,7 @@ def test_facemap_live_records_and_saves_the_video_and_refuses_to_overwrite(actio
     assert not list(tmp_path.glob(".*"))  # no temporary files left
     again = run_cli(*args)
     assert again.returncode == 2 and again.stderr.strip().count("\n") == 0 and "exists; pass --force" in again.stderr
-    for bad, needle in ((["--protocol", "p.json"], "recording protocol"), (["--frames", "0"], "--frames must be")):
+    for bad, needle in ((["--protocol", "p.json"], "needs no model"), (["--frames", "0"], "--frames must be")):
         proc = run_cli("live", action_model_path, "--video", video, *bad, "--no-preview")
         assert proc.returncode == 2 and proc.stderr.startswith("facemap: error:") and needle in proc.stderr
     proc = run_cli("live", "--video", video)
