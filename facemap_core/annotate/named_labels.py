@@ -22,6 +22,8 @@ from .apex import MIN_REFERENCE, REST_MOVE, ClipLabels, RegionSpace, apex_in, cl
 
 if TYPE_CHECKING:
     from ..model.build import TrainingData
+    from ..model.schemes import Scheme
+    from .face_roles import FaceRoles
 
 #: The share of a clip's frames at each end that say where it starts and ends (at least 3 frames).
 END_SHARE = 0.05
@@ -118,14 +120,15 @@ def named_labels(data: TrainingData, rows: np.ndarray, offset: int, label: str, 
     return out
 
 
-def landmark_rest_row(points: np.ndarray, frames: np.ndarray, scheme: object = None) -> int | None:
+def landmark_rest_row(points: np.ndarray, frames: np.ndarray, scheme: Scheme | str | FaceRoles | None = None
+                      ) -> int | None:
     """The row of ``frames`` (a clip's training frames, its own numbers) nearest the landmarks' rest frame
     (``measures.pick_neutral_frame`` of the clip's ``points``, row i being frame i), or None."""
     from ..errors import FaceMapError
     from .measures import pick_neutral_frame
 
     try:
-        f = pick_neutral_frame(points, scheme)  # type: ignore[arg-type]
+        f = pick_neutral_frame(points, scheme)
     except (FaceMapError, ValueError):
         return None
     return int(np.argmin(np.abs(np.asarray(frames) - f))) if len(frames) else None

@@ -18,6 +18,7 @@ from ..model.action_modes import neutral_frames, tracked_readout
 from ..model.appearance import AppearanceModel
 from ..model.build import TrainingData, build_model
 from ..model.lids import LID_ACTIONS, lid_readout
+from .quality import training_fit_quality
 from .tracking import fit_video
 
 
@@ -32,6 +33,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
     true_c = model.params_from_sample(data.shapes, data.textures)
     params: dict[int, np.ndarray] = {}
     points: dict[int, np.ndarray] = {}
+    tracks = []
     clips = data.takes or [(data.video, 0)]
     ends = [o for _, o in clips[1:]] + [np.inf]
     in_session = np.any([*sessions, np.zeros(len(data.frames), bool)], axis=0)
@@ -45,6 +47,7 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
             if note:
                 note(f"tracking the training video failed ({e}); tracked takes use the neutral metric")
             return False
+        tracks.append((track, offset))
         params.update({offset + int(f): track.params[i] for i, f in enumerate(track.frames)})
         points.update({offset + int(f): track.landmarks[i] for i, f in enumerate(track.frames)})
     fitted = np.full_like(true_c, np.nan)
@@ -61,7 +64,8 @@ def add_tracked_readout(model: AppearanceModel, data: TrainingData, labels: dict
         ok = np.isfinite(fitted_points).all(axis=(1, 2))
         lids = lid_readout(model.scheme, fitted_points, neutral & ok,
                            {a: frames_mask(labels, a, data.frames) & ok for a in LID_ACTIONS}, table.modes)
-    model.actions = replace(table, tracking=tracked_readout(table, fitted, true_c, neutral=neutral), lids=lids)
+    model.actions = replace(table, tracking=tracked_readout(table, fitted, true_c, neutral=neutral), lids=lids,
+                            fit_quality=training_fit_quality(model, tracks, data.frames, data.image_points))
     return True
 
 
