@@ -36,8 +36,9 @@ if TYPE_CHECKING:  # the repository's copy (the vendored one is the same code)
     from facemap_core.live.livelink import LiveLinkPacket
     from facemap_core.live.pipeline import LiveSample
 
-#: Seconds between two timer ticks: a display's refresh; a tick with no new sample only reads a pointer.
-TIMER_STEP = 1.0 / 60.0
+#: Seconds between two timer ticks: half a 60 Hz display frame, so a sample waits at most that for Blender (a
+#: tick with no new sample only reads a pointer); docs/figures.md ("Live") gives the measured latency.
+TIMER_STEP = 1.0 / 120.0
 #: Seconds between two redraws of the panel's status line.
 STATUS_STEP = 0.25
 #: Seconds Stop waits for the feed's thread to end (it ends after the frame being fitted).

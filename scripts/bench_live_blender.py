@@ -7,7 +7,7 @@ The add-on's Live session (``blender_addon/live.py``, in the ``bpy`` module) on 
 ``--fps`` (default 30) as the camera, with person C's action model (``bench_live.py``'s, built once into
 ``out/bench_live/``), drives FaceMap's default head (``--head``; default the 25,000-vertex ARKit head,
 auto-mapped by name). The ``bpy`` module has no event loop, so this script is Blender's timer: every
-``live.TIMER_STEP`` seconds (1/60 s, the interval the add-on registers) after the last tick returned, it
+``live.TIMER_STEP`` seconds (1/120 s, the interval the add-on registers) after the last tick returned, it
 calls the session's tick, which reads the newest sample and sets the values and the head rotation. Prints,
 median and 95th percentile:
 
