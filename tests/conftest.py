@@ -25,6 +25,14 @@ TEST_IDENTITY = 3
 TEST_IDENTITY_B = 4
 
 
+def ctrl_c_default() -> None:
+    """A ``preexec_fn`` for a child that a test stops with SIGINT, as a user's Ctrl-C does: a shell starts a
+    command run in the background (``make test &``, CI) with SIGINT ignored, which its children inherit."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def frames_of(ranges: list[tuple[int, int]]) -> set[int]:
     """The frames of inclusive label ranges."""
     return {f for a, b in ranges for f in range(a, b + 1)}

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ctrl_c_default
 
 from facemap_core.fit.track import TrackWriter
 from facemap_core.fit.tracking import fit_video, track_frames
@@ -245,7 +246,8 @@ def test_ctrl_c_stops_facemap_live_and_keeps_what_it_recorded(action_model_path:
     with LiveLinkReceiver(port=0, host="127.0.0.1") as rx:
         proc = subprocess.Popen([*FACEMAP, "live", str(action_model_path), "--video", str(video), "--loop",
                                  "--record", str(take), "--livelink-out", f"127.0.0.1:{rx.port}", "--no-preview"],
-                                cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=ctrl_c_default)
         try:
             while rx.received < 5 and proc.poll() is None:  # each packet follows a recorded frame
                 time.sleep(0.05)

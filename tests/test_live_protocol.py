@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ctrl_c_default
 
 from facemap_core import synth
 from facemap_core.annotate.alignment import Alignment, AlignmentQuality, align_recording
@@ -230,7 +231,8 @@ def test_ctrl_c_cuts_a_prompted_recording_short_and_keeps_it(tmp_path: Path):
     video = tmp_path / "take.mp4"
     proc = subprocess.Popen([*FACEMAP, "live", "--protocol", str(tmp_path / "long.json"), "--save-video", str(video),
                              "--video", str(noisy), "--loop", "--no-preview"],
-                            cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ctrl_c_default)
     partial = tmp_path / ".take.partial.mp4"
     try:
         while proc.poll() is None and not (partial.exists() and partial.stat().st_size > 200_000):
