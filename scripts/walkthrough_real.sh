@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Walkthrough: a model of a real person from your own footage, its action trajectories, and a Blender head.
 #
-#   scripts/walkthrough_real.sh [--auto | --keyframes K.csv] [--from STEP] [VIDEO [LANDMARKS [OUT_DIR]]]
+#   scripts/walkthrough_real.sh [--auto | --keyframes K.csv] [--from STEP] [--new NEW_VIDEO] [VIDEO [LANDMARKS [OUT_DIR]]]
 #
 # Defaults: VIDEO ../shared/data/person_c_take1.mp4, LANDMARKS ../shared/data/person_c_take1.landmarks68.csv
 # (both beside this repository), OUT_DIR walkthrough_out.
@@ -15,6 +15,8 @@
 #   landmarks, labels, build, report, fit, plot, blender (bake onto an ARKit-named head, render a few
 #   frames), export (.blend, .glb, .fbx, weights CSV). E.g. edit OUT_DIR/labels.json, then --from build.
 #   An existing OUT_DIR/labels.json is never overwritten (delete it to have labels proposed again).
+# --new NEW_VIDEO: steps fit to export track and bake a new clip of the same person (no landmarks needed), as a
+#   user does once the model is built; facemap fit warns if the clip shows what the training take lacked.
 # Set FACEMAP to choose the facemap command (default: .venv/bin/facemap, else facemap on the PATH).
 set -euo pipefail
 
@@ -22,12 +24,14 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 DATA="$(cd "$REPO/.." && pwd)/shared/data"
 MODE=given
 KEYFRAMES=""
+NEW=""
 STEPS=(landmarks labels build report fit plot blender export)
 FROM=landmarks
 while [[ $# -gt 0 && "$1" == --* ]]; do
     case "$1" in
         --auto) MODE=auto; shift ;;
         --keyframes) MODE=keyframes; KEYFRAMES="${2:?--keyframes needs a file}"; shift 2 ;;
+        --new) NEW="${2:?--new needs a video}"; shift 2 ;;
         --from) FROM="${2:?--from needs a step: ${STEPS[*]}}"; shift 2 ;;
         --help|-h) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
         *) echo "walkthrough_real.sh: unknown option $1 (try --help)" >&2; exit 2 ;;
@@ -40,6 +44,8 @@ if [[ -z "${FACEMAP:-}" ]]; then
     if [[ -x "$REPO/.venv/bin/facemap" ]]; then FACEMAP="$REPO/.venv/bin/facemap"; else FACEMAP=facemap; fi
 fi
 [[ -f "$VIDEO" ]] || { echo "walkthrough_real.sh: no such video: $VIDEO" >&2; exit 2; }
+[[ -z "$NEW" || -f "$NEW" ]] || { echo "walkthrough_real.sh: --new: no such video: $NEW" >&2; exit 2; }
+FIT_VIDEO="${NEW:-$VIDEO}"
 [[ " ${STEPS[*]} " == *" $FROM "* ]] || {
     echo "walkthrough_real.sh: --from $FROM: not a step (one of: ${STEPS[*]})" >&2; exit 2; }
 mkdir -p "$OUT"
@@ -120,8 +126,9 @@ fi
 
 # 5. Fit the model to the video with no landmarks: action trajectories ---------------------------------
 if todo fit; then
-    step "5. fit the model to the video (no landmarks used): action trajectories"
-    run "$FACEMAP" fit "$OUT/model.npz" "$VIDEO" -o "$OUT/trajectories.csv" \
+    if [[ -n "$NEW" ]]; then step "5. fit the model to a new clip of the person, $NEW (no landmarks used)"
+    else step "5. fit the model to the video (no landmarks used): action trajectories"; fi
+    run "$FACEMAP" fit "$OUT/model.npz" "$FIT_VIDEO" -o "$OUT/trajectories.csv" \
         --landmarks-out "$OUT/fitted_landmarks.csv" --force
 else
     need "$OUT/trajectories.csv" fit
@@ -156,7 +163,7 @@ printf '  %-13s %s\n' \
     landmarks "$LANDMARKS" \
     labels "$OUT/labels.json (proposals: review $OUT/label_sheets/*.png; measures $OUT/measures.csv)" \
     model "$OUT/model.npz (report: $OUT/report/)" \
-    trajectories "$OUT/trajectories.csv (frame, time_s, the model's actions, quality, lost, head pose)" \
+    trajectories "$OUT/trajectories.csv (of $(basename "$FIT_VIDEO"): frame, time_s, the model's actions, quality, lost, head pose)" \
     fitted "$OUT/fitted_landmarks.csv" \
     plot "$OUT/report_fit/trajectories.png" \
     blender "$OUT/take.blend (action FaceMap_trajectories on FaceMapHead's ARKit shape keys)" \

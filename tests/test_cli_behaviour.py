@@ -157,6 +157,28 @@ def test_walkthrough_keeps_edited_labels(tmp_path: Path):
                                                                     "export"]
 
 
+def test_walkthrough_fits_and_bakes_a_new_clip_of_the_person(tmp_path: Path):
+    log = tmp_path / "calls.log"
+    fake = tmp_path / "facemap"
+    fake.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
+    video, lms, new, out = tmp_path / "v.mp4", tmp_path / "l.csv", tmp_path / "new.mp4", tmp_path / "out"
+    for f in (video, lms, new):
+        f.write_text("x")
+    env = dict(os.environ, FACEMAP=str(fake))
+    script = REPO / "scripts" / "walkthrough_real.sh"
+    r = subprocess.run(["bash", str(script), "--new", str(new), str(video), str(lms), str(out)], env=env,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    calls = [c.split() for c in log.read_text().splitlines()]
+    fit = next(c for c in calls if c[0] == "fit")
+    assert fit[2] == str(new)  # the new clip is tracked, the training clip built from
+    assert all(str(new) not in c for c in calls if c[0] in ("label", "build"))
+    r = subprocess.run(["bash", str(script), "--new", str(tmp_path / "missing.mp4"), str(video), str(lms), str(out)],
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 2 and "missing.mp4" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def test_demo_says_once_that_it_replaces(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch):
     import facemap_core.cli.demo as demo
 
