@@ -8,14 +8,17 @@ Usage: .venv/bin/python scripts/evaluate_people.py [--clips posed_man,person_c_t
 
 Per clip (hand segments and its split in scripts/hand_labels/<clip>.segments.json):
   1. labels three ways over the whole clip: by hand; ``facemap label``'s proposals (``propose_labels``); and
-     "named", each hand segment's window named as a user would (``labels_for_clip`` per name, refusals listed);
+     "named", each hand segment's window named as a user would, labelled as ``facemap build --labels NAME``
+     labels a clip (``training_labels.build_labels``: apex and neutral by the region's appearance; warnings
+     listed);
      the proposals' and named labels' recall and precision per action against the hand labels, and which hand
      segments each found;
   2. per method, an action-specific model of the training part (``build_tracked_model``, every n-th frame so at
      most --max-train-frames), tracked over the whole clip from detection alone (``fit_video``, no landmarks); on
      the test part: each scored segment's rise per action (does an expected action rise most, and by how much),
      r of smile, brows and jaw against the reference landmarks' geometry, and the cross-talk between regions.
-Tracks are cached in --workdir per clip, method, training labels, frames and facemap_core's source.
+Tracks are cached in --workdir per clip, method, training labels, frames and facemap_core's source; named labels
+per clip, window, name and facemap_core's source.
 docs/notes/people.md says what each figure means.
 
 With --lopo, the label proposals chosen across people: each candidate of the rules' thresholds
@@ -115,15 +118,16 @@ def model_track(clip: Clip, method: str, labels: Labels, frames: np.ndarray, poi
     return {"values": track.values, "lost": track.lost, "names": names, **info}
 
 
-def label_methods(clip: Clip, points: np.ndarray, methods: list[str], lo: int, hi: int) -> dict:
-    """Each method's labels over frames [lo, hi), and the named method's events."""
+def label_methods(clip: Clip, points: np.ndarray, methods: list[str], lo: int, hi: int, work: Path) -> dict:
+    """Each method's labels over frames [lo, hi), and the named method's events (cached in ``work``)."""
     out: dict = {}
     if "hand" in methods:
         out["hand"] = restrict(hand_labels(clip), lo, hi)
     if "proposed" in methods:
         out["proposed"] = proposed_labels(points, lo, hi)
     if "named" in methods:
-        out["named"], out["named_events"] = named_labels(points, clip, lo, hi)
+        out["named"], out["named_events"] = named_labels(points, clip, lo, hi, DATA / f"{clip.name}.mp4",
+                                                         work / clip.name / "named")
     return out
 
 
@@ -155,10 +159,14 @@ def print_agreement(clip: Clip, full: dict, methods: list[str]) -> dict:
             cells.append(f"{m}: {'yes' if s['found'] else 'NO '} {got}{oth}")
         print(f"  {'T' if seg['test'] else ' '} {seg['segment'][:46]:<46} " + " | ".join(cells))
     if "named" in methods:
-        refused = [e for e in full["named_events"] if e["result"] != "ok"]
-        print(f"named windows: {len(full['named_events']) - len(refused)} accepted, {len(refused)} refused")
-        for e in refused:
-            print(f"  {e['segment'][:40]:<40} --labels {e['name']:<28} {e['result'][:110]}")
+        ev = full["named_events"]
+        refused = [e for e in ev if e["result"].startswith("refused")]
+        warned = [e for e in ev if e["result"] == "warning"]
+        print(f"named windows: {len(ev)} labelled as facemap build --labels NAME does, {len(warned)} with a warning, "
+              f"{len(refused)} refused")
+        for e in ev:
+            for line in e["warnings"] + ([e["result"]] if e in refused else []):
+                print(f"  {e['segment'][:40]:<40} --labels {e['name']:<20} {line[:140]}")
     return res
 
 
@@ -214,7 +222,7 @@ def evaluate(name: str, methods: list[str], work: Path, max_train: int, scope_al
     end = clip.train_end
     print(f"\n== {name}: {n} frames at {clip.fps:g} fps; train 0-{end - 1}, test {end}-{n - 1}; hand labels: "
           f"{clip.coverage}", flush=True)
-    full = label_methods(clip, points, methods, 0, n)
+    full = label_methods(clip, points, methods, 0, n, work)
     if show:
         print_ranges(full, methods)
     out: dict = {"frames": n, "train_end": end, "agreement": print_agreement(clip, full, methods),
@@ -226,7 +234,7 @@ def evaluate(name: str, methods: list[str], work: Path, max_train: int, scope_al
     print(f"geometry from reference frame {geo['ref']} ({geo['ref_how']}); at rest / active frames "
           f"({'all' if scope_all else 'test'}): " + ", ".join(
               f"{g} {int((geo['rest'][g] & scope).sum())} / {int((geo['active'][g] & scope).sum())}" for g in GROUPS))
-    train = label_methods(clip, points, methods, 0, end)
+    train = label_methods(clip, points, methods, 0, end, work)
     every = max(1, math.ceil(end / max_train))
     print(f"model of the training part (every {every}), tracked over the whole clip; on the test part: "
           f"lost frames, r, then each test segment's rises")
@@ -257,17 +265,19 @@ def summary(results: dict, methods: list[str]) -> None:
     """One line per held-out person and method: labels found, the right action rising most, r, worst cross-talk."""
     print("\nsummary per held-out person (test part; cross-talk: the largest p95 of an action where its region is "
           "at rest and another is active, over 20 frames or more)")
-    print(f"  {'clip':<19} {'method':<9} {'segments found':>14} {'refused':>7} {'largest rise':>13} {'min margin':>10} "
+    print(f"  {'clip':<19} {'method':<9} {'segments found':>14} {'warned':>7} {'largest rise':>13} {'min margin':>10} "
           f"{'smile r':>7} {'brow r':>6}  worst cross-talk")
     for clip, res in results.items():
         for m in methods:
             ag = res["agreement"].get(m, {})
             segs = ag.get("segments", [])
             found = f"{sum(s['found'] for s in segs)}/{len(segs)}" if m != "hand" else "-"
-            refused = str(sum(e["result"] != "ok" for e in res["named_events"])) if m == "named" else ""
+            ev = res["named_events"] if m == "named" else []
+            refused = sum(e["result"].startswith("refused") for e in ev)
+            warned = f"{sum(e['result'] == 'warning' for e in ev)}" + (f"+{refused}r" if refused else "") if ev else ""
             mod = res["models"].get(m)
             if not mod or "error" in mod:
-                print(f"  {clip:<19} {m:<9} {found:>14} {refused:>7} {'no model':>13}")
+                print(f"  {clip:<19} {m:<9} {found:>14} {warned:>7} {'no model':>13}")
                 continue
             scored = [r for r in mod["rises"] if r["result"] in ("yes", "NO")]
             rise = f"{sum(r['result'] == 'yes' for r in scored)}/{len(scored)}"
@@ -278,7 +288,7 @@ def summary(results: dict, methods: list[str]) -> None:
                          if k.startswith("rest_") and k != "rest_any" and v[1] >= 20 and np.isfinite(v[0])),
                         default=None)
             xt = f"{worst[1]} {worst[0]:.2f} ({worst[2]} active)" if worst else "-"
-            print(f"  {clip:<19} {m:<9} {found:>14} {refused:>7} {rise:>13} {fmt(margin, '+.2f'):>10} "
+            print(f"  {clip:<19} {m:<9} {found:>14} {warned:>7} {rise:>13} {fmt(margin, '+.2f'):>10} "
                   f"{fmt(mod['r'].get('smile', float('nan'))):>7} "
                   f"{fmt(mod['r'].get('surprised_forehead', float('nan'))):>6}  {xt}")
 

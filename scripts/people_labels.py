@@ -1,23 +1,30 @@
 """Hand segments of the shared real clips, and labels made three ways from them: by hand, by ``facemap label``'s
-proposals (§2), and by naming each segment's window as a user naming a clip would (``labels_for_clip``); with the
-frame-level agreement of proposed or named labels with the hand labels. Used by scripts/evaluate_people.py;
+proposals (§2), and by naming each segment's window as a user naming a clip would (what ``facemap build --labels
+NAME`` finds: ``annotate.training_labels.build_labels``, the apex and neutral by appearance); with the frame-level
+agreement of proposed or named labels with the hand labels. Used by scripts/evaluate_people.py;
 docs/notes/people.md describes the measures, scripts/hand_labels/README.md the segments.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from facemap_core.actions import DEFAULT_ACTIONS, EXPRESSIONS
-from facemap_core.annotate.labelling import labels_for_clip, propose_labels
+from facemap_core.actions import DEFAULT_ACTIONS, DEFAULT_SET, EXPRESSIONS
+from facemap_core.annotate.labelling import propose_labels
 from facemap_core.annotate.rules import DEFAULT, Thresholds
+from facemap_core.annotate.training_labels import LabelSource, build_labels, named_actions
 from facemap_core.errors import FaceMapError
+from facemap_core.io.landmark_formats import write_landmarks
+from facemap_core.io.landmark_set import LandmarkSet
+from facemap_core.model.build import load_training_takes
 
 HAND = Path(__file__).resolve().parent / "hand_labels"
+CORE = Path(__file__).resolve().parents[1] / "facemap_core"
 Labels = dict[str, list[tuple[int, int]]]
 
 #: A named window reaches this many seconds beyond its segment on each side (a user's recording of one prompt
@@ -178,32 +185,78 @@ def proposed_labels(points: np.ndarray, lo: int, hi: int, thresholds: Thresholds
     return tidy({a: [(s + lo, e + lo) for s, e in rs] for a, rs in prop.labels.items()}, len(points))
 
 
-def named_labels(points: np.ndarray, clip: Clip, lo: int, hi: int) -> tuple[Labels, list[dict]]:
-    """Labels from naming each scored segment's window (the segment +- ``WINDOW_MARGIN_S``, inside [lo, hi)) with
-    each of its ``say`` names, one ``labels_for_clip`` call per name, as ``facemap build --labels NAME`` does.
+def core_digest() -> str:
+    """A digest of every facemap_core source, so that labels found by name are cached only for the code that
+    found them."""
+    h = hashlib.sha1()
+    for f in sorted(CORE.rglob("*")):
+        if f.suffix in (".py", ".json"):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:10]
 
-    An expression name is tried as such (refused today) and then as its actions that the segment shows. Returns
-    the labels and one event per (segment, name): ``{"segment", "name", "window", "result"}``."""
+
+def name_window(video: Path, points: np.ndarray, w0: int, w1: int, names: tuple[str, ...], work: Path
+                ) -> dict[str, tuple[Labels, list[str], list[str]]]:
+    """Per name: frames ``w0..w1`` of ``video`` (``points``: the clip's landmarks, row i being frame i) as a clip
+    named with it, labelled as ``facemap build --video WINDOW --labels NAME`` labels it: the build's loader with its
+    defaults, then ``training_labels.build_labels`` of one clip whose frame f is the clip's frame ``w0 + f``.
+    Returns (labels in the clip's numbering, the build's notes, its warnings); ``names`` are names the build takes
+    (``training_labels.named_actions``)."""
+    work.mkdir(parents=True, exist_ok=True)
+    lm = work / f"window-{w0}-{w1}.landmarks.csv"
+    write_landmarks(lm, LandmarkSet(np.arange(w0, w1 + 1), points[w0:w1 + 1]))
+    data = replace(load_training_takes([(video, lm)], skip_missing=True), takes=[(str(video), w0)])
+    out = {}
+    for name in names:
+        acts = named_actions(name, DEFAULT_SET)
+        assert acts is not None, f"{name}: no name the build takes"
+        src = LabelSource("name", name=name, actions=acts, points=points[w0:w1 + 1])
+        found = build_labels(data, [src], DEFAULT_SET)
+        out[name] = (found.labels or {}, found.clips[0].notes, found.clips[0].warnings)
+    return out
+
+
+def named_labels(points: np.ndarray, clip: Clip, lo: int, hi: int, video: Path, work: Path
+                 ) -> tuple[Labels, list[dict]]:
+    """Labels from naming each scored segment's window (the segment +- ``WINDOW_MARGIN_S``, inside [lo, hi)) with
+    each of its ``say`` names (an expression as such), as ``facemap build --labels NAME`` labels a clip of the
+    window (``name_window``; cached in ``work`` by window, name and ``core_digest``). Returns the labels and one
+    event per (segment, name): ``{"segment", "name", "window", "result"}`` (``ok``, ``warning`` or ``refused:
+    ...``), with the build's ``notes`` and ``warnings``."""
     margin = int(round(WINDOW_MARGIN_S * clip.fps))
+    digest = core_digest()
     out: Labels = {}
     events = []
     for s in clip.scored(lo=lo, hi=hi):
+        if not s.say:
+            continue
         w0, w1 = max(s.frames[0] - margin, lo), min(s.frames[1] + margin, hi - 1)
-        for name in s.say:
-            tries = [name]
-            if name in EXPRESSIONS:
-                tries += [a for a in EXPRESSIONS[name] if a in s.actions]
-            for k, action in enumerate(tries):
-                ev = {"segment": s.label(), "name": action if k == 0 else f"{name} -> {action}", "window": [w0, w1]}
-                try:
-                    got = labels_for_clip(points[w0:w1 + 1], action, "ibug68")
-                except FaceMapError as e:
-                    ev["result"] = f"refused: {e}"
-                else:
-                    ev["result"] = "ok"
-                    for a, rs in got.items():
-                        out.setdefault(a, []).extend((x + w0, y + w0) for x, y in rs)
-                events.append(ev)
+        cached = {n: work / f"{w0}-{w1}-{n}-{digest}.json" for n in s.say}
+        got: dict[str, dict] = {n: json.loads(f.read_text()) for n, f in cached.items() if f.exists()}
+        todo = tuple(n for n in s.say if n not in got)
+        got.update({n: {"refused": f"{n}: not a labels file, an action, an expression or 'neutral'"} for n in todo
+                    if named_actions(n, DEFAULT_SET) is None})  # as facemap build refuses it
+        todo = tuple(n for n in todo if n not in got)
+        if todo:
+            try:
+                found = name_window(video, points, w0, w1, todo, work)
+            except FaceMapError as e:
+                found = {}
+                got.update({n: {"refused": str(e)} for n in todo})
+            for n, (labels, notes, warns) in found.items():
+                got[n] = {"labels": {a: [list(r) for r in rs] for a, rs in labels.items()}, "notes": notes,
+                          "warnings": warns}
+                tmp = cached[n].with_suffix(".tmp")
+                tmp.write_text(json.dumps(got[n]))
+                tmp.replace(cached[n])
+        for n in s.say:
+            g = got[n]
+            ev = {"segment": s.label(), "name": n, "window": [w0, w1], "notes": g.get("notes", []),
+                  "warnings": g.get("warnings", [])}
+            ev["result"] = f"refused: {g['refused']}" if "refused" in g else "warning" if ev["warnings"] else "ok"
+            for a, rs in g.get("labels", {}).items():
+                out.setdefault(a, []).extend((int(x), int(y)) for x, y in rs)
+            events.append(ev)
     return tidy(out, len(points)), events
 
 

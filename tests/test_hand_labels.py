@@ -73,3 +73,30 @@ def test_regions_at_rest_and_active_follow_the_landmarks_that_moved() -> None:
     assert crosstalk(clean, geo, clip, everything)["smile"]["rest_brows"][0] == 0.0
     assert crosstalk(clean, geo, clip, everything)["smile"]["active"][0] == 1.0
     assert crosstalk(leaky, geo, clip, everything)["smile"]["rest_brows"][0] == 1.0
+
+
+@needs_real_data
+def test_named_windows_are_labelled_as_the_build_labels_a_named_clip(tmp_path: Path) -> None:
+    """posed_man's training part named as a user would: every name is taken (a weak one warns), each named action
+    is labelled in the clip's numbering inside its own window, mostly within its hand segment, and a second call
+    gives the same labels from the cache."""
+    from conftest import SHARED_DATA
+    from people_labels import WINDOW_MARGIN_S, named_labels
+
+    clip = load_clip("posed_man")
+    points = reference_points("posed_man")
+    video = SHARED_DATA / "posed_man.mp4"
+    labels, events = named_labels(points, clip, 0, clip.train_end, video, tmp_path)
+    assert {e["name"] for e in events} == {"frown", "jaw_open", "smile"}
+    assert all(e["result"] in ("ok", "warning") for e in events)
+    assert all(bool(e["warnings"]) == (e["result"] == "warning") for e in events)
+    margin = int(round(WINDOW_MARGIN_S * clip.fps))
+    n = clip.frame_count
+    for s in clip.scored(lo=0, hi=clip.train_end):
+        for a in s.say:  # each action is named once in this training part
+            got = mask(labels.get(a, []), n)
+            assert got.any() and not (got & ~mask([(s.frames[0] - margin, s.frames[1] + margin)], n)).any()
+            assert (got & mask([s.frames], n)).sum() >= 0.5 * got.sum(), (a, labels.get(a))
+    assert labels.get("neutral")
+    again, _ = named_labels(points, clip, 0, clip.train_end, video, tmp_path)
+    assert again == labels
