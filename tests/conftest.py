@@ -25,12 +25,27 @@ TEST_IDENTITY = 3
 TEST_IDENTITY_B = 4
 
 
-def ctrl_c_default() -> None:
-    """A ``preexec_fn`` for a child that a test stops with SIGINT, as a user's Ctrl-C does: a shell starts a
-    command run in the background (``make test &``, CI) with SIGINT ignored, which its children inherit."""
-    import signal
+def facemap_interrupted(args: list[str], ready: Callable[[], bool], env: dict[str, str],
+                        timeout: float = 120) -> subprocess.CompletedProcess:
+    """``facemap ARGS`` in a child, stopped with SIGINT (a user's Ctrl-C) once ``ready()`` or when it ends first.
 
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    The child starts with SIGINT's default action: a shell runs a background command (``make test &``, a CI
+    runner) with SIGINT ignored, which its children would inherit."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "facemap_core.cli.main", *args], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        while proc.poll() is None and not ready():
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def frames_of(ranges: list[tuple[int, int]]) -> set[int]:

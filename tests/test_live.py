@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ctrl_c_default
+from conftest import facemap_interrupted
 
 from facemap_core.fit.track import TrackWriter
 from facemap_core.fit.tracking import fit_video, track_frames
@@ -243,20 +242,12 @@ def test_ctrl_c_stops_facemap_live_and_keeps_what_it_recorded(action_model_path:
     from facemap_core.live import LiveLinkReceiver
 
     take = tmp_path / "take.csv"
-    with LiveLinkReceiver(port=0, host="127.0.0.1") as rx:
-        proc = subprocess.Popen([*FACEMAP, "live", str(action_model_path), "--video", str(video), "--loop",
-                                 "--record", str(take), "--livelink-out", f"127.0.0.1:{rx.port}", "--no-preview"],
-                                cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                preexec_fn=ctrl_c_default)
-        try:
-            while rx.received < 5 and proc.poll() is None:  # each packet follows a recorded frame
-                time.sleep(0.05)
-            proc.send_signal(signal.SIGINT)
-            out, err = proc.communicate(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-    assert proc.returncode == 0, err
+    with LiveLinkReceiver(port=0, host="127.0.0.1") as rx:  # each packet follows a recorded frame
+        p = facemap_interrupted(["live", str(action_model_path), "--video", str(video), "--loop", "--record",
+                                 str(take), "--livelink-out", f"127.0.0.1:{rx.port}", "--no-preview"],
+                                lambda: rx.received >= 5, ENV)
+    out, err = p.stdout, p.stderr
+    assert p.returncode == 0, err
     assert "stopped by Ctrl-C" in out
     assert len(read_trajectories(take)) >= 5
     assert not list(tmp_path.glob(".*"))

@@ -11,15 +11,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ctrl_c_default
+from conftest import facemap_interrupted
 
 from facemap_core import synth
 from facemap_core.annotate.alignment import Alignment, AlignmentQuality, align_recording
@@ -229,20 +227,12 @@ def test_ctrl_c_cuts_a_prompted_recording_short_and_keeps_it(tmp_path: Path):
     protocol = default_protocol(["jaw_open"], hold_s=60.0, rest_s=1.0, lead_in_s=0.2, repetitions=1)
     write_protocol(tmp_path / "long.json", protocol)
     video = tmp_path / "take.mp4"
-    proc = subprocess.Popen([*FACEMAP, "live", "--protocol", str(tmp_path / "long.json"), "--save-video", str(video),
+    partial = tmp_path / ".take.partial.mp4"  # until some 20 frames are written, past the 0.2 s lead-in
+    p = facemap_interrupted(["live", "--protocol", str(tmp_path / "long.json"), "--save-video", str(video),
                              "--video", str(noisy), "--loop", "--no-preview"],
-                            cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=ctrl_c_default)
-    partial = tmp_path / ".take.partial.mp4"
-    try:
-        while proc.poll() is None and not (partial.exists() and partial.stat().st_size > 200_000):
-            time.sleep(0.05)  # until some 20 frames are written, past the 0.2 s lead-in
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
+                            lambda: partial.exists() and partial.stat().st_size > 200_000, ENV)
+    out, err = p.stdout, p.stderr
+    assert p.returncode == 0, err
     assert "cut short (Ctrl-C)" in out and "1 of 1 prompt windows" in out
     ran = read_protocol(tmp_path / "take.protocol.json")
     assert ran.recording is not None and not ran.recording.complete
